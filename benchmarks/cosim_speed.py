@@ -1,0 +1,111 @@
+"""Speed of one scenario: FMU co-simulation vs direct in-process simulation of the same
+``fmu_src`` code, and the median cost of each FMU's doStep.
+
+    python benchmarks/cosim_speed.py [--scenario undisturbed] [--repeat 5]
+
+Prints figures; asserts nothing (timings belong here, never in tests).
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from cosim.build import build_all
+from cosim.runner import run_scenario
+from cosim.scenario import SIGNALS, load_scenario
+from cosim.slave import FMUSlave
+from cosim.system import DEFAULT_SYSTEM, System, load_system
+from fmu_src.control import IPBSMCGains
+from fmu_src.simulation import ClosedLoopCase, simulate_closed_loop
+
+
+def direct_case(scenario) -> ClosedLoopCase:
+    gains = IPBSMCGains(**{k: v for k, v in scenario.controller_values.items()
+                           if k in IPBSMCGains.__dataclass_fields__})
+    return ClosedLoopCase(plant=scenario.plant_parameters(), model=scenario.controller_model(),
+                          gains=gains, reference_theta=scenario.reference_theta,
+                          reference_psi=scenario.reference_psi, duration=scenario.duration,
+                          step=scenario.step)
+
+
+def per_step_costs(scenario, fmu_dir: Path) -> dict[str, float]:
+    """Median wall time (us) of each slave's set/doStep/get, over one run of the scenario."""
+    spec = load_system(DEFAULT_SYSTEM)
+    slaves = {n: FMUSlave(fmu_dir / f"{r}.fmu", n) for n, r in spec.components.items()}
+    system = System(spec, slaves, list(SIGNALS))
+    slaves[spec.plant].set_start_values(scenario.plant_start_values())
+    slaves[spec.controller].set_start_values(scenario.controller_start_values())
+    for s in slaves.values():
+        s.initialize(0.0, scenario.duration)
+    signals = scenario.signals(None).tolist()
+    samples = {p.name: [] for p in system.ordered_ports()}
+    steps_only = {p.name: [] for p in system.ordered_ports()}
+    clock = time.perf_counter
+    h = scenario.step
+    ports = system.ordered_ports()
+    for k in range(scenario.steps):
+        t = k * h
+        for port in ports:
+            values = port.in_values
+            for i, src, j in port.links:
+                values[i] = src[j]
+            for i, col in port.signal_links:
+                values[i] = signals[k][col]
+            t0 = clock()
+            port.slave.set_reals(port.in_vrs, values)
+            t1 = clock()
+            port.slave.do_step(t, h)
+            t2 = clock()
+            port.slave.get_reals(port.out_vrs, port.out_values)
+            t3 = clock()
+            samples[port.name].append(t3 - t0)
+            steps_only[port.name].append(t2 - t1)
+    for s in slaves.values():
+        s.terminate()
+    for s in slaves.values():
+        s.free()
+    out = {}
+    for name in samples:
+        out[f"{name} doStep"] = statistics.median(steps_only[name]) * 1e6
+        out[f"{name} set+doStep+get"] = statistics.median(samples[name]) * 1e6
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default="undisturbed")
+    parser.add_argument("--repeat", type=int, default=5)
+    args = parser.parse_args()
+    scenario = load_scenario(args.scenario)
+    with tempfile.TemporaryDirectory() as tmp:
+        fmu_dir = Path(tmp)
+        build_all(fmu_dir)
+        cosim_times, direct_times = [], []
+        for _ in range(args.repeat):
+            result = run_scenario(scenario, fmu_dir=fmu_dir, progress=False)
+            cosim_times.append(result.wall_time)
+            start = time.perf_counter()
+            simulate_closed_loop(direct_case(scenario))
+            direct_times.append(time.perf_counter() - start)
+        costs = per_step_costs(scenario, fmu_dir)
+    cosim, direct = statistics.median(cosim_times), statistics.median(direct_times)
+    steps = scenario.steps
+    print(f"scenario {scenario.name}: {scenario.duration:g} s at h = {scenario.step * 1e3:g} ms "
+          f"({steps} steps), median of {args.repeat}")
+    print(f"  FMU co-simulation (cosim master) : {cosim:.3f} s  ({cosim / steps * 1e6:.1f} us/step)")
+    print(f"  direct in-process (fmu_src)      : {direct:.3f} s  ({direct / steps * 1e6:.1f} us/step)")
+    print(f"  ratio co-simulation / direct     : {cosim / direct:.2f}")
+    print(f"  real-time factor (co-simulation) : {scenario.duration / cosim:.0f}x")
+    print("  per-step medians over one run (us):")
+    for name, value in costs.items():
+        print(f"    {name:32s} {value:6.1f}")
+    fmu_work = sum(v for k, v in costs.items() if k.endswith("set+doStep+get"))
+    print(f"  master overhead per step         : {max(cosim / steps * 1e6 - fmu_work, 0):.1f} us "
+          f"(co-simulation per step minus the FMU calls)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""The IPBSMC FMU: its pythonfmu slave class (``ipbsmc_slave``)."""

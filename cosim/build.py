@@ -1,0 +1,132 @@
+"""Build the project's FMUs with pythonfmu, bundling the model library under unique names.
+
+pythonfmu FMUs share one interpreter and one module cache: a second FMU whose bundled
+module has the same name as the first's silently runs the first one's code. Every FMU
+therefore gets its own copy of ``fmu_src`` and ``fmu_slave``, renamed with the FMU's prefix
+(``aero2plant_fmu_src``, ...), and the absolute imports of those packages in the copy are
+rewritten to the new names (the way vendoring tools rename packages).
+"""
+from __future__ import annotations
+
+import re
+import shutil
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from .exceptions import BuildError
+
+LIBRARIES = ("fmu_src", "fmu_slave")
+DEFAULT_FMU_DIR = Path("fmus")
+"""Where ``python -m cosim build`` writes the FMUs, relative to the working directory."""
+
+_IMPORT = re.compile(r"^(\s*)(from|import)\s+(" + "|".join(LIBRARIES) + r")\b", re.MULTILINE)
+
+
+@dataclass(frozen=True)
+class FMUSpec:
+    """One FMU of the project.
+
+    Attributes
+    ----------
+    name : str
+        Model identifier and file name (``Aero2Plant`` gives ``Aero2Plant.fmu``).
+    package : str
+        Package that holds the slave module.
+    module : str
+        Slave module (unique across the project's FMUs).
+    options : dict
+        pythonfmu model options (``canGetAndSetFMUstate`` ...).
+    """
+
+    name: str
+    package: str
+    module: str
+    options: tuple[tuple[str, bool], ...]
+
+    @property
+    def prefix(self) -> str:
+        """Prefix of the bundled library copies."""
+        return self.name.lower()
+
+
+_STATEFUL = (("needsExecutionTool", False), ("canHandleVariableCommunicationStepSize", True),
+             ("canGetAndSetFMUstate", True), ("canSerializeFMUstate", True))
+FMUS = {
+    "Aero2Plant": FMUSpec("Aero2Plant", "plant_fmu", "aero2plant_slave", _STATEFUL),
+    "IPBSMC": FMUSpec("IPBSMC", "controller_fmu", "ipbsmc_slave", _STATEFUL),
+}
+
+
+def _package_dir(package: str) -> Path:
+    module = __import__(package)
+    return Path(module.__file__).parent
+
+
+def _rename_imports(source: str, prefix: str) -> str:
+    return _IMPORT.sub(lambda m: f"{m.group(1)}{m.group(2)} {prefix}_{m.group(3)}", source)
+
+
+def _stage(spec: FMUSpec, stage: Path) -> tuple[Path, list[Path]]:
+    """Copy the slave module and renamed libraries into ``stage``; return the script and dirs."""
+    script = stage / f"{spec.module}.py"
+    source = (_package_dir(spec.package) / f"{spec.module}.py").read_text(encoding="utf-8")
+    script.write_text(_rename_imports(source, spec.prefix), encoding="utf-8")
+    libraries = []
+    for library in LIBRARIES:
+        target = stage / f"{spec.prefix}_{library}"
+        shutil.copytree(_package_dir(library), target,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        for path in target.rglob("*.py"):
+            path.write_text(_rename_imports(path.read_text(encoding="utf-8"), spec.prefix),
+                            encoding="utf-8")
+        libraries.append(target)
+    for path in [script, *(p for lib in libraries for p in lib.rglob("*.py"))]:
+        leftover = _IMPORT.search(path.read_text(encoding="utf-8"))
+        if leftover:
+            raise BuildError(f"{path.name}: import of {leftover.group(3)} was not renamed")
+    return script, libraries
+
+
+def _forget_modules(prefixes: tuple[str, ...]) -> None:
+    # The builder imports the staged modules; drop them so that an FMU loaded later in this
+    # process imports its own bundled copy, not the deleted staging one.
+    for name in list(sys.modules):
+        if name.startswith(prefixes):
+            del sys.modules[name]
+
+
+def build_fmu(name: str, out_dir: Path | str = DEFAULT_FMU_DIR) -> Path:
+    """Build one FMU of :data:`FMUS` into ``out_dir``; return its path.
+
+    Raises
+    ------
+    BuildError
+        If ``name`` is unknown or pythonfmu fails.
+    """
+    from pythonfmu.builder import FmuBuilder
+
+    if name not in FMUS:
+        raise BuildError(f"unknown FMU {name!r}: choose from {', '.join(FMUS)}")
+    spec = FMUS[name]
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    target = out_dir / f"{spec.name}.fmu"
+    saved_path = list(sys.path)
+    with tempfile.TemporaryDirectory(prefix=f"{spec.prefix}_stage_") as tmp:
+        script, libraries = _stage(spec, Path(tmp))
+        try:
+            built = FmuBuilder.build_FMU(script, dest=target, project_files=libraries,
+                                         **dict(spec.options))
+        except Exception as exc:  # pythonfmu raises bare exceptions of many kinds
+            raise BuildError(f"building {spec.name}.fmu failed: {type(exc).__name__}: {exc}") from exc
+        finally:
+            sys.path[:] = saved_path
+            _forget_modules((spec.module, f"{spec.prefix}_"))
+    return Path(built)
+
+
+def build_all(out_dir: Path | str = DEFAULT_FMU_DIR, names: tuple[str, ...] | None = None) -> dict[str, Path]:
+    """Build every FMU of the project (or ``names``); return name -> path."""
+    return {name: build_fmu(name, out_dir) for name in (names or tuple(FMUS))}

@@ -1,0 +1,44 @@
+"""Command line: ``python -m cosim [COMMAND]``. Each command module registers itself."""
+from __future__ import annotations
+
+import argparse
+import sys
+import traceback
+
+from . import build_command, run
+from .exceptions import BuildError, ConfigError, FMUError, ParameterError
+
+COMMANDS = (build_command, run)
+USER_ERRORS = (BuildError, ConfigError, FMUError, ParameterError, OSError)
+
+
+def make_parser() -> argparse.ArgumentParser:
+    """The argument parser with every command."""
+    parser = argparse.ArgumentParser(
+        prog="python -m cosim",
+        description="IPBSMC of the Quanser Aero 2 as FMI co-simulation. Without a command: "
+                    "build the FMUs if needed and reproduce the paper's simulation study "
+                    "(undisturbed and disturbed cases).")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    run.add_common_options(parser)
+    parser.set_defaults(handler=run.default_command)
+    subparsers = parser.add_subparsers(title="commands", metavar="COMMAND")
+    for module in COMMANDS:
+        module.register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; return the exit status."""
+    parser = make_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.handler(args)
+    except USER_ERRORS as exc:
+        if args.debug:
+            traceback.print_exc()
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130

@@ -1,0 +1,118 @@
+"""Observers: they watch a run and record it; they never change it.
+
+:class:`Recorder` copies the slaves' value buffers into one preallocated array per step
+(a few numpy slice copies, no per-variable work); :class:`Progress` drives a progress bar.
+"""
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .system import System
+
+
+class Recorder:
+    """Record, at every step k, what each slave used and produced in that step.
+
+    Columns: every input of every slave (the value it was given for [t_k, t_k + h]), and
+    every output that is not connected to anything (read after the slave's step k).
+    Connected outputs are not repeated: their value is the input they feed. A column is
+    named after its variable, or ``Component.variable`` where two slaves share the name.
+    """
+
+    def __init__(self, system: System, steps: int, t0: float, h: float) -> None:
+        self.t0, self.h = t0, h
+        connected = {(c.source, c.source_var) for c in system.spec.connections}
+        entries = []  # (component, variable, unit, buffer view, index in view)
+        self._views = []
+        for port in system.ordered_ports():
+            variables = port.slave.variables
+            in_view = np.frombuffer(port.in_values, dtype=np.float64)
+            out_view = np.frombuffer(port.out_values, dtype=np.float64)
+            self._views.append(in_view)
+            self._views.append(out_view)
+            entries += [(port.name, n, variables[n].unit, i) for i, n in enumerate(port.input_names)]
+            entries += [(port.name, n, variables[n].unit, len(port.input_names) + i)
+                        for i, n in enumerate(port.output_names) if (port.name, n) not in connected]
+        width_per_view = [len(v) for v in self._views]
+        self._offsets = np.cumsum([0] + width_per_view)
+        self.raw = np.zeros((steps, int(self._offsets[-1])))
+        self._slices = [(int(a), int(b), v) for a, b, v in zip(self._offsets[:-1], self._offsets[1:], self._views) if b > a]
+        counts: dict[str, int] = {}
+        for _, name, _, _ in entries:
+            counts[name] = counts.get(name, 0) + 1
+        self.columns: dict[str, int] = {}
+        self.units: dict[str, str | None] = {}
+        port_offsets = {}
+        for index, port in enumerate(system.ordered_ports()):
+            port_offsets[port.name] = int(self._offsets[2 * index])
+        for comp, name, unit, local in entries:
+            label = name if counts[name] == 1 else f"{comp}.{name}"
+            self.columns[label] = port_offsets[comp] + local
+            self.units[label] = unit
+        self.steps_done = 0
+
+    def __call__(self, k: int, t: float) -> None:
+        row = self.raw[k]
+        for a, b, view in self._slices:
+            row[a:b] = view
+        self.steps_done = k + 1
+
+    def result(self) -> dict[str, np.ndarray]:
+        """The recorded steps as named columns (``time`` first)."""
+        n = self.steps_done
+        out = {"time": self.t0 + np.arange(n) * self.h}
+        for label, index in self.columns.items():
+            out[label] = self.raw[:n, index]
+        return out
+
+    def write_csv(self, path: Path, status: str) -> None:
+        """Write the recorded steps; the first line is ``# status: <status>``."""
+        write_result_csv(path, self.result(), {"time": "s", **self.units}, status)
+
+
+def write_result_csv(path: Path, columns: dict[str, np.ndarray],
+                     units: dict[str, str | None], status: str) -> None:
+    """A CSV of ``columns`` with units in the header (``theta [rad]``) after a status line."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    names = list(columns)
+    data = np.column_stack([columns[n] for n in names]) if names else np.zeros((0, 0))
+    with path.open("w", newline="", encoding="utf-8") as handle:
+        handle.write(f"# status: {status}\n")
+        writer = csv.writer(handle)
+        writer.writerow([f"{n} [{units.get(n) or '1'}]" for n in names])
+        for row in data:
+            writer.writerow([repr(float(v)) if math.isfinite(v) else str(v) for v in row])
+
+
+def read_result_csv(path: Path) -> tuple[dict[str, np.ndarray], str]:
+    """Read a file of :func:`write_result_csv`: (columns by bare name, status)."""
+    with Path(path).open(encoding="utf-8") as handle:
+        status = handle.readline().removeprefix("# status:").strip()
+        header = next(csv.reader([handle.readline()]))
+        data = np.loadtxt(handle, delimiter=",", ndmin=2)
+    names = [h.rsplit(" [", 1)[0] for h in header]
+    return {n: data[:, i] if data.size else np.zeros(0) for i, n in enumerate(names)}, status
+
+
+class Progress:
+    """A tqdm bar updated every ``every`` steps (off when ``enabled`` is false)."""
+
+    def __init__(self, steps: int, label: str, enabled: bool = True, every: int = 250) -> None:
+        self.every = every
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+            self.bar = tqdm(total=steps, desc=label, unit="step", leave=False, mininterval=0.2)
+
+    def __call__(self, k: int, t: float) -> None:
+        if self.bar is not None and (k + 1) % self.every == 0:
+            self.bar.update(self.every)
+
+    def close(self) -> None:
+        """Remove the bar."""
+        if self.bar is not None:
+            self.bar.close()

@@ -1,0 +1,103 @@
+"""The ``run`` command, and the default job (``python -m cosim`` with no command): the
+paper's two simulation cases as co-simulations of the FMUs, with files and a table."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .build import DEFAULT_FMU_DIR
+from .exceptions import ConfigError
+from .presets import PRESETS, preset_variants
+from .report import comparison_table, write_run
+from .runner import run_scenario
+from .scenario import load_scenario
+from .system import DEFAULT_SYSTEM, load_system
+
+DEFAULT_OUT = Path("results")
+"""Where results go, relative to the working directory."""
+PAPER_CASES = ("undisturbed", "disturbed")
+
+
+def add_common_options(parser: argparse.ArgumentParser) -> None:
+    """Options shared by ``run`` and the default job."""
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                        help=f"output folder (default: ./{DEFAULT_OUT})")
+    parser.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR,
+                        help=f"where the project's FMUs are built and found (default: ./{DEFAULT_FMU_DIR})")
+    parser.add_argument("--system", type=Path, default=DEFAULT_SYSTEM,
+                        help="system file: components and connections (default: the paper's loop)")
+    parser.add_argument("--plant", help="plant FMU to use instead of the system's (a .fmu path)")
+    parser.add_argument("--controller", help="controller FMU to use instead of the system's")
+    parser.add_argument("--preset", choices=PRESETS, default="aero2",
+                        help="'paper' runs Table 1 as printed, with and without the 24 V limit")
+    parser.add_argument("--step", type=float, help="communication step, s (default: the scenario's)")
+    parser.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"),
+                        help="master algorithm (default: the scenario's)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def register(subparsers) -> None:
+    """Add the ``run`` command."""
+    parser = subparsers.add_parser("run", help="run one scenario",
+                                   description="Co-simulate one scenario and write its files.")
+    parser.add_argument("--scenario", required=True,
+                        help="a shipped scenario name (undisturbed, disturbed) or a .toml file")
+    add_common_options(parser)
+    parser.set_defaults(handler=run_command)
+
+
+def _system(args):
+    spec = load_system(args.system)
+    for role in ("plant", "controller"):
+        fmu = getattr(args, role)
+        if fmu:
+            if not fmu.endswith(".fmu"):
+                raise ConfigError(f"--{role} {fmu!r}: expected a path to a .fmu file")
+            spec.replace_fmu(role, fmu)
+    return spec
+
+
+def run_cases(names: list[str], args) -> int:
+    """Run scenarios by name or path with the command-line options; write and report."""
+    if args.step is not None and not args.step > 0:
+        raise ConfigError(f"--step {args.step}: the communication step must be > 0")
+    spec = _system(args)
+    summaries, failed = {}, False
+    for name in names:
+        scenario = load_scenario(name)
+        if args.step is not None:
+            scenario = scenario.with_changes(step=args.step)
+        variants = preset_variants(scenario, args.preset)
+        for label, variant, warning in variants:
+            if warning:
+                print(f"WARNING: {warning}", file=sys.stderr)
+            result = run_scenario(variant, spec, args.fmu_dir, progress=not args.no_progress,
+                                  algorithm=args.algorithm)
+            if warning:
+                result.notes.append(warning)
+            out_dir = args.out / label if len(names) > 1 or len(variants) > 1 else args.out
+            summary = write_run(result, out_dir, plots=not args.no_plots)
+            summaries[label if len(variants) > 1 else variant.name] = summary
+            rtf = summary["real_time_factor"]
+            print(f"{label}: {result.status}, {summary['steps_recorded']} steps in "
+                  f"{result.wall_time:.2f} s ({rtf:.0f}x real time) -> {out_dir}"
+                  if rtf else f"{label}: {result.status} -> {out_dir}")
+            if not result.complete:
+                print(f"error: run {label} stopped: {result.error}; the steps before it are in "
+                      f"{out_dir / 'results.csv'} (marked incomplete)", file=sys.stderr)
+                failed = True
+    print()
+    print(comparison_table(summaries))
+    return 1 if failed else 0
+
+
+def run_command(args) -> int:
+    """``python -m cosim run``."""
+    return run_cases([args.scenario], args)
+
+
+def default_command(args) -> int:
+    """``python -m cosim``: both cases of the paper's section 4."""
+    return run_cases(list(PAPER_CASES), args)

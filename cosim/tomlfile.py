@@ -1,0 +1,73 @@
+"""Strict reading of the project's TOML files: unknown keys and wrong types are errors that
+name the file and the field."""
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from .exceptions import ConfigError
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    """Parse ``path``; a missing or malformed file is a :class:`ConfigError` naming it."""
+    if not path.is_file():
+        raise ConfigError(f"{path}: file not found")
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+
+
+class Fields:
+    """Typed access to one table of a TOML file; :meth:`done` rejects keys nobody read."""
+
+    def __init__(self, data: Any, source: Path, where: str = "") -> None:
+        self.source = source
+        self.where = where
+        if not isinstance(data, dict):
+            raise ConfigError(f"{source}: {where or 'file'} must be a table")
+        self.data = data
+        self._read: set[str] = set()
+
+    def _name(self, key: str) -> str:
+        return f"{self.where}.{key}" if self.where else key
+
+    def get(self, key: str, kind: type | tuple[type, ...], default: Any = ...) -> Any:
+        """The value of ``key`` checked against ``kind`` (ints are accepted as floats)."""
+        self._read.add(key)
+        if key not in self.data:
+            if default is ...:
+                raise ConfigError(f"{self.source}: missing field {self._name(key)!r}")
+            return default
+        value = self.data[key]
+        kinds = kind if isinstance(kind, tuple) else (kind,)
+        if float in kinds and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if isinstance(value, bool) and bool not in kinds:
+            ok = False
+        else:
+            ok = isinstance(value, kinds)
+        if not ok:
+            names = " or ".join(k.__name__ for k in kinds)
+            raise ConfigError(f"{self.source}: field {self._name(key)!r} must be {names}, "
+                              f"got {value!r}")
+        return value
+
+    def positive(self, key: str, default: Any = ...) -> float:
+        """A float field that must be > 0."""
+        value = self.get(key, float, default)
+        if not value > 0:
+            raise ConfigError(f"{self.source}: field {self._name(key)!r} must be > 0, got {value!r}")
+        return value
+
+    def table(self, key: str, required: bool = False) -> "Fields":
+        """A sub-table (empty when absent and not ``required``)."""
+        value = self.get(key, dict, ... if required else {})
+        return Fields(value, self.source, self._name(key))
+
+    def done(self) -> None:
+        """Raise for the first key that was never read: it is unknown."""
+        for key in self.data:
+            if key not in self._read:
+                raise ConfigError(f"{self.source}: unknown field {self._name(key)!r}")

@@ -1,0 +1,266 @@
+"""A pythonfmu slave base class that checks what it is given and never raises into the host.
+
+pythonfmu turns any Python exception inside an FMI call into fmi2Fatal with a bare repr, and
+accepts anything it is given (an output, a NaN, a fixed parameter after initialisation, a
+doStep at the wrong time). This base class does the checking once for every slave:
+
+Call sequence (FMI 2.0 co-simulation, as the importer drives it)::
+
+    instantiate -> [set parameters/inputs] -> setupExperiment(t0)
+    -> enterInitializationMode -> [set] -> exitInitializationMode   # configure() runs here
+    -> { set inputs -> doStep(t, h) -> get outputs }*                # advance() runs here
+    -> terminate                                                     # shutdown() runs here
+
+A rejected value (wrong causality, failed check, unknown value reference) is logged with
+status fmi2Error and a message that names the variable and the value; the value is not
+taken and the next doStep returns fmi2Discard with that message. An exception from the
+subclass is logged the same way, never raised. ``reset`` builds a fresh instance (pythonfmu
+does that), which clears a fault.
+"""
+from __future__ import annotations
+
+import math
+import traceback
+from typing import Any, ClassVar
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Fmi2Slave
+from pythonfmu.enums import Fmi2Status
+
+from .variables import UNIT_BASE, Var
+
+TIME_TOLERANCE = 1e-9
+"""Relative tolerance of the doStep time check (masters compute t0 + k*h or accumulate)."""
+
+
+class GuardedSlave(Fmi2Slave):
+    """Base of the project's slaves. Subclasses set :attr:`VARIABLES` and implement
+    :meth:`configure` and :meth:`advance`."""
+
+    VARIABLES: ClassVar[tuple[Var, ...]] = ()
+    OUTPUT_DEPENDENCIES: ClassVar[dict[str, tuple[str, ...]]] = {}
+    """Output name -> the inputs it depends on directly (default: none, no feedthrough)."""
+    INITIAL_DEPENDENCIES: ClassVar[dict[str, tuple[str, ...]]] = {}
+    """Output name -> what its initial value depends on (absent: everything)."""
+    EXTRA_STATE: ClassVar[tuple[str, ...]] = ("_time",)
+    """Attributes that are not FMU variables but belong in a saved FMU state."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._fault: str | None = None
+        self._phase = "instantiated"
+        self._time = 0.0
+        self._by_vr: dict[int, Var] = {}
+        self._names_by_kind: dict[str, dict[int, str]] = {"Real": {}, "Integer": {}, "Boolean": {}}
+        for var in self.VARIABLES:
+            setattr(self, var.name, var.start)
+            self.register_variable(var.to_pythonfmu())
+        for vr, registered in self.vars.items():
+            var = next(v for v in self.VARIABLES if v.name == registered.name)
+            self._by_vr[vr] = var
+            self._names_by_kind[var.kind][vr] = var.name
+        self._settable = {vr: var for vr, var in self._by_vr.items()
+                          if var.causality in ("input", "parameter")}
+
+    # --- hooks for subclasses -----------------------------------------------------------
+    def configure(self) -> str | None:
+        """Check the parameters together and build the model; return a problem or None."""
+        return None
+
+    def advance(self, t: float, h: float) -> str | None:
+        """Advance from ``t`` by ``h`` seconds; return a problem (the step is discarded) or None."""
+        raise NotImplementedError
+
+    def shutdown(self) -> None:
+        """Release what the slave holds (called on terminate)."""
+
+    def refresh(self) -> None:
+        """Rebuild what depends on variables that changed after initialisation (a tunable
+        parameter set in step mode, or an FMU state restored)."""
+
+    # --- reporting ----------------------------------------------------------------------
+    def report_error(self, message: str) -> None:
+        """Log ``message`` with status fmi2Error and remember it as the slave's fault."""
+        full = f"{self.instance_name}: {message}"
+        self.log(full, Fmi2Status.error)
+        if self._fault is None:
+            self._fault = full
+
+    def _report_exception(self, where: str, exc: BaseException) -> None:
+        frame = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
+        place = f" ({frame.filename.rsplit('/', 1)[-1]}:{frame.lineno})" if frame else ""
+        self.report_error(f"{where} failed: {type(exc).__name__}: {exc}{place}")
+
+    # --- FMI calls ----------------------------------------------------------------------
+    def setup_experiment(self, start_time: float, stop_time: float | None = None,
+                         tolerance: float | None = None) -> None:
+        if not math.isfinite(start_time):
+            self.report_error(f"setupExperiment: start time {start_time!r} is not finite")
+        self._time = float(start_time)
+
+    def enter_initialization_mode(self) -> None:
+        self._phase = "initialization"
+
+    def exit_initialization_mode(self) -> None:
+        self._phase = "step"
+        try:
+            problem = self.configure()
+        except Exception as exc:  # noqa: BLE001 - never raise into the host
+            self._report_exception("exitInitializationMode", exc)
+            return
+        if problem:
+            self.report_error(problem)
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self._fault is not None:
+            self.log(f"doStep refused: {self._fault}", Fmi2Status.error)
+            return False
+        if self._phase != "step":
+            self.report_error("doStep called before exitInitializationMode")
+            return False
+        if not (step_size > 0.0 and math.isfinite(step_size)):
+            self.report_error(f"doStep: step size {step_size!r} s must be positive and finite")
+            return False
+        if abs(current_time - self._time) > TIME_TOLERANCE * max(1.0, abs(self._time)):
+            self.report_error(f"doStep at t = {current_time!r} s, but the FMU is at "
+                              f"t = {self._time!r} s (steps must be contiguous)")
+            return False
+        try:
+            problem = self.advance(current_time, step_size)
+        except Exception as exc:  # noqa: BLE001 - never raise into the host
+            self._report_exception(f"doStep at t = {current_time:.6g} s", exc)
+            return False
+        if problem:
+            self.report_error(f"doStep at t = {current_time:.6g} s: {problem}")
+            return False
+        self._time = current_time + step_size
+        return True
+
+    def terminate(self) -> None:
+        try:
+            self.shutdown()
+        except Exception as exc:  # noqa: BLE001
+            self._report_exception("terminate", exc)
+        self._phase = "terminated"
+
+    # --- getters and setters: one dict lookup per value, no lambdas -------------------
+    def _get(self, kind: str, vrs: list[int], default: Any) -> list[Any]:
+        names = self._names_by_kind[kind]
+        try:
+            return [getattr(self, names[vr]) for vr in vrs]
+        except KeyError:
+            values = []
+            for vr in vrs:
+                if vr in names:
+                    values.append(getattr(self, names[vr]))
+                else:
+                    self.log(f"{self.instance_name}: get{kind}: {self._describe_vr(vr, kind)}",
+                             Fmi2Status.error)
+                    values.append(default)
+            return values
+
+    def _set(self, kind: str, vrs: list[int], values: list[Any]) -> None:
+        for vr, value in zip(vrs, values):
+            var = self._settable.get(vr)
+            if var is None or var.kind != kind:
+                self.report_error(f"set{kind}: {self._describe_vr(vr, kind)}")
+                continue
+            if var.variability == "fixed" and self._phase not in ("instantiated", "initialization"):
+                self.report_error(f"{var.name} is a fixed parameter: it cannot change after "
+                                  f"initialisation (value {value!r} ignored)")
+                continue
+            test, requirement = var.check
+            try:
+                accepted = bool(test(value))
+            except Exception:  # noqa: BLE001 - a check that cannot run rejects the value
+                accepted = False
+            if not accepted:
+                self.report_error(f"{var.name} = {value!r} rejected: must be {requirement}")
+                continue
+            setattr(self, var.name, value)
+            if var.variability == "tunable" and self._phase == "step":
+                self.refresh()
+
+    def _describe_vr(self, vr: int, kind: str) -> str:
+        var = self._by_vr.get(vr)
+        if var is None:
+            return f"unknown value reference {vr} (valid: 0..{len(self._by_vr) - 1})"
+        if var.kind != kind:
+            return f"value reference {vr} is {var.name}, a {var.kind}, not a {kind}"
+        return f"{var.name} is {'an' if var.causality[0] in 'aeiou' else 'a'} {var.causality} and cannot be set"
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        return self._get("Real", vrs, math.nan)
+
+    def get_integer(self, vrs: list[int]) -> list[int]:
+        return self._get("Integer", vrs, 0)
+
+    def get_boolean(self, vrs: list[int]) -> list[bool]:
+        return self._get("Boolean", vrs, False)
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        self._set("Real", vrs, values)
+
+    def set_integer(self, vrs: list[int], values: list[int]) -> None:
+        self._set("Integer", vrs, values)
+
+    def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
+        self._set("Boolean", vrs, values)
+
+    # --- FMU state ------------------------------------------------------------------------
+    def _get_fmu_state(self) -> dict[str, Any]:
+        state = super()._get_fmu_state()
+        for name in self.EXTRA_STATE:
+            state[name] = getattr(self, name)
+        return state
+
+    def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        try:
+            super()._set_fmu_state(state)
+            self.refresh()
+        except Exception as exc:  # noqa: BLE001
+            self._report_exception("setFMUstate", exc)
+
+    # --- model description ----------------------------------------------------------------
+    def to_xml(self, model_options: dict[str, str] = dict()) -> Element:  # noqa: B006 - pythonfmu's signature
+        """pythonfmu's model description completed: units, descriptions, bounds and a
+        ModelStructure with Outputs, their dependencies and InitialUnknowns."""
+        root = super().to_xml(model_options)
+        by_name = {v.name: v for v in self.VARIABLES}
+        index = {}
+        units_used = []
+        for i, node in enumerate(root.find("ModelVariables"), start=1):
+            var = by_name[node.get("name")]
+            index[var.name] = i
+            type_node = node[0]
+            if var.unit:
+                type_node.set("unit", var.unit)
+                if var.unit not in units_used:
+                    units_used.append(var.unit)
+            if var.minimum is not None:
+                type_node.set("min", repr(float(var.minimum)))
+            if var.maximum is not None:
+                type_node.set("max", repr(float(var.maximum)))
+        if units_used:
+            unit_defs = Element("UnitDefinitions")
+            for unit in units_used:
+                SubElement(SubElement(unit_defs, "Unit", name=unit), "BaseUnit",
+                           {k: str(v) for k, v in UNIT_BASE[unit].items()})
+            root.insert(list(root).index(root.find("CoSimulation")) + 1, unit_defs)
+        structure = root.find("ModelStructure")
+        for child in list(structure):
+            structure.remove(child)
+        outputs = [v for v in self.VARIABLES if v.causality == "output"]
+        if outputs:
+            out_node = SubElement(structure, "Outputs")
+            init_node = SubElement(structure, "InitialUnknowns")
+            for var in outputs:
+                deps = self.OUTPUT_DEPENDENCIES.get(var.name, ())
+                SubElement(out_node, "Unknown", index=str(index[var.name]),
+                           dependencies=" ".join(str(index[d]) for d in deps))
+                attrib = {"index": str(index[var.name])}
+                if var.name in self.INITIAL_DEPENDENCIES:
+                    attrib["dependencies"] = " ".join(
+                        str(index[d]) for d in sorted(self.INITIAL_DEPENDENCIES[var.name], key=index.get))
+                SubElement(init_node, "Unknown", attrib)
+        return root

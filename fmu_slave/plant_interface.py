@@ -1,0 +1,63 @@
+"""The plant's FMU interface, shared by every slave that stands in for the Aero 2
+(the simulated plant and, later, the hardware-in-the-loop slave), so that swapping them is
+swapping one file."""
+from __future__ import annotations
+
+from fmu_src.parameters import INTEGER_PARAMETERS, PARAMETER_RULES, PlantParameters
+
+from .variables import Var, parameter, real_input, real_output
+
+PLANT_INPUTS = (
+    real_input("Vp", "V", "Commanded front (pitch) motor voltage, limited to +-V_max"),
+    real_input("Vy", "V", "Commanded rear (yaw) motor voltage, limited to +-V_max"),
+    real_input("dVp", "V", "Matched disturbance on the front motor, added after the limit"),
+    real_input("dVy", "V", "Matched disturbance on the rear motor, added after the limit"),
+)
+PLANT_OUTPUTS = (
+    real_output("theta", "rad", "Measured pitch angle (encoder-quantized if counts_pitch > 0)"),
+    real_output("psi", "rad", "Measured yaw angle (encoder-quantized if counts_yaw > 0)"),
+    real_output("theta_dot", "rad/s", "Pitch rate"),
+    real_output("psi_dot", "rad/s", "Yaw rate"),
+)
+
+PARAMETER_DOC = {
+    "Jp": ("kg.m2", "Pitch inertia about the pivot"),
+    "Jy": ("kg.m2", "Yaw inertia about the pivot"),
+    "Dp": ("N.m.s/rad", "Pitch viscous damping"),
+    "Dy": ("N.m.s/rad", "Yaw viscous damping"),
+    "Kpp": ("N/V", "Pitch thrust gain of the front rotor (Lambda[0,0])"),
+    "Kpy": ("N/V", "Pitch thrust gain of the rear rotor (Lambda[0,1])"),
+    "Kyp": ("N/V", "Yaw thrust gain of the front rotor (Lambda[1,0])"),
+    "Kyy": ("N/V", "Yaw thrust gain of the rear rotor (Lambda[1,1])"),
+    "m_h": ("kg", "Point mass of the paper's model at l_cm (0 for the Aero 2)"),
+    "l_cm": ("m", "Distance of m_h from the pivot"),
+    "g": ("m/s2", "Gravitational acceleration"),
+    "K_sp": ("N.m/rad", "Pitch stiffness: restoring torque K_sp*sin(theta)"),
+    "D_t": ("m", "Rotor arm: torque = D_t*Lambda*(sat(V)+d)"),
+    "V_max": ("V", "Motor voltage limit (inf: none)"),
+    "tau_rotor": ("s", "Rotor lag time constant (0: no lag)"),
+    "Fc_yaw": ("N.m", "Yaw Coulomb friction (0: none)"),
+    "omega_c_yaw": ("rad/s", "Rate that smooths the friction sign: tanh(psi_dot/omega_c_yaw)"),
+    "counts_pitch": ("1", "Pitch encoder counts per revolution (0: exact angle)"),
+    "counts_yaw": ("1", "Yaw encoder counts per revolution (0: exact angle)"),
+}
+
+
+def model_parameters(prefix_doc: str = "") -> tuple[Var, ...]:
+    """FMU parameters for every field of :class:`PlantParameters`, defaults of the aero2 set.
+
+    ``prefix_doc`` is put before each description (the controller's copy says it is a model).
+    """
+    defaults = PlantParameters()
+    variables = []
+    for name, (unit, doc) in PARAMETER_DOC.items():
+        integer = name in INTEGER_PARAMETERS
+        variables.append(parameter(
+            name, getattr(defaults, name), None if integer else unit, prefix_doc + doc,
+            check=PARAMETER_RULES[name], kind="Integer" if integer else "Real"))
+    return tuple(variables)
+
+
+def plant_parameters_of(slave: object) -> PlantParameters:
+    """The :class:`PlantParameters` held in a slave's attributes."""
+    return PlantParameters(**{name: getattr(slave, name) for name in PARAMETER_DOC})

@@ -1,0 +1,112 @@
+"""Declarations of FMU variables: one table per slave is the single source of the interface.
+
+The slave registers its variables from the table, and the table writes the parts of the model
+description pythonfmu leaves out (units, descriptions, min/max, ModelStructure).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Variability
+from pythonfmu.variables import Boolean, Integer, Real, ScalarVariable
+
+UNIT_BASE = {
+    # unit name: SI base-unit exponents of FMI 2.0 <BaseUnit>
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "rad/s2": {"rad": 1, "s": -2},
+    "rad.s": {"rad": 1, "s": 1},
+    "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
+    "s": {"s": 1},
+    "Hz": {"s": -1},
+    "1/s": {"s": -1},
+    "1/s2": {"s": -2},
+    "kg": {"kg": 1},
+    "m": {"m": 1},
+    "m/s2": {"m": 1, "s": -2},
+    "kg.m2": {"kg": 1, "m": 2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+    "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
+    "N/V": {"s": 1, "A": 1, "m": -1},
+    "1": {},
+}
+
+Check = tuple[Callable[[Any], bool], str]
+FINITE: Check = (math.isfinite, "finite")
+POSITIVE: Check = (lambda v: math.isfinite(v) and v > 0, "> 0")
+NON_NEGATIVE: Check = (lambda v: math.isfinite(v) and v >= 0, ">= 0")
+ANY: Check = (lambda v: True, "any value")
+
+
+@dataclass(frozen=True)
+class Var:
+    """One FMU variable.
+
+    Attributes
+    ----------
+    name : str
+        FMU name, also the slave attribute that holds the value.
+    kind : str
+        ``Real``, ``Integer`` or ``Boolean``.
+    causality : str
+        ``input``, ``output``, ``parameter`` or ``local``.
+    variability : str
+        ``continuous``, ``discrete``, ``fixed`` or ``tunable``.
+    start : Any
+        Start value (None for outputs and locals: the slave computes them).
+    unit : str or None
+        Key of :data:`UNIT_BASE`.
+    description : str
+        Shown by every FMI tool.
+    check : Check
+        Test a value must pass to be accepted, and its wording for error messages.
+    minimum, maximum : float or None
+        Written to the model description (inclusive bounds, for the tools' information).
+    """
+
+    name: str
+    kind: str
+    causality: str
+    variability: str
+    start: Any
+    unit: str | None
+    description: str
+    check: Check = FINITE
+    minimum: float | None = None
+    maximum: float | None = None
+
+    def to_pythonfmu(self) -> ScalarVariable:
+        """The pythonfmu variable that registers this one."""
+        cls = {"Real": Real, "Integer": Integer, "Boolean": Boolean}[self.kind]
+        initial = None
+        if self.causality == "output":
+            initial = Fmi2Initial.calculated
+        return cls(self.name, causality=Fmi2Causality[self.causality],
+                   variability=Fmi2Variability[self.variability],
+                   initial=initial, description=self.description)
+
+
+def real_input(name: str, unit: str, description: str, start: float = 0.0) -> Var:
+    """A continuous Real input."""
+    return Var(name, "Real", "input", "continuous", start, unit, description)
+
+
+def real_output(name: str, unit: str, description: str) -> Var:
+    """A continuous Real output."""
+    return Var(name, "Real", "output", "continuous", 0.0, unit, description, ANY)
+
+
+def real_local(name: str, unit: str, description: str) -> Var:
+    """A Real internal state, registered so that FMU state get/set/serialize restore it."""
+    return Var(name, "Real", "local", "continuous", 0.0, unit, description, ANY)
+
+
+def parameter(name: str, start: Any, unit: str | None, description: str,
+              check: Check = FINITE, tunable: bool = False, kind: str = "Real",
+              minimum: float | None = None) -> Var:
+    """A parameter (fixed unless ``tunable``)."""
+    return Var(name, kind, "parameter", "tunable" if tunable else "fixed", start, unit,
+               description, check, minimum)

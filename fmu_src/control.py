@@ -1,0 +1,189 @@
+"""The IPBSMC law of the paper (eqs. 10-25) and its sampled-data form.
+
+    e = q - q_d,   s = e' + lambda e + lambda_i * integral(e)                       (10)
+    tau = G + (F + C) q' - M (lambda e' + lambda_i e - q_d'') - 1/2 M' s - gamma sigma(s)   (17)
+    u = (D_t Lambda)^-1 tau                                                         (25)
+
+sigma(s) = tanh(s/phi) (phi = 1 is eq. 19) or sign(s) (eq. 18). M' = dM/dt =
+diag(0, -2 m_h l_cm^2 sin(theta) cos(theta) theta'). The model inside the law is the
+controller's own :class:`PlantParameters`, so a plant/controller mismatch can be studied.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .dynamics import Aero2Dynamics, saturate
+from .exceptions import ParameterError
+from .parameters import PlantParameters
+
+SINGULAR_DETERMINANT = 1e-12
+"""|det Lambda| below which eq. 25 is refused, (N/V)^2."""
+
+
+@dataclass(frozen=True)
+class IPBSMCGains:
+    """Gains of the law.
+
+    Attributes
+    ----------
+    lambda_theta, lambda_psi : float
+        Proportional weight of the sliding surface, 1/s.
+    lambda_i_theta, lambda_i_psi : float
+        Integral weight of the sliding surface, 1/s^2.
+    gamma_theta, gamma_psi : float
+        Robustness (switching) gain, N*m.
+    phi : float
+        Boundary-layer width of tanh(s/phi), rad/s.
+    use_sign : bool
+        Use sign(s) (eq. 18) instead of tanh(s/phi) (eq. 19).
+
+    The defaults are the project's choice (the paper gives none): on the sliding surface
+    e'' + lambda e' + lambda_i e = 0 has poles at -1 and -2 1/s; gamma = 0.004 N*m is a
+    third of the Aero 2's pitch torque at 24 V, and phi = 0.05 rad/s keeps tanh smooth.
+    """
+
+    lambda_theta: float = 3.0
+    lambda_psi: float = 3.0
+    lambda_i_theta: float = 2.0
+    lambda_i_psi: float = 2.0
+    gamma_theta: float = 0.004
+    gamma_psi: float = 0.004
+    phi: float = 0.05
+    use_sign: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("lambda_theta", "lambda_psi", "lambda_i_theta", "lambda_i_psi",
+                     "gamma_theta", "gamma_psi"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ParameterError(f"gain {name} = {value!r} is invalid: must be >= 0")
+        if not (math.isfinite(self.phi) and self.phi > 0):
+            raise ParameterError(f"gain phi = {self.phi!r} is invalid: must be > 0")
+
+
+GAIN_NAMES = ("lambda_theta", "lambda_psi", "lambda_i_theta", "lambda_i_psi",
+              "gamma_theta", "gamma_psi", "phi", "use_sign")
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """One evaluation of the law: limited voltages (V), sliding variables (rad/s), errors (rad),
+    and the unlimited voltages the law asked for (V)."""
+
+    Vp: float
+    Vy: float
+    s_theta: float
+    s_psi: float
+    e_theta: float
+    e_psi: float
+    Vp_demand: float
+    Vy_demand: float
+
+
+class IPBSMCLaw:
+    """Evaluate eq. 25 for one measurement.
+
+    Parameters
+    ----------
+    model : PlantParameters
+        The controller's model of the plant.
+    gains : IPBSMCGains
+        The law's gains.
+
+    Raises
+    ------
+    ParameterError
+        If Lambda is singular (eq. 25 needs its inverse).
+    """
+
+    def __init__(self, model: PlantParameters, gains: IPBSMCGains) -> None:
+        det = model.thrust_determinant
+        if abs(det) < SINGULAR_DETERMINANT:
+            raise ParameterError(
+                f"thrust matrix Lambda is singular: Kpp*Kyy - Kpy*Kyp = {det:.3g}, "
+                "eq. 25 needs its inverse")
+        self.model = model
+        self.gains = gains
+        self.dynamics = Aero2Dynamics(model)
+        scale = 1.0 / (model.D_t * det)
+        self._inv = (model.Kyy * scale, -model.Kpy * scale, -model.Kyp * scale, model.Kpp * scale)
+
+    def _switch(self, s: float) -> float:
+        if self.gains.use_sign:
+            return 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
+        return math.tanh(s / self.gains.phi)
+
+    def torques(self, theta: float, theta_dot: float, psi_dot: float,
+                e_theta: float, e_psi: float, e_theta_dot: float, e_psi_dot: float,
+                theta_ref_ddot: float, psi_ref_ddot: float,
+                s_theta: float, s_psi: float) -> tuple[float, float]:
+        """The torques of eq. 17, N*m."""
+        m, k, d = self.model, self.gains, self.dynamics
+        sin_theta, cos_theta = math.sin(theta), math.cos(theta)
+        c_sc = d.coupling_inertia * sin_theta * cos_theta
+        m_pitch, m_yaw = d.inertia(theta)
+        m_yaw_dot = -2.0 * c_sc * theta_dot
+        gravity = d.gravity_torque * cos_theta + m.K_sp * sin_theta
+        tau_p = (gravity + m.Dp * theta_dot + c_sc * psi_dot * psi_dot
+                 - m_pitch * (k.lambda_theta * e_theta_dot + k.lambda_i_theta * e_theta
+                              - theta_ref_ddot)
+                 - k.gamma_theta * self._switch(s_theta))
+        tau_y = (m.Dy * psi_dot - 2.0 * c_sc * psi_dot * theta_dot
+                 - m_yaw * (k.lambda_psi * e_psi_dot + k.lambda_i_psi * e_psi - psi_ref_ddot)
+                 - 0.5 * m_yaw_dot * s_psi
+                 - k.gamma_psi * self._switch(s_psi))
+        return tau_p, tau_y
+
+    def evaluate(self, measured: tuple[float, float, float, float],
+                 reference_theta: tuple[float, float, float],
+                 reference_psi: tuple[float, float, float],
+                 e_int_theta: float, e_int_psi: float) -> ControlOutput:
+        """The law at one instant.
+
+        Parameters
+        ----------
+        measured : tuple
+            (theta rad, psi rad, theta_dot rad/s, psi_dot rad/s).
+        reference_theta, reference_psi : tuple
+            (r rad, r' rad/s, r'' rad/s^2) per axis.
+        e_int_theta, e_int_psi : float
+            Integral of the error so far, rad*s.
+        """
+        theta, psi, theta_dot, psi_dot = measured
+        e_theta = theta - reference_theta[0]
+        e_psi = psi - reference_psi[0]
+        e_theta_dot = theta_dot - reference_theta[1]
+        e_psi_dot = psi_dot - reference_psi[1]
+        k = self.gains
+        s_theta = e_theta_dot + k.lambda_theta * e_theta + k.lambda_i_theta * e_int_theta
+        s_psi = e_psi_dot + k.lambda_psi * e_psi + k.lambda_i_psi * e_int_psi
+        tau_p, tau_y = self.torques(theta, theta_dot, psi_dot, e_theta, e_psi,
+                                    e_theta_dot, e_psi_dot, reference_theta[2],
+                                    reference_psi[2], s_theta, s_psi)
+        i_pp, i_py, i_yp, i_yy = self._inv
+        vp = i_pp * tau_p + i_py * tau_y
+        vy = i_yp * tau_p + i_yy * tau_y
+        v_max = self.model.V_max
+        return ControlOutput(saturate(vp, v_max), saturate(vy, v_max),
+                             s_theta, s_psi, e_theta, e_psi, vp, vy)
+
+
+class IPBSMCController:
+    """The law as a sampled-data controller, the way the controller FMU runs it.
+
+    At each sample the law is evaluated from the measurement and the integral so far, the
+    voltages are held for the step, and the integral advances by ``h * e`` (forward Euler,
+    like a discrete-time integrator in the paper's Simulink diagram).
+    """
+
+    def __init__(self, law: IPBSMCLaw) -> None:
+        self.law = law
+
+    def step(self, measured: tuple[float, float, float, float],
+             reference_theta: tuple[float, float, float],
+             reference_psi: tuple[float, float, float],
+             e_int: tuple[float, float], h: float) -> tuple[ControlOutput, tuple[float, float]]:
+        """Evaluate the law at the start of a step of ``h`` s; return it and the next integral."""
+        out = self.law.evaluate(measured, reference_theta, reference_psi, e_int[0], e_int[1])
+        return out, (e_int[0] + h * out.e_theta, e_int[1] + h * out.e_psi)

@@ -1,0 +1,58 @@
+"""Band-limited white noise with the semantics of Simulink's block of that name.
+
+A Gaussian sample is drawn every ``sample_time`` seconds and held; its variance is
+``power / sample_time`` (so the power spectral density is ``power`` up to about
+1/(2 sample_time) Hz). The sequence is seeded; Simulink's own sequence cannot be matched,
+its statistics can.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .exceptions import ParameterError
+
+
+def noise_std(power: float, sample_time: float) -> float:
+    """Standard deviation of the held samples, sqrt(power / sample_time)."""
+    return math.sqrt(power / sample_time)
+
+
+def noise_power(std: float, sample_time: float) -> float:
+    """The noise power that gives held samples of standard deviation ``std``."""
+    return std * std * sample_time
+
+
+class BandLimitedWhiteNoise:
+    """Seeded, held Gaussian noise on several channels.
+
+    Parameters
+    ----------
+    std : sequence of float
+        Standard deviation per channel (V for the motor disturbances).
+    sample_time : float
+        Hold time of each sample, s.
+    seed : int
+        Seed of the generator (numpy PCG64).
+    duration : float
+        Time span to cover, s.
+    """
+
+    def __init__(self, std: "list[float] | tuple[float, ...]", sample_time: float,
+                 seed: int, duration: float) -> None:
+        if not (math.isfinite(sample_time) and sample_time > 0):
+            raise ParameterError(f"noise sample_time = {sample_time!r} must be > 0")
+        if any(not (math.isfinite(s) and s >= 0) for s in std):
+            raise ParameterError(f"noise std = {list(std)!r} must be >= 0")
+        self.std = np.asarray(std, dtype=float)
+        self.sample_time = float(sample_time)
+        self.seed = int(seed)
+        count = int(math.floor(duration / sample_time + 1e-9)) + 1
+        rng = np.random.default_rng(self.seed)
+        self.samples = rng.standard_normal((count, len(self.std))) * self.std
+
+    def at_times(self, times: np.ndarray) -> np.ndarray:
+        """The held values at ``times`` (s), shape (len(times), channels)."""
+        index = np.floor(np.asarray(times) / self.sample_time + 1e-9).astype(int)
+        return self.samples[np.clip(index, 0, len(self.samples) - 1)]

@@ -1,0 +1,183 @@
+"""Physical parameters of the Aero 2 model and the parameter-set files that hold them.
+
+A parameter set is a TOML file whose keys are the plant FMU's parameter names
+(``Jp, Jy, Dp, Dy, Kpp, Kpy, Kyp, Kyy, m_h, l_cm, g, K_sp, D_t, V_max`` and the optional
+model features). Three sets ship in ``fmu_src/parameter_sets``: ``paper`` (Table 1 as
+printed, not physically realisable), ``aero2`` (the real Aero 2, the FMU default) and
+``aero2_hifi`` (aero2 with rotor lag, yaw Coulomb friction and encoder quantization).
+Copy one, edit it, and pass its path wherever a set name is accepted.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+from .exceptions import ParameterError
+
+PARAMETER_SET_DIR = Path(__file__).parent / "parameter_sets"
+
+
+@dataclass(frozen=True)
+class PlantParameters:
+    """Parameters of the general Aero 2 model (see ``docs/model.md``).
+
+    Attributes
+    ----------
+    Jp, Jy : float
+        Pitch and yaw inertia about the pivot, kg*m^2.
+    Dp, Dy : float
+        Viscous damping, N*m*s/rad.
+    Kpp, Kpy, Kyp, Kyy : float
+        Thrust gains Lambda, N/V (N*m/V when ``D_t`` = 1, as in the paper).
+    m_h : float
+        Point mass at distance ``l_cm`` from the pivot, kg (0 for the Aero 2).
+    l_cm : float
+        Distance of that mass from the pivot, m.
+    g : float
+        Gravitational acceleration, m/s^2.
+    K_sp : float
+        Pitch stiffness, N*m/rad: restoring torque ``K_sp*sin(theta)``.
+    D_t : float
+        Rotor arm, m: torque = ``D_t * Lambda * (sat(V) + d)``.
+    V_max : float
+        Motor voltage limit, V (``inf``: no limit).
+    tau_rotor : float
+        First-order rotor lag time constant, s (0: off).
+    Fc_yaw : float
+        Yaw Coulomb friction torque, N*m (0: off).
+    omega_c_yaw : float
+        Yaw rate over which the friction sign is smoothed by ``tanh``, rad/s.
+    counts_pitch, counts_yaw : int
+        Encoder counts per revolution used to quantize the measured angles (0: exact).
+    """
+
+    Jp: float = 0.0232
+    Jy: float = 0.0238
+    Dp: float = 0.00199
+    Dy: float = 0.00192
+    Kpp: float = 0.00321
+    Kpy: float = 0.00137
+    Kyp: float = -0.00319
+    Kyy: float = 0.00610
+    m_h: float = 0.0
+    l_cm: float = 0.0
+    g: float = 9.81
+    K_sp: float = 0.00744
+    D_t: float = 0.16743
+    V_max: float = 24.0
+    tau_rotor: float = 0.0
+    Fc_yaw: float = 0.0
+    omega_c_yaw: float = 0.01
+    counts_pitch: int = 0
+    counts_yaw: int = 0
+
+    def __post_init__(self) -> None:
+        problem = first_problem(self)
+        if problem is not None:
+            raise ParameterError(problem)
+
+    @property
+    def thrust_determinant(self) -> float:
+        """det(Lambda) = Kpp*Kyy - Kpy*Kyp, (N/V)^2; the law of eq. 25 needs it non-zero."""
+        return self.Kpp * self.Kyy - self.Kpy * self.Kyp
+
+    def as_dict(self) -> dict[str, float]:
+        """The parameters by FMU variable name."""
+        return asdict(self)
+
+    def with_values(self, **values: Any) -> "PlantParameters":
+        """A copy with some parameters replaced (validated like the original)."""
+        unknown = set(values) - set(PARAMETER_NAMES)
+        if unknown:
+            raise ParameterError(f"unknown plant parameter {sorted(unknown)[0]!r}")
+        return replace(self, **values)
+
+
+PARAMETER_NAMES = tuple(f.name for f in fields(PlantParameters))
+INTEGER_PARAMETERS = ("counts_pitch", "counts_yaw")
+
+# Each rule: (names, test, requirement as said in an error message).
+_RULES = (
+    (("Jp", "Jy", "g", "omega_c_yaw", "D_t"), lambda v: math.isfinite(v) and v > 0, "> 0"),
+    (("Dp", "Dy", "m_h", "l_cm", "K_sp", "tau_rotor", "Fc_yaw"),
+     lambda v: math.isfinite(v) and v >= 0, ">= 0"),
+    (("Kpp", "Kpy", "Kyp", "Kyy"), math.isfinite, "finite"),
+    (("V_max",), lambda v: v > 0 and not math.isnan(v), "> 0 (inf for no limit)"),
+    (INTEGER_PARAMETERS, lambda v: v >= 0, ">= 0"),
+)
+PARAMETER_RULES: dict[str, tuple[Any, str]] = {
+    name: (test, text) for names, test, text in _RULES for name in names
+}
+
+
+def first_problem(params: PlantParameters) -> str | None:
+    """The first invalid value of ``params`` as a one-line message, or None if all are valid."""
+    for name in PARAMETER_NAMES:
+        value = getattr(params, name)
+        test, text = PARAMETER_RULES[name]
+        kind = int if name in INTEGER_PARAMETERS else (int, float)
+        if isinstance(value, bool) or not isinstance(value, kind) or not test(value):
+            return f"plant parameter {name} = {value!r} is invalid: must be {text}"
+    return None
+
+
+def available_sets() -> list[str]:
+    """Names of the parameter sets that ship with the project."""
+    return sorted(p.stem for p in PARAMETER_SET_DIR.glob("*.toml"))
+
+
+def resolve_set_path(name_or_path: str | Path) -> Path:
+    """The file of a shipped set name (``aero2``) or of a path to a TOML file."""
+    candidate = Path(name_or_path)
+    if candidate.suffix == ".toml" or candidate.exists():
+        if not candidate.is_file():
+            raise ParameterError(f"{candidate}: parameter file not found")
+        return candidate
+    shipped = PARAMETER_SET_DIR / f"{name_or_path}.toml"
+    if not shipped.is_file():
+        raise ParameterError(
+            f"unknown parameter set {str(name_or_path)!r}: "
+            f"use one of {', '.join(available_sets())} or a path to a .toml file"
+        )
+    return shipped
+
+
+def load_parameter_set(name_or_path: str | Path) -> PlantParameters:
+    """Read a parameter set by shipped name or file path.
+
+    Every key must be a plant parameter name (``description`` is also allowed); missing keys
+    take the ``aero2`` defaults of :class:`PlantParameters`.
+
+    Raises
+    ------
+    ParameterError
+        Naming the file and the key, for an unknown key, a wrong type or an invalid value.
+    """
+    path = resolve_set_path(name_or_path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"{path}: not valid TOML: {exc}") from None
+    return parameters_from_mapping(data, source=str(path))
+
+
+def parameters_from_mapping(data: dict[str, Any], source: str = "parameters") -> PlantParameters:
+    """Build :class:`PlantParameters` from a mapping, with errors that name ``source`` and key."""
+    values: dict[str, Any] = {}
+    for key, value in data.items():
+        if key == "description":
+            continue
+        if key not in PARAMETER_NAMES:
+            raise ParameterError(f"{source}: unknown parameter {key!r}")
+        integer = key in INTEGER_PARAMETERS
+        if isinstance(value, bool) or not isinstance(value, int if integer else (int, float)):
+            wanted = "an integer" if integer else "a number"
+            raise ParameterError(f"{source}: {key} must be {wanted}, got {value!r}")
+        values[key] = value if integer else float(value)
+    try:
+        return PlantParameters(**values)
+    except ParameterError as exc:
+        raise ParameterError(f"{source}: {exc}") from None

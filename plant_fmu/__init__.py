@@ -1,0 +1,1 @@
+"""The Aero2Plant FMU: its pythonfmu slave class (``aero2plant_slave``)."""

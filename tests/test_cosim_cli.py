@@ -1,0 +1,249 @@
+"""End-to-end tests of ``python -m cosim``: the paper's study, its files, and bad input."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.cli import main
+from cosim.observers import read_result_csv
+from cosim.scenario import SCENARIO_DIR
+from cosim.system import DEFAULT_SYSTEM
+
+REQUIRED_COLUMNS = ("time", "theta", "psi", "theta_ref", "psi_ref", "Vp", "Vy", "e_theta",
+                    "e_psi", "s_theta", "s_psi", "dVp", "dVy")
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(tmp_path_factory) -> Path:
+    """The project's FMUs, built once for this module."""
+    out = tmp_path_factory.mktemp("cli_fmus")
+    assert main(["build", "--out", str(out)]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def paper_study(fmu_dir, tmp_path_factory) -> Path:
+    """``python -m cosim`` (the default job) run once into a temporary folder."""
+    out = tmp_path_factory.mktemp("study")
+    assert main(["--out", str(out), "--fmu-dir", str(fmu_dir), "--no-progress"]) == 0
+    return out
+
+
+def _run(fmu_dir: Path, out: Path, *extra: str) -> int:
+    return main(["run", "--fmu-dir", str(fmu_dir), "--out", str(out), "--no-progress",
+                 "--no-plots", *extra])
+
+
+def test_default_job_writes_files_and_columns(paper_study):
+    """Both cases write results.csv (with units), metrics.json and the plots."""
+    for case in ("undisturbed", "disturbed"):
+        folder = paper_study / case
+        for name in ("results.csv", "metrics.json", "tracking.png", "errors.png", "voltages.png"):
+            assert (folder / name).stat().st_size > 0, f"{case}/{name}"
+        header = (folder / "results.csv").read_text().splitlines()[1]
+        assert "theta [rad]" in header and "Vp [V]" in header and "time [s]" in header
+        columns, status = read_result_csv(folder / "results.csv")
+        assert status == "complete"
+        assert set(REQUIRED_COLUMNS) <= set(columns)
+        assert len(columns["time"]) == 15000
+        summary = json.loads((folder / "metrics.json").read_text())
+        assert summary["complete"] is True
+        assert set(summary["metrics"]) == {"theta", "psi", "Vp", "Vy"}
+    assert (paper_study / "disturbed" / "disturbances.png").is_file()
+
+
+def test_undisturbed_tracks_within_bound(paper_study):
+    """On the aero2 set with a perfect controller model, starting on s = 0, tracking is exact
+    up to the 2 ms sample-and-hold: |e| stays below 1e-4 rad (measured 1.1e-6), 100 times
+    inside the paper's 0.05 rad, without saturating and with pitch inside +-0.45 rad."""
+    columns, _ = read_result_csv(paper_study / "undisturbed" / "results.csv")
+    for axis in ("theta", "psi"):
+        assert np.max(np.abs(columns[axis] - columns[f"{axis}_ref"])) < 1e-4
+    assert np.max(np.abs(columns["theta"])) < 0.45
+    assert np.max(np.abs(columns["Vp"])) < 24 and np.max(np.abs(columns["Vy"])) < 24
+
+
+def test_disturbed_noise_is_ten_percent_of_undisturbed_rms(paper_study):
+    """The disturbance std is 10% of the RMS of the undisturbed voltage of each axis."""
+    calm, _ = read_result_csv(paper_study / "undisturbed" / "results.csv")
+    summary = json.loads((paper_study / "disturbed" / "metrics.json").read_text())
+    for std, volt in zip(summary["disturbance_std_V"], ("Vp", "Vy")):
+        assert std == pytest.approx(0.1 * np.sqrt(np.mean(calm[volt] ** 2)), rel=1e-12)
+    noisy, _ = read_result_csv(paper_study / "disturbed" / "results.csv")
+    assert np.std(noisy["dVp"]) == pytest.approx(summary["disturbance_std_V"][0], rel=0.25)
+
+
+def _scenario_copy(tmp_path: Path, name: str, old: str, new: str) -> Path:
+    text = (SCENARIO_DIR / f"{name}.toml").read_text()
+    assert old in text
+    path = tmp_path / f"{name}_edited.toml"
+    path.write_text(text.replace(old, new))
+    return path
+
+
+def test_disturbed_reproducible_from_seed(fmu_dir, tmp_path):
+    """The same seed gives the same run to the bit; another seed gives another."""
+    short = _scenario_copy(tmp_path, "disturbed", "duration = 30.0", "duration = 3.0")
+    other = tmp_path / "disturbed_seed2.toml"
+    other.write_text(short.read_text().replace("seed = 1", "seed = 2"))
+    runs = []
+    for i, scenario in enumerate((short, short, other)):
+        assert _run(fmu_dir, tmp_path / f"r{i}", "--scenario", str(scenario)) == 0
+        runs.append(read_result_csv(tmp_path / f"r{i}" / "results.csv")[0])
+    assert np.array_equal(runs[0]["dVp"], runs[1]["dVp"])
+    assert np.array_equal(runs[0]["theta"], runs[1]["theta"])
+    assert not np.array_equal(runs[0]["dVp"], runs[2]["dVp"])
+    assert not np.array_equal(runs[0]["theta"], runs[2]["theta"])
+
+
+def test_preset_paper_warns_and_shows_both_limits(fmu_dir, tmp_path, capsys):
+    """Table 1 as printed: a clear warning, ~2000 V without a limit, a fall with 24 V."""
+    short = _scenario_copy(tmp_path, "undisturbed", "duration = 30.0", "duration = 5.0")
+    assert _run(fmu_dir, tmp_path / "p", "--scenario", str(short), "--preset", "paper") == 0
+    err = capsys.readouterr().err
+    assert "not physically realisable" in err and "1962 V" in err  # 0.0061*4.7*9.81*0.1674/(0.0032*0.0061+0.0014*0.0032)
+    unlimited, _ = read_result_csv(next((tmp_path / "p").glob("*unlimited")) / "results.csv")
+    limited, _ = read_result_csv(next((tmp_path / "p").glob("*24V")) / "results.csv")
+    assert np.max(np.abs(unlimited["Vp"])) > 1500
+    assert np.max(np.abs(unlimited["theta"] - unlimited["theta_ref"])) < 0.05
+    assert np.max(np.abs(limited["Vp"])) <= 24.0
+    assert np.min(limited["theta"]) < -1.0  # it falls
+
+
+def _assert_one_line_error(capsys, *needles: str) -> str:
+    err = capsys.readouterr().err.strip()
+    lines = [line for line in err.splitlines() if line.startswith("error:")]
+    assert lines, err
+    assert "Traceback" not in err
+    for needle in needles:
+        assert needle in lines[-1], lines[-1]
+    return lines[-1]
+
+
+def test_missing_fmu(fmu_dir, tmp_path, capsys):
+    missing = tmp_path / "nowhere.fmu"
+    assert _run(fmu_dir, tmp_path, "--scenario", "undisturbed", "--plant", str(missing)) == 2
+    _assert_one_line_error(capsys, str(missing), "not found")
+
+
+def test_corrupt_fmu(fmu_dir, tmp_path, capsys):
+    corrupt = tmp_path / "corrupt.fmu"
+    corrupt.write_bytes(b"this is not a zip archive")
+    assert _run(fmu_dir, tmp_path, "--scenario", "undisturbed", "--controller", str(corrupt)) == 2
+    _assert_one_line_error(capsys, str(corrupt), "not a readable FMU")
+
+
+def _system_copy(tmp_path: Path, old: str, new: str) -> Path:
+    text = DEFAULT_SYSTEM.read_text()
+    assert old in text
+    path = tmp_path / "system.toml"
+    path.write_text(text.replace(old, new).replace('fmu = "IPBSMC"', f'fmu = "{tmp_path}/IPBSMC.fmu"')
+                    .replace('fmu = "Aero2Plant"', f'fmu = "{tmp_path}/Aero2Plant.fmu"'))
+    return path
+
+
+@pytest.fixture()
+def fmus_here(fmu_dir, tmp_path):
+    for name in ("IPBSMC.fmu", "Aero2Plant.fmu"):
+        (tmp_path / name).write_bytes((fmu_dir / name).read_bytes())
+    return tmp_path
+
+
+def test_connection_to_unknown_variable(fmu_dir, fmus_here, capsys):
+    system = _system_copy(fmus_here, '"Aero2Plant.theta -> IPBSMC.theta"',
+                          '"Aero2Plant.thetaX -> IPBSMC.theta"')
+    assert _run(fmu_dir, fmus_here, "--scenario", "undisturbed", "--system", str(system)) == 2
+    _assert_one_line_error(capsys, str(system), "Aero2Plant.thetaX -> IPBSMC.theta", "thetaX")
+
+
+def test_connection_unit_mismatch(fmu_dir, fmus_here, capsys):
+    system = _system_copy(fmus_here, '"Aero2Plant.theta -> IPBSMC.theta"',
+                          '"Aero2Plant.theta_dot -> IPBSMC.theta"')
+    assert _run(fmu_dir, fmus_here, "--scenario", "undisturbed", "--system", str(system)) == 2
+    _assert_one_line_error(capsys, str(system), "unit mismatch", "rad/s -> rad")
+
+
+@pytest.mark.parametrize("old, new, field", [
+    ("duration = 30.0", "duration = 30.0\nspeed = 3", "speed"),
+    ("duration = 30.0", 'duration = "long"', "duration"),
+    ("amplitude = 0.2", "amplitude = 0.2\nwobble = 1", "reference.theta.wobble"),
+    ("lambda_theta = 3.0", "lambda_thetaa = 3.0", "controller.lambda_thetaa"),
+    ("step = 0.002", "step = -0.002", "step"),
+    ('parameter_set = "aero2"', 'parameter_set = "aero3"', "aero3"),
+])
+def test_bad_scenario_field(fmu_dir, tmp_path, capsys, old, new, field):
+    scenario = _scenario_copy(tmp_path, "undisturbed", old, new)
+    assert _run(fmu_dir, tmp_path / "out", "--scenario", str(scenario)) == 2
+    line = _assert_one_line_error(capsys, field)
+    if field != "aero3":
+        assert str(scenario) in line
+
+
+def test_negative_step_option(fmu_dir, tmp_path, capsys):
+    assert _run(fmu_dir, tmp_path, "--scenario", "undisturbed", "--step", "-0.001") == 2
+    _assert_one_line_error(capsys, "--step")
+
+
+FAULTY = '''
+from pythonfmu import Fmi2Slave, Fmi2Causality, Real
+
+
+class FaultyController(Fmi2Slave):
+    """Outputs 1 V, then returns fmi2Discard from doStep at t >= 0.5 s."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        for name in ("theta", "psi", "theta_dot", "psi_dot", "theta_ref", "psi_ref",
+                     "theta_ref_dot", "psi_ref_dot", "theta_ref_ddot", "psi_ref_ddot"):
+            setattr(self, name, 0.0)
+            self.register_variable(Real(name, causality=Fmi2Causality.input))
+        for name in ("Vp", "Vy"):
+            setattr(self, name, 1.0)
+            self.register_variable(Real(name, causality=Fmi2Causality.output))
+
+    def do_step(self, current_time, step_size):
+        if current_time >= 0.5:
+            self.log("sensor fault injected by the test")
+            return False
+        return True
+'''
+
+
+def test_fmu_failure_mid_run_keeps_results(fmu_dir, tmp_path, capsys):
+    """An FMU that discards at t = 0.5 s: exit 1, message names it and the time, the 250
+    steps before are on disk marked incomplete."""
+    from pythonfmu.builder import FmuBuilder
+
+    script = tmp_path / "faulty_controller.py"
+    script.write_text(FAULTY)
+    fmu = FmuBuilder.build_FMU(script, dest=tmp_path / "faulty")
+    sys.modules.pop("faulty_controller", None)
+    scenario = tmp_path / "plain.toml"
+    scenario.write_text("duration = 2.0\n[reference.theta]\namplitude = 0.1\n")
+    out = tmp_path / "out"
+    assert _run(fmu_dir, out, "--scenario", str(scenario), "--controller", str(fmu)) == 1
+    _assert_one_line_error(capsys, "IPBSMC", "t = 0.5 s", "discard", "incomplete")
+    columns, status = read_result_csv(out / "results.csv")
+    assert status.startswith("incomplete")
+    assert len(columns["time"]) == 250
+    summary = json.loads((out / "metrics.json").read_text())
+    assert summary["complete"] is False and "t = 0.5 s" in summary["error"]
+
+
+def test_help_on_every_command():
+    for args in ([], ["run"], ["build"]):
+        proc = subprocess.run([sys.executable, "-m", "cosim", *args, "--help"],
+                              capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 0 and "usage:" in proc.stdout
+
+
+def test_debug_shows_traceback(fmu_dir, tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "cosim", "--debug", "run", "--scenario",
+                           "nonexistent_scenario", "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "Traceback" in proc.stderr
