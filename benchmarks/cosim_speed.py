@@ -13,6 +13,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from cosim.algorithms import GaussSeidel
 from cosim.build import build_all
 from cosim.runner import run_scenario
 from cosim.scenario import SIGNALS, load_scenario
@@ -31,46 +32,51 @@ def direct_case(scenario) -> ClosedLoopCase:
                           step=scenario.step)
 
 
+class TimedSlave:
+    """Wrap a slave and time its step-loop calls (the master runs it unchanged)."""
+
+    def __init__(self, slave: FMUSlave) -> None:
+        self.slave = slave
+        self.name, self.variables = slave.name, slave.variables
+        self.step_times: list[float] = []
+        self.call_times: list[float] = []
+        self._start = 0.0
+
+    def set_reals(self, vrs, values) -> None:
+        self._start = time.perf_counter()
+        self.slave.set_reals(vrs, values)
+
+    def do_step(self, t: float, h: float) -> None:
+        t0 = time.perf_counter()
+        self.slave.do_step(t, h)
+        self.step_times.append(time.perf_counter() - t0)
+
+    def get_reals(self, vrs, values) -> None:
+        self.slave.get_reals(vrs, values)
+        if self.step_times:
+            self.call_times.append(time.perf_counter() - self._start)
+
+
 def per_step_costs(scenario, fmu_dir: Path) -> dict[str, float]:
-    """Median wall time (us) of each slave's set/doStep/get, over one run of the scenario."""
+    """Median wall time (us) of each slave's doStep and set+doStep+get over one run."""
     spec = load_system(DEFAULT_SYSTEM)
     slaves = {n: FMUSlave(fmu_dir / f"{r}.fmu", n) for n, r in spec.components.items()}
-    system = System(spec, slaves, list(SIGNALS))
     slaves[spec.plant].set_start_values(scenario.plant_start_values())
     slaves[spec.controller].set_start_values(scenario.controller_start_values())
     for s in slaves.values():
         s.initialize(0.0, scenario.duration)
-    signals = scenario.signals(None).tolist()
-    samples = {p.name: [] for p in system.ordered_ports()}
-    steps_only = {p.name: [] for p in system.ordered_ports()}
-    clock = time.perf_counter
-    h = scenario.step
-    ports = system.ordered_ports()
-    for k in range(scenario.steps):
-        t = k * h
-        for port in ports:
-            values = port.in_values
-            for i, src, j in port.links:
-                values[i] = src[j]
-            for i, col in port.signal_links:
-                values[i] = signals[k][col]
-            t0 = clock()
-            port.slave.set_reals(port.in_vrs, values)
-            t1 = clock()
-            port.slave.do_step(t, h)
-            t2 = clock()
-            port.slave.get_reals(port.out_vrs, port.out_values)
-            t3 = clock()
-            samples[port.name].append(t3 - t0)
-            steps_only[port.name].append(t2 - t1)
+    timed = {n: TimedSlave(s) for n, s in slaves.items()}
+    system = System(spec, timed, list(SIGNALS))
+    GaussSeidel().run(system, 0.0, scenario.step, scenario.steps,
+                      scenario.signals(None).tolist(), lambda k, t: None)
     for s in slaves.values():
         s.terminate()
     for s in slaves.values():
         s.free()
     out = {}
-    for name in samples:
-        out[f"{name} doStep"] = statistics.median(steps_only[name]) * 1e6
-        out[f"{name} set+doStep+get"] = statistics.median(samples[name]) * 1e6
+    for name, t in timed.items():
+        out[f"{name} doStep"] = statistics.median(t.step_times) * 1e6
+        out[f"{name} set+doStep+get"] = statistics.median(t.call_times) * 1e6
     return out
 
 
