@@ -27,6 +27,43 @@ from .exceptions import FMUError
 
 STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
+# FMPy's native logger proxy keeps one Python logger per process (the last one installed),
+# so every FMU shares one callback struct and messages are routed by instance name.
+_LOG_SINKS: dict[str, list[tuple[str, str, str]]] = {}
+_CALLBACKS = None
+
+
+def _shared_callbacks():
+    global _CALLBACKS
+    if _CALLBACKS is None:
+        from fmpy.fmi1 import calloc, free
+        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+        from fmpy.logging import addLoggerProxy
+
+        def logger(_env, instance, status, category, message):
+            sink = _LOG_SINKS.get((instance or b"").decode("utf-8", "replace"))
+            if sink is not None:
+                sink.append((STATUS[status] if 0 <= status < 6 else str(status),
+                             (category or b"").decode("utf-8", "replace"),
+                             (message or b"").decode("utf-8", "replace")))
+
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(ctypes.byref(callbacks))
+        _CALLBACKS = callbacks
+    return _CALLBACKS
+
+
+def _unique_instance_name(name: str) -> str:
+    candidate, n = name, 1
+    while candidate in _LOG_SINKS:
+        n += 1
+        candidate = f"{name}#{n}"
+    return candidate
+
 
 @dataclass(frozen=True)
 class VariableInfo:
@@ -127,15 +164,16 @@ class FMUSlave(Slave):
             for v in md.modelVariables}
         self._owns_dir = unzip_dir is None
         self.unzip_dir = Path(unzip_dir) if unzip_dir else Path(tempfile.mkdtemp(prefix=f"{name}_"))
-        self._callbacks = self._make_callbacks()
+        self.instance_name = _unique_instance_name(name)
+        _LOG_SINKS[self.instance_name] = self.messages
         self._fmu = None
         try:
             if self._owns_dir:
                 extract(str(self.path), str(self.unzip_dir))
             self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(self.unzip_dir),
                                   modelIdentifier=md.coSimulation.modelIdentifier,
-                                  instanceName=name)
-            self._fmu.instantiate(callbacks=self._callbacks, loggingOn=False)
+                                  instanceName=self.instance_name)
+            self._fmu.instantiate(callbacks=_shared_callbacks(), loggingOn=True)  # pythonfmu drops messages otherwise
         except Exception as exc:
             self._cleanup()
             raise FMUError(f"{self.path}: cannot instantiate {name}: {exc}{self._last_message()}") from None
@@ -147,31 +185,12 @@ class FMUSlave(Slave):
         self._get_real = dll.fmi2GetReal
         self._do_step = dll.fmi2DoStep
 
-    # --- logging ----------------------------------------------------------------------
-    def _make_callbacks(self):
-        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-        from fmpy.fmi1 import calloc, free
-        from fmpy.logging import addLoggerProxy
-
-        def logger(_env, _instance, status, category, message):
-            self.messages.append((STATUS[status] if 0 <= status < 6 else str(status),
-                                  (category or b"").decode("utf-8", "replace"),
-                                  (message or b"").decode("utf-8", "replace")))
-
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
-        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(callbacks))
-        self._logger_ref = logger  # keep the Python callable alive with the struct
-        return callbacks
-
     def _last_message(self) -> str:
+        # The FMU's own explanation: its last warning or error, else its last message.
         for status, _category, message in reversed(self.messages):
             if status in ("error", "fatal", "discard", "warning"):
                 return f": {message}"
-        return ""
+        return f": {self.messages[-1][2]}" if self.messages else ""
 
     def _fail(self, call: str, status: int) -> FMUError:
         label = STATUS[status] if 0 <= status < 6 else f"illegal status {status}"
@@ -270,5 +289,6 @@ class FMUSlave(Slave):
             except Exception:  # noqa: BLE001
                 pass
             self._fmu = None
+        _LOG_SINKS.pop(self.instance_name, None)
         if self._owns_dir:
             shutil.rmtree(self.unzip_dir, ignore_errors=True)

@@ -10,7 +10,7 @@ from fmu_slave.plant_interface import (PLANT_INPUTS, PLANT_OUTPUTS, model_parame
                                        plant_parameters_of)
 from fmu_slave.variables import parameter, real_local
 from fmu_src.exceptions import ParameterError
-from fmu_src.plant import MAX_SUBSTEP, Aero2Plant as PlantModel, initial_state
+from fmu_src.plant import MAX_SUBSTEP, Aero2Plant as PlantModel, initial_state, quantize
 
 
 class Aero2Plant(GuardedSlave):
@@ -58,6 +58,20 @@ class Aero2Plant(GuardedSlave):
         state = initial_state(self.theta_0, self.psi_0, self.theta_dot_0, self.psi_dot_0)
         self._store(state)
         return None
+
+    def get_real(self, vrs):
+        if self._phase == "initialization":
+            # The outputs are InitialUnknowns (theta of theta_0, ...): importers such as
+            # libcosim read them in initialisation mode to seed the connected inputs.
+            self.theta = quantize(self.theta_0, self.counts_pitch)
+            self.psi = quantize(self.psi_0, self.counts_yaw)
+            self.theta_dot, self.psi_dot = self.theta_dot_0, self.psi_dot_0
+        return super().get_real(vrs)
+
+    def refresh(self) -> None:
+        # A restored FMU state carries its own parameter values: rebuild the model from them.
+        if self._plant is not None:
+            self._plant = PlantModel(plant_parameters_of(self), self.max_substep)
 
     def _store(self, state) -> None:
         (self.theta_true, self.psi_true, self.theta_dot, self.psi_dot,

@@ -184,6 +184,13 @@ def test_bad_scenario_field(fmu_dir, tmp_path, capsys, old, new, field):
         assert str(scenario) in line
 
 
+def test_invalid_parameter_value_is_named(fmu_dir, tmp_path, capsys):
+    """A physical parameter the FMU rejects: the FMU's own message reaches the user."""
+    scenario = _scenario_copy(tmp_path, "undisturbed", "theta_0 = 0.0", "theta_0 = 0.0\nJp = -1.0")
+    assert _run(fmu_dir, tmp_path / "out", "--scenario", str(scenario)) == 2
+    _assert_one_line_error(capsys, "Jp")
+
+
 def test_negative_step_option(fmu_dir, tmp_path, capsys):
     assert _run(fmu_dir, tmp_path, "--scenario", "undisturbed", "--step", "-0.001") == 2
     _assert_one_line_error(capsys, "--step")
@@ -191,6 +198,7 @@ def test_negative_step_option(fmu_dir, tmp_path, capsys):
 
 FAULTY = '''
 from pythonfmu import Fmi2Slave, Fmi2Causality, Real
+from pythonfmu.enums import Fmi2Status
 
 
 class FaultyController(Fmi2Slave):
@@ -208,7 +216,7 @@ class FaultyController(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         if current_time >= 0.5:
-            self.log("sensor fault injected by the test")
+            self.log("sensor fault injected by the test", Fmi2Status.error)
             return False
         return True
 '''
@@ -227,7 +235,8 @@ def test_fmu_failure_mid_run_keeps_results(fmu_dir, tmp_path, capsys):
     scenario.write_text("duration = 2.0\n[reference.theta]\namplitude = 0.1\n")
     out = tmp_path / "out"
     assert _run(fmu_dir, out, "--scenario", str(scenario), "--controller", str(fmu)) == 1
-    _assert_one_line_error(capsys, "IPBSMC", "t = 0.5 s", "discard", "incomplete")
+    _assert_one_line_error(capsys, "IPBSMC", "t = 0.5 s", "discard", "incomplete",
+                           "sensor fault injected by the test")
     columns, status = read_result_csv(out / "results.csv")
     assert status.startswith("incomplete")
     assert len(columns["time"]) == 250

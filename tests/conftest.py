@@ -1,0 +1,55 @@
+"""Shared fixtures: the shipped parameter sets and the FMUs, built once per test session."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+# The helpers module lives next to the tests (tests/ is not a package).
+sys.path.insert(0, str(Path(__file__).parent))
+
+from fmu_helpers import BuiltFMU  # noqa: E402
+from fmu_src.parameters import load_parameter_set  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def paper():
+    """Table 1 of the paper as printed (``paper`` set)."""
+    return load_parameter_set("paper")
+
+
+@pytest.fixture(scope="session")
+def aero2():
+    """The identified Aero 2 (``aero2`` set)."""
+    return load_parameter_set("aero2")
+
+
+@pytest.fixture(scope="session")
+def aero2_hifi():
+    """The Aero 2 with rotor lag, yaw friction and encoders (``aero2_hifi`` set)."""
+    return load_parameter_set("aero2_hifi")
+
+
+@pytest.fixture(scope="session")
+def built_fmus(tmp_path_factory) -> dict[str, BuiltFMU]:
+    """Aero2Plant.fmu and IPBSMC.fmu built by :func:`cosim.build.build_all` into a temporary
+    directory, each extracted once (all FMPy instances share the extraction)."""
+    from cosim.build import build_all
+
+    out = tmp_path_factory.mktemp("fmus")
+    paths = build_all(out)
+    return {name: BuiltFMU.load(path, tmp_path_factory.mktemp(f"{name}_extracted"))
+            for name, path in paths.items()}
+
+
+@pytest.fixture(scope="session")
+def plant_fmu(built_fmus) -> BuiltFMU:
+    """The built Aero2Plant FMU."""
+    return built_fmus["Aero2Plant"]
+
+
+@pytest.fixture(scope="session")
+def controller_fmu(built_fmus) -> BuiltFMU:
+    """The built IPBSMC FMU."""
+    return built_fmus["IPBSMC"]

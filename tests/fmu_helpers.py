@@ -1,0 +1,285 @@
+"""Drive the project's FMUs through FMPy's :class:`fmpy.fmi2.FMU2Slave` (test helpers).
+
+:class:`BuiltFMU` is one built and extracted FMU, :class:`FMUInstance` one instance of it with
+its own logger (every message the FMU sends is kept in ``messages``), and
+:class:`ClosedLoop` a minimal fixed-step master for one plant and one controller:
+
+* ``gauss-seidel`` (the project's scheme, and :func:`fmu_src.simulation.simulate_closed_loop`'s):
+  at t_k = k*h the controller gets the plant outputs y(t_k) and the references at t_k, does its
+  step, and the plant is stepped over [t_k, t_k + h] with the voltages just computed.
+* ``jacobi`` (what libcosim's fixed-step algorithm does): both FMUs step from the values
+  present at t_k, so the plant holds the voltages the controller computed at t_{k-1}
+  (at k = 0 those of the controller's initialisation).
+
+Instances are freed with ``fmi2FreeInstance`` only: the shared library stays loaded, since
+unloading one pythonfmu library while other pythonfmu instances live is unsafe
+(shared/notes/fmi-toolchain.md).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from fmpy import calloc, extract, free, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+from fmu_src.control import GAIN_NAMES, IPBSMCGains
+from fmu_src.parameters import PlantParameters
+from fmu_src.reference import Sinusoid
+
+PLANT_OUTPUTS = ("theta", "psi", "theta_dot", "psi_dot")
+CONTROLLER_OUTPUTS = ("Vp", "Vy", "s_theta", "s_psi", "e_theta", "e_psi")
+CONTROLLER_STATE = ("e_int_theta", "e_int_psi")
+RECORDED = ("time", *PLANT_OUTPUTS, *CONTROLLER_OUTPUTS, *CONTROLLER_STATE, "dVp", "dVy")
+"""Row k: plant outputs at t_k, the controller outputs of its step at t_k, its error integral
+after that step, and the disturbance applied over [t_k, t_k + h]."""
+
+FMI_STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+
+
+@dataclass
+class BuiltFMU:
+    """A built FMU, extracted once, with its variables by name."""
+
+    path: Path
+    unzip_dir: Path
+    model_description: Any
+    variables: dict[str, Any]
+
+    @classmethod
+    def load(cls, path: Path | str, unzip_dir: Path | str) -> "BuiltFMU":
+        """Read the model description of ``path`` and extract it into ``unzip_dir``."""
+        md = read_model_description(str(path))
+        extract(str(path), unzipdir=str(unzip_dir))
+        return cls(Path(path), Path(unzip_dir), md, {v.name: v for v in md.modelVariables})
+
+    def vr(self, name: str) -> int:
+        """Value reference of variable ``name``."""
+        return self.variables[name].valueReference
+
+
+class FMUInstance:
+    """One FMI 2.0 co-simulation instance of a :class:`BuiltFMU`, with a logger of its own.
+
+    Parameters
+    ----------
+    fmu : BuiltFMU
+        The FMU.
+    instance_name : str
+        Name given to fmi2Instantiate (the slave prefixes its messages with it).
+    logging_on : bool
+        ``loggingOn`` of fmi2Instantiate (pythonfmu forwards messages only when true).
+    """
+
+    def __init__(self, fmu: BuiltFMU, instance_name: str, logging_on: bool = True) -> None:
+        self.fmu = fmu
+        self.name = instance_name
+        self.messages: list[tuple[int, str, str]] = []
+        """(status, category, message) of every logger call."""
+
+        def logger(_env, _name, status, category, message):
+            self.messages.append((int(status), (category or b"").decode(errors="replace"),
+                                  (message or b"").decode(errors="replace")))
+
+        # Keep the ctypes callbacks alive as long as the instance.
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        md = fmu.model_description
+        self.slave = FMU2Slave(guid=md.guid, unzipDirectory=str(fmu.unzip_dir),
+                               modelIdentifier=md.coSimulation.modelIdentifier,
+                               instanceName=instance_name)
+        self.slave.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
+        self._freed = False
+
+    # --- values ---------------------------------------------------------------------
+    def set(self, **values: Any) -> None:
+        """Set variables by name, with the setter of each variable's type."""
+        for name, value in values.items():
+            var = self.fmu.variables[name]
+            if var.type == "Real":
+                self.slave.setReal([var.valueReference], [float(value)])
+            elif var.type == "Integer":
+                self.slave.setInteger([var.valueReference], [int(value)])
+            elif var.type == "Boolean":
+                self.slave.setBoolean([var.valueReference], [bool(value)])
+            else:  # pragma: no cover - the project has no other types
+                raise TypeError(f"{name}: unsupported type {var.type}")
+
+    def set_parameters(self, params: PlantParameters) -> None:
+        """Set every plant parameter (plant FMU) or model parameter (controller FMU)."""
+        self.set(**params.as_dict())
+
+    def get(self, *names: str) -> list[float]:
+        """Real values by name."""
+        return self.slave.getReal([self.fmu.vr(n) for n in names])
+
+    # --- life cycle -----------------------------------------------------------------
+    def initialize(self, start_time: float = 0.0, **values: Any) -> None:
+        """Set ``values``, then setupExperiment, enter and exit initialisation mode."""
+        self.set(**values)
+        self.slave.setupExperiment(startTime=start_time)
+        self.slave.enterInitializationMode()
+        self.slave.exitInitializationMode()
+
+    def do_step(self, t: float, h: float) -> None:
+        """fmi2DoStep; raises :class:`FMICallException` on discard, error or fatal."""
+        self.slave.doStep(t, h)
+
+    def errors(self) -> list[str]:
+        """Messages logged with status error or worse."""
+        return [m for status, _c, m in self.messages if status >= 3]
+
+    def free(self) -> None:
+        """Terminate (status ignored) and free the instance; the library stays loaded."""
+        if self._freed:
+            return
+        try:
+            self.slave.terminate()
+        except FMICallException:
+            pass
+        self.slave.fmi2FreeInstance(self.slave.component)
+        self._freed = True
+
+
+def status_of(exc: FMICallException) -> str:
+    """The FMI status name of a failed call."""
+    return FMI_STATUS[exc.status] if 0 <= exc.status < len(FMI_STATUS) else "illegal"
+
+
+@dataclass
+class ClosedLoop:
+    """Plant and controller FMU instances stepped in turn with communication step ``h``.
+
+    ``reference_theta``/``reference_psi`` are fed to the controller's reference inputs at
+    every t_k (leave them None when the controller runs ``internal_reference``).
+    ``disturbance`` holds (dVp, dVy) per step, applied to the plant's disturbance inputs.
+    """
+
+    plant: FMUInstance
+    controller: FMUInstance
+    h: float
+    reference_theta: Sinusoid | None = None
+    reference_psi: Sinusoid | None = None
+    scheme: str = "gauss-seidel"
+    disturbance: np.ndarray | None = None
+    k: int = 0
+    rows: list[tuple[float, ...]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.scheme not in ("gauss-seidel", "jacobi"):
+            raise ValueError(f"unknown scheme {self.scheme!r}")
+        p, c = self.plant.fmu, self.controller.fmu
+        self._plant_out = [p.vr(n) for n in PLANT_OUTPUTS]
+        self._ctrl_in = [c.vr(n) for n in PLANT_OUTPUTS]
+        self._ctrl_ref = [c.vr(n) for n in ("theta_ref", "theta_ref_dot", "theta_ref_ddot",
+                                            "psi_ref", "psi_ref_dot", "psi_ref_ddot")]
+        self._ctrl_out = [c.vr(n) for n in (*CONTROLLER_OUTPUTS, *CONTROLLER_STATE)]
+        self._plant_in = [p.vr(n) for n in ("Vp", "Vy", "dVp", "dVy")]
+
+    def _disturbance(self, k: int) -> tuple[float, float]:
+        d = self.disturbance
+        if d is None or k >= len(d):
+            return 0.0, 0.0
+        return float(d[k, 0]), float(d[k, 1])
+
+    def step(self) -> tuple[float, ...]:
+        """One communication step from t_k = k*h; returns (and keeps) its row of RECORDED."""
+        k, h = self.k, self.h
+        t = k * h
+        plant, ctrl = self.plant.slave, self.controller.slave
+        y = plant.getReal(self._plant_out)
+        if self.reference_theta is not None or self.reference_psi is not None:
+            rt = (self.reference_theta or Sinusoid()).evaluate(t)
+            rp = (self.reference_psi or Sinusoid()).evaluate(t)
+            ctrl.setReal(self._ctrl_ref, [*rt, *rp])
+        ctrl.setReal(self._ctrl_in, y)
+        d_p, d_y = self._disturbance(k)
+        if self.scheme == "jacobi":
+            held = ctrl.getReal(self._ctrl_out)  # outputs from the previous step
+            plant.setReal(self._plant_in, [held[0], held[1], d_p, d_y])
+            ctrl.doStep(t, h)
+            plant.doStep(t, h)
+            u = ctrl.getReal(self._ctrl_out)
+        else:
+            ctrl.doStep(t, h)
+            u = ctrl.getReal(self._ctrl_out)
+            plant.setReal(self._plant_in, [u[0], u[1], d_p, d_y])
+            plant.doStep(t, h)
+        row = (t, *y, *u, d_p, d_y)
+        self.rows.append(row)
+        self.k += 1
+        return row
+
+    def run(self, steps: int) -> dict[str, np.ndarray]:
+        """``steps`` more steps; returns the columns of those steps only."""
+        new = [self.step() for _ in range(steps)]
+        return columns(new)
+
+    def result(self) -> dict[str, np.ndarray]:
+        """All rows so far, by column name."""
+        return columns(self.rows)
+
+
+def columns(rows: list[tuple[float, ...]]) -> dict[str, np.ndarray]:
+    """Rows of :data:`RECORDED` as one array per name."""
+    array = np.asarray(rows, dtype=float).reshape(len(rows), len(RECORDED))
+    return {name: array[:, i] for i, name in enumerate(RECORDED)}
+
+
+
+
+def make_loop(plant_fmu: BuiltFMU, controller_fmu: BuiltFMU, params: PlantParameters, h: float,
+              *, name: str = "", gains=None, x0=(0.0, 0.0, 0.0, 0.0),
+              reference_theta: Sinusoid | None = None, reference_psi: Sinusoid | None = None,
+              internal_reference: bool = False, scheme: str = "gauss-seidel",
+              disturbance: np.ndarray | None = None, model: PlantParameters | None = None,
+              ) -> ClosedLoop:
+    """Instantiate and initialise one plant and one controller for a closed loop.
+
+    The plant gets ``params`` and the initial state ``x0``; the controller gets ``model``
+    (default ``params``) as its model, ``gains`` (default :class:`IPBSMCGains`(): always set
+    explicitly, so the FMU's built-in start values do not matter) and, with
+    ``internal_reference``, the sinusoids as its internal references (then no reference is
+    fed through its inputs).
+    """
+    plant = FMUInstance(plant_fmu, f"plant{name}")
+    controller = FMUInstance(controller_fmu, f"controller{name}")
+    plant.set_parameters(params)
+    plant.initialize(theta_0=x0[0], psi_0=x0[1], theta_dot_0=x0[2], psi_dot_0=x0[3])
+    controller.set_parameters(model or params)
+    gains = gains or IPBSMCGains()
+    controller.set(**{g: getattr(gains, g) for g in GAIN_NAMES})
+    values: dict[str, Any] = {}
+    if internal_reference:
+        values["internal_reference"] = True
+        for axis, ref in (("theta", reference_theta), ("psi", reference_psi)):
+            ref = ref or Sinusoid()
+            for f in ("amplitude", "frequency", "phase", "offset"):
+                values[f"{axis}_ref_{f}"] = getattr(ref, f)
+    # The controller evaluates its law at initialisation: give it the initial measurement.
+    values.update(zip(PLANT_OUTPUTS, plant.get(*PLANT_OUTPUTS)))
+    controller.initialize(**values)
+    if internal_reference:
+        reference_theta = reference_psi = None
+    return ClosedLoop(plant, controller, h, reference_theta, reference_psi, scheme, disturbance)
+
+
+def free_loop(loop: ClosedLoop) -> None:
+    """Free both instances of ``loop``."""
+    loop.controller.free()
+    loop.plant.free()
+
+
+def max_abs_diff(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest |a - b|; NaN or inf anywhere gives inf."""
+    diff = np.abs(np.asarray(a, dtype=float) - np.asarray(b, dtype=float))
+    if not np.all(np.isfinite(diff)):
+        return math.inf
+    return float(diff.max(initial=0.0))
