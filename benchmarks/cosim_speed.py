@@ -19,17 +19,7 @@ from cosim.runner import run_scenario
 from cosim.scenario import SIGNALS, load_scenario
 from cosim.slave import FMUSlave
 from cosim.system import DEFAULT_SYSTEM, System, load_system
-from fmu_src.control import IPBSMCGains
-from fmu_src.simulation import ClosedLoopCase, simulate_closed_loop
-
-
-def direct_case(scenario) -> ClosedLoopCase:
-    gains = IPBSMCGains(**{k: v for k, v in scenario.controller_values.items()
-                           if k in IPBSMCGains.__dataclass_fields__})
-    return ClosedLoopCase(plant=scenario.plant_parameters(), model=scenario.controller_model(),
-                          gains=gains, reference_theta=scenario.reference_theta,
-                          reference_psi=scenario.reference_psi, duration=scenario.duration,
-                          step=scenario.step)
+from fmu_src.simulation import simulate_closed_loop
 
 
 class TimedSlave:
@@ -93,8 +83,9 @@ def main() -> None:
         for _ in range(args.repeat):
             result = run_scenario(scenario, fmu_dir=fmu_dir, progress=False)
             cosim_times.append(result.wall_time)
+            case = scenario.closed_loop_case()
             start = time.perf_counter()
-            simulate_closed_loop(direct_case(scenario))
+            simulate_closed_loop(case)
             direct_times.append(time.perf_counter() - start)
         costs = per_step_costs(scenario, fmu_dir)
     cosim, direct = statistics.median(cosim_times), statistics.median(direct_times)

@@ -12,10 +12,12 @@ from typing import Any
 
 import numpy as np
 
+from fmu_src.control import GAIN_NAMES, IPBSMCGains
 from fmu_src.exceptions import ParameterError
 from fmu_src.noise import BandLimitedWhiteNoise
 from fmu_src.parameters import PlantParameters, load_parameter_set
 from fmu_src.reference import Sinusoid
+from fmu_src.simulation import ClosedLoopCase
 
 from .exceptions import ConfigError
 from .tomlfile import Fields, read_toml
@@ -106,6 +108,18 @@ class Scenario:
     def controller_start_values(self) -> dict[str, Any]:
         """Every controller FMU parameter the scenario decides."""
         return {**self.controller_model().as_dict(), **self.controller_values}
+
+    def closed_loop_case(self, disturbance_std: tuple[float, float] | None = None) -> ClosedLoopCase:
+        """The same run for :func:`fmu_src.simulation.simulate_closed_loop` (direct, no FMI)."""
+        gains = IPBSMCGains(**{k: v for k, v in self.controller_values.items() if k in GAIN_NAMES})
+        x0 = tuple(float(self.plant_values.get(n, 0.0))
+                   for n in ("theta_0", "psi_0", "theta_dot_0", "psi_dot_0"))
+        return ClosedLoopCase(plant=self.plant_parameters(), model=self.controller_model(),
+                              gains=gains, reference_theta=self.reference_theta,
+                              reference_psi=self.reference_psi, duration=self.duration,
+                              step=self.step, x0=x0,
+                              disturbance=None if disturbance_std is None
+                              else self.signals(disturbance_std)[:, 6:8])
 
     def signals(self, disturbance_std: tuple[float, float] | None) -> np.ndarray:
         """The signal matrix, one row per step, columns :data:`SIGNALS`."""

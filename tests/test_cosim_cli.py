@@ -68,6 +68,21 @@ def test_undisturbed_tracks_within_bound(paper_study):
     assert np.max(np.abs(columns["Vp"])) < 24 and np.max(np.abs(columns["Vy"])) < 24
 
 
+@pytest.mark.parametrize("case", ["undisturbed", "disturbed"])
+def test_master_agrees_with_direct_simulation(paper_study, case):
+    """The cosim master's co-simulation of the FMUs equals the direct in-process simulation
+    of the same fmu_src code with the same step scheme, to round-off (measured: 0)."""
+    from cosim.scenario import load_scenario
+    from fmu_src.simulation import simulate_closed_loop
+
+    columns, _ = read_result_csv(paper_study / case / "results.csv")
+    summary = json.loads((paper_study / case / "metrics.json").read_text())
+    std = tuple(summary["disturbance_std_V"]) if summary["disturbance_std_V"] else None
+    direct = simulate_closed_loop(load_scenario(case).closed_loop_case(std))
+    for name in ("theta", "psi", "theta_dot", "psi_dot", "Vp", "Vy", "s_theta", "e_psi", "dVp"):
+        np.testing.assert_allclose(columns[name], direct[name], rtol=0, atol=1e-12, err_msg=name)
+
+
 def test_disturbed_noise_is_ten_percent_of_undisturbed_rms(paper_study):
     """The disturbance std is 10% of the RMS of the undisturbed voltage of each axis."""
     calm, _ = read_result_csv(paper_study / "undisturbed" / "results.csv")
