@@ -203,7 +203,7 @@ class FMUSlave(Slave):
 
     # --- interface --------------------------------------------------------------------
     def set_start_values(self, values: dict[str, Any]) -> None:
-        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2String
+        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real
 
         setters = {"Real": (self._fmu.fmi2SetReal, fmi2Real),
                    "Integer": (self._fmu.fmi2SetInteger, fmi2Integer),
