@@ -221,14 +221,19 @@ def test_fmu_state_get_set_and_serialize(plant_fmu, controller_fmu, aero2_hifi):
     # Deserialized into fresh instances (which start at t = 0 with the FMU defaults).
     fresh = make_loop(plant_fmu, controller_fmu, aero2_hifi, H, reference_theta=REF_THETA,
                       reference_psi=REF_PSI, name="_fresh")
-    fresh.plant.slave.setFMUstate(fresh.plant.slave.deSerializeFMUstate(p_bytes))
-    fresh.controller.slave.setFMUstate(fresh.controller.slave.deSerializeFMUstate(c_bytes))
-    fresh.k = n
+    _restore_serialized(fresh, p_bytes, c_bytes, n)
     fourth = _state_columns(fresh.run(m))
     for name in first:
         assert np.array_equal(first[name], fourth[name]), name
     free_loop(loop)
     free_loop(fresh)
+
+
+def _restore_serialized(loop, plant_bytes: bytes, controller_bytes: bytes, k: int) -> None:
+    """Deserialize saved states into ``loop``'s instances and continue from step ``k``."""
+    for fmu, data in ((loop.plant, plant_bytes), (loop.controller, controller_bytes)):
+        fmu.slave.setFMUstate(fmu.slave.deSerializeFMUstate(data))
+    loop.k = k
 
 
 def test_serialized_state_carries_the_parameters(plant_fmu, controller_fmu, paper, aero2):
@@ -244,9 +249,7 @@ def test_serialized_state_carries_the_parameters(plant_fmu, controller_fmu, pape
     expected = _state_columns(loop.run(m))
     other = make_loop(plant_fmu, controller_fmu, aero2, H, reference_theta=REF_THETA,
                       reference_psi=REF_PSI, name="_aero2")
-    other.plant.slave.setFMUstate(other.plant.slave.deSerializeFMUstate(p_bytes))
-    other.controller.slave.setFMUstate(other.controller.slave.deSerializeFMUstate(c_bytes))
-    other.k = n
+    _restore_serialized(other, p_bytes, c_bytes, n)
     got = _state_columns(other.run(m))
     for name in expected:
         assert np.array_equal(expected[name], got[name]), name
