@@ -53,9 +53,14 @@ class FMUSpec:
 
 _STATEFUL = (("needsExecutionTool", False), ("canHandleVariableCommunicationStepSize", True),
              ("canGetAndSetFMUstate", True), ("canSerializeFMUstate", True))
+_HARDWARE = (("needsExecutionTool", False), ("canHandleVariableCommunicationStepSize", False),
+             ("canGetAndSetFMUstate", False), ("canSerializeFMUstate", False),
+             ("canBeInstantiatedOnlyOncePerProcess", True))
+"""What is true of a device in the loop: no rollback, one fixed step, one instance."""
 FMUS = {
     "Aero2Plant": FMUSpec("Aero2Plant", "plant_fmu", "aero2plant_slave", _STATEFUL),
     "IPBSMC": FMUSpec("IPBSMC", "controller_fmu", "ipbsmc_slave", _STATEFUL),
+    "Aero2HIL": FMUSpec("Aero2HIL", "hil_fmu", "aero2hil_slave", _HARDWARE),
 }
 
 

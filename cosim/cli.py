@@ -5,10 +5,10 @@ import argparse
 import sys
 import traceback
 
-from . import build_command, run
+from . import build_command, emulator, run
 from .exceptions import BuildError, ConfigError, FMUError, ParameterError
 
-COMMANDS = (build_command, run)
+COMMANDS = (build_command, run, emulator)
 USER_ERRORS = (BuildError, ConfigError, FMUError, ParameterError, OSError)
 
 

@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from .hil import write_hil_report
 from .metrics import run_metrics
 from .observers import write_result_csv
 from .runner import RunResult
@@ -48,6 +49,7 @@ def summarize(result: RunResult) -> dict[str, Any]:
         "max_abs_error_after_15s": after_15,
         "metrics": metrics,
         "notes": result.notes,
+        "hil": result.hil,
     }
 
 
@@ -58,6 +60,8 @@ def write_run(result: RunResult, out_dir: Path, plots: bool = True) -> dict[str,
     summary = summarize(result)
     (out_dir / "metrics.json").write_text(json.dumps(summary, indent=2, allow_nan=True) + "\n",
                                           encoding="utf-8")
+    if result.hil is not None:
+        write_hil_report(result.hil, out_dir)
     if plots and len(result.columns["time"]) > 1:
         from .plots import plot_run
         plot_run(result, out_dir)

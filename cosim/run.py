@@ -8,6 +8,7 @@ from pathlib import Path
 
 from .build import DEFAULT_FMU_DIR
 from .exceptions import ConfigError
+from .hil import HILOptions, format_hil_report
 from .presets import PRESETS, preset_variants
 from .report import comparison_table, write_run
 from .runner import run_scenario
@@ -27,13 +28,27 @@ def add_common_options(parser: argparse.ArgumentParser) -> None:
                         help=f"where the project's FMUs are built and found (default: ./{DEFAULT_FMU_DIR})")
     parser.add_argument("--system", type=Path, default=DEFAULT_SYSTEM,
                         help="system file: components and connections (default: the paper's loop)")
-    parser.add_argument("--plant", help="plant FMU to use instead of the system's (a .fmu path)")
+    parser.add_argument("--plant", help="plant FMU to use instead of the system's: a .fmu path, "
+                                        "or 'hil' for the Aero2HIL device in the loop")
     parser.add_argument("--controller", help="controller FMU to use instead of the system's")
     parser.add_argument("--preset", choices=PRESETS, default="aero2",
                         help="'paper' runs Table 1 as printed, with and without the 24 V limit")
     parser.add_argument("--step", type=float, help="communication step, s (default: the scenario's)")
     parser.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"),
                         help="master algorithm (default: the scenario's)")
+    hil = parser.add_argument_group("hardware in the loop (with --plant hil)")
+    d = HILOptions()
+    hil.add_argument("--hil-backend", choices=("emulator", "quanser"), default=d.backend,
+                     help="device to drive (default: emulator)")
+    hil.add_argument("--hil-address", default=d.address,
+                     help="emulator host:port, or Quanser board id; with the emulator and no "
+                          "address an emulator process is started for the run")
+    hil.add_argument("--hil-watchdog", type=float, default=d.watchdog_timeout,
+                     help=f"s without contact before the device is lost (default {d.watchdog_timeout:g})")
+    hil.add_argument("--hil-deadline", choices=("soft", "hard"), default=d.deadline_policy,
+                     help="missed deadline: count and go on (soft), or stop (hard)")
+    hil.add_argument("--emulator-preset", default=d.emulator_preset,
+                     help=f"parameter set of a started emulator (default {d.emulator_preset})")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -52,7 +67,9 @@ def _system(args):
     spec = load_system(args.system)
     for role in ("plant", "controller"):
         fmu = getattr(args, role)
-        if fmu:
+        if role == "plant" and fmu == "hil":
+            spec.replace_fmu(role, "Aero2HIL")
+        elif fmu:
             if not fmu.endswith(".fmu"):
                 raise ConfigError(f"--{role} {fmu!r}: expected a path to a .fmu file")
             spec.replace_fmu(role, fmu)
@@ -64,6 +81,8 @@ def run_cases(names: list[str], args) -> int:
     if args.step is not None and not args.step > 0:
         raise ConfigError(f"--step {args.step}: the communication step must be > 0")
     spec = _system(args)
+    hil = HILOptions(args.hil_backend, args.hil_address, args.hil_watchdog, args.hil_deadline,
+                     args.emulator_preset)
     summaries, failed = {}, False
     for name in names:
         scenario = load_scenario(name)
@@ -74,7 +93,7 @@ def run_cases(names: list[str], args) -> int:
             if warning:
                 print(f"WARNING: {warning}", file=sys.stderr)
             result = run_scenario(variant, spec, args.fmu_dir, progress=not args.no_progress,
-                                  algorithm=args.algorithm)
+                                  algorithm=args.algorithm, hil=hil)
             if warning:
                 result.notes.append(warning)
             out_dir = args.out / label if len(names) > 1 or len(variants) > 1 else args.out
@@ -84,6 +103,8 @@ def run_cases(names: list[str], args) -> int:
             print(f"{label}: {result.status}, {summary['steps_recorded']} steps in "
                   f"{result.wall_time:.2f} s ({rtf:.0f}x real time) -> {out_dir}"
                   if rtf else f"{label}: {result.status} -> {out_dir}")
+            if result.hil is not None:
+                print(format_hil_report(result.hil))
             if not result.complete:
                 print(f"error: run {label} stopped: {result.error}; the steps before it are in "
                       f"{out_dir / 'results.csv'} (marked incomplete)", file=sys.stderr)

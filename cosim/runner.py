@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -14,6 +14,8 @@ import numpy as np
 from .algorithms import ALGORITHMS
 from .build import DEFAULT_FMU_DIR, FMUS, build_fmu
 from .exceptions import ConfigError, FMUError
+from .hil import (EmulatorProcess, HILOptions, TimingRecorder, check_hil_options,
+                  declares_device, is_device)
 from .metrics import rms
 from .observers import Progress, Recorder
 from .scenario import SIGNALS, Scenario
@@ -34,6 +36,8 @@ class RunResult:
     disturbance_std: tuple[float, float] | None = None
     v_max: float = math.inf
     notes: list[str] = field(default_factory=list)
+    hil: dict[str, Any] | None = None
+    """The HIL report (:mod:`cosim.hil`) when the plant is a device in the loop."""
 
     @property
     def status(self) -> str:
@@ -67,13 +71,19 @@ def _apply_values(slave: Slave, defaults: dict[str, Any], overrides: dict[str, A
 
 
 def disturbance_std(scenario: Scenario, spec: SystemSpec, fmu_dir: Path) -> tuple[float, float] | None:
-    """Standard deviation (V) of the noise on (dVp, dVy): stated, or scale x undisturbed RMS."""
+    """Standard deviation (V) of the noise on (dVp, dVy): stated, or scale x undisturbed RMS.
+
+    The calibration run is a simulation: with a device in the loop it runs on the
+    simulated plant (``Aero2Plant``), never on the device.
+    """
     d = scenario.disturbance
     if not d.enabled:
         return None
     if d.std is not None:
         return d.std
     calm = scenario.with_changes(disturbance=type(d)(enabled=False))
+    if declares_device(resolve_fmu(spec.components[spec.plant], fmu_dir)):
+        spec = replace(spec, components={**spec.components, spec.plant: "Aero2Plant"})
     base = run_scenario(calm, spec, fmu_dir, progress=False)
     if not base.complete:
         raise FMUError(f"calibration run for the disturbance failed: {base.error}")
@@ -82,8 +92,12 @@ def disturbance_std(scenario: Scenario, spec: SystemSpec, fmu_dir: Path) -> tupl
 
 def run_scenario(scenario: Scenario, spec: SystemSpec | None = None,
                  fmu_dir: Path | str = DEFAULT_FMU_DIR, progress: bool = True,
-                 algorithm: str | None = None) -> RunResult:
+                 algorithm: str | None = None, hil: HILOptions | None = None) -> RunResult:
     """Co-simulate ``scenario`` on the system ``spec`` (default: the paper's closed loop).
+
+    When the plant is a device in the loop (``Aero2HIL``), ``hil`` says how to reach it
+    (default :class:`HILOptions`); with the emulator backend and no address, an emulator
+    process is started for the run and stopped after it.
 
     Raises
     ------
@@ -98,26 +112,46 @@ def run_scenario(scenario: Scenario, spec: SystemSpec | None = None,
     algorithm_name = algorithm or scenario.algorithm
     if algorithm_name not in ALGORITHMS:
         raise ConfigError(f"algorithm {algorithm_name!r}: choose from {', '.join(ALGORITHMS)}")
-    std = disturbance_std(scenario, spec, fmu_dir)
-    signals = scenario.signals(std).tolist()
     paths = {name: resolve_fmu(ref, fmu_dir) for name, ref in spec.components.items()}
+    std = disturbance_std(scenario, spec, fmu_dir)
+    hil = hil or HILOptions()
+    if not declares_device(paths[spec.plant]):
+        return _run_loaded(scenario, spec, paths, std, algorithm_name, progress, None)
+    check_hil_options(hil)
+    if hil.backend == "emulator" and not hil.address:
+        with EmulatorProcess(hil.emulator_preset, hil.watchdog_timeout) as emulator:
+            return _run_loaded(scenario, spec, paths, std, algorithm_name, progress,
+                               hil.plant_values(emulator.address))
+    return _run_loaded(scenario, spec, paths, std, algorithm_name, progress,
+                       hil.plant_values(hil.address))
+
+
+def _run_loaded(scenario: Scenario, spec: SystemSpec, paths: dict[str, Path],
+                std: tuple[float, float] | None, algorithm_name: str, progress: bool,
+                device_values: dict[str, Any] | None) -> RunResult:
+    signals = scenario.signals(std).tolist()
     slaves: dict[str, Slave] = {}
     bar = None
     try:
         for name, path in paths.items():
             slaves[name] = FMUSlave(path, name)
         system = System(spec, slaves, list(SIGNALS))
-        _apply_values(slaves[spec.plant], scenario.plant_start_values(),
-                      scenario.plant_values, scenario, "plant")
+        plant = slaves[spec.plant]
+        _apply_values(plant, scenario.plant_start_values(), scenario.plant_values, scenario, "plant")
+        if device_values is not None:
+            plant.set_start_values(device_values)
         _apply_values(slaves[spec.controller], scenario.controller_start_values(),
                       scenario.controller_values, scenario, "controller")
         for slave in slaves.values():
             slave.initialize(0.0, scenario.duration)
         recorder = Recorder(system, scenario.steps, 0.0, scenario.step)
+        timing = TimingRecorder(plant, scenario.steps) if is_device(plant) else None
         bar = Progress(scenario.steps, scenario.name, enabled=progress)
 
         def observe(k: int, t: float) -> None:
             recorder(k, t)
+            if timing is not None:
+                timing(k, t)
             bar(k, t)
 
         start = time.perf_counter()
@@ -130,9 +164,14 @@ def run_scenario(scenario: Scenario, spec: SystemSpec | None = None,
         except KeyboardInterrupt:
             error = f"interrupted by the user at t = {recorder.steps_done * scenario.step:.6g} s"
         wall = time.perf_counter() - start
+        # Terminate before anything else: a device in the loop gets 0 V now, not after the
+        # results are assembled (FMI 2.0 lets the final values be read after terminate).
+        for slave in slaves.values():
+            slave.terminate()
         return RunResult(scenario, recorder.result(), {"time": "s", **recorder.units},
                          complete=error is None, error=error, wall_time=wall,
-                         disturbance_std=std, v_max=scenario.plant_parameters().V_max)
+                         disturbance_std=std, v_max=scenario.plant_parameters().V_max,
+                         hil=timing.report(scenario.step) if timing is not None else None)
     finally:
         if bar is not None:
             bar.close()

@@ -162,6 +162,7 @@ class FMUSlave(Slave):
             v.name: VariableInfo(v.name, v.valueReference, v.type, v.causality, v.variability,
                                  v.unit or (v.declaredType.unit if v.declaredType else None), v.start)
             for v in md.modelVariables}
+        self._terminated = False
         self._owns_dir = unzip_dir is None
         self.unzip_dir = Path(unzip_dir) if unzip_dir else Path(tempfile.mkdtemp(prefix=f"{name}_"))
         self.instance_name = _unique_instance_name(name)
@@ -203,9 +204,10 @@ class FMUSlave(Slave):
 
     # --- interface --------------------------------------------------------------------
     def set_start_values(self, values: dict[str, Any]) -> None:
-        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real
+        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2String
 
         setters = {"Real": (self._fmu.fmi2SetReal, fmi2Real),
+                   "String": (self._fmu.fmi2SetString, fmi2String),
                    "Integer": (self._fmu.fmi2SetInteger, fmi2Integer),
                    "Enumeration": (self._fmu.fmi2SetInteger, fmi2Integer),
                    "Boolean": (self._fmu.fmi2SetBoolean, fmi2Boolean)}
@@ -216,6 +218,8 @@ class FMUSlave(Slave):
             if var.type not in setters:
                 raise FMUError(f"{self.name}.{name}: cannot set a {var.type} variable")
             setter, ctype = setters[var.type]
+            if var.type == "String":
+                value = str(value).encode("utf-8")
             try:
                 setter(self._component, vr_array([var.value_reference]), 1,
                        (ctype * 1)(value))
@@ -230,6 +234,7 @@ class FMUSlave(Slave):
 
     def initialize(self, start_time: float, stop_time: float | None) -> None:
         self._time = start_time
+        self._terminated = False
         fmu = self._fmu
         try:
             fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
@@ -256,24 +261,32 @@ class FMUSlave(Slave):
         if status > 1:
             raise self._fail("fmi2DoStep", status)
 
-    def get_values(self, names: list[str]) -> dict[str, float]:
-        """Real values by name (slow path, for reports and tests)."""
-        vrs = vr_array([self.variables[n].value_reference for n in names])
-        out = real_array([0.0] * len(names))
-        self.get_reals(vrs, out)
-        return dict(zip(names, out))
+    def get_values(self, names: list[str]) -> dict[str, Any]:
+        """Real, Integer and Boolean values by name (slow path, for reports and tests)."""
+        getters = {"Real": self._fmu.getReal, "Integer": self._fmu.getInteger,
+                   "Boolean": self._fmu.getBoolean}
+        values = {}
+        for name in names:
+            var = self.variables[name]
+            try:
+                values[name] = getters[var.type]([var.value_reference])[0]
+            except Exception as exc:  # FMPy raises its own exception class on a bad status
+                raise FMUError(f"{self.name}: reading {name} failed: {exc}{self._last_message()}") from None
+        return values
 
     def reset(self) -> None:
         """Return to the instantiated state (studies reuse one instance per worker)."""
         self.messages.clear()
+        self._terminated = False
         try:
             self._fmu.reset()
         except Exception as exc:
             raise FMUError(f"{self.name}: fmi2Reset failed: {exc}{self._last_message()}") from None
 
     def terminate(self) -> None:
-        if self._fmu is None:
+        if self._fmu is None or self._terminated:
             return
+        self._terminated = True
         try:
             self._fmu.terminate()
         except Exception:  # noqa: BLE001 - terminate after a fault may fail; nothing to do

@@ -51,7 +51,8 @@ class GuardedSlave(Fmi2Slave):
         self._phase = "instantiated"
         self._time = 0.0
         self._by_vr: dict[int, Var] = {}
-        self._names_by_kind: dict[str, dict[int, str]] = {"Real": {}, "Integer": {}, "Boolean": {}}
+        self._names_by_kind: dict[str, dict[int, str]] = {"Real": {}, "Integer": {}, "Boolean": {},
+                                                            "String": {}}
         for var in self.VARIABLES:
             setattr(self, var.name, var.start)
             self.register_variable(var.to_pythonfmu())
@@ -198,6 +199,9 @@ class GuardedSlave(Fmi2Slave):
     def get_boolean(self, vrs: list[int]) -> list[bool]:
         return self._get("Boolean", vrs, False)
 
+    def get_string(self, vrs: list[int]) -> list[str]:
+        return self._get("String", vrs, "")
+
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         self._set("Real", vrs, values)
 
@@ -206,6 +210,9 @@ class GuardedSlave(Fmi2Slave):
 
     def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
         self._set("Boolean", vrs, values)
+
+    def set_string(self, vrs: list[int], values: list[str]) -> None:
+        self._set("String", vrs, values)
 
     # --- FMU state ------------------------------------------------------------------------
     def _get_fmu_state(self) -> dict[str, Any]:

@@ -14,8 +14,8 @@ PLANT_INPUTS = (
     real_input("dVy", "V", "Matched disturbance on the rear motor, added after the limit"),
 )
 PLANT_OUTPUTS = (
-    real_output("theta", "rad", "Measured pitch angle (encoder-quantized if counts_pitch > 0)"),
-    real_output("psi", "rad", "Measured yaw angle (encoder-quantized if counts_yaw > 0)"),
+    real_output("theta", "rad", "Measured pitch angle (at the encoder's resolution, if any)"),
+    real_output("psi", "rad", "Measured yaw angle (at the encoder's resolution, if any)"),
     real_output("theta_dot", "rad/s", "Pitch rate"),
     real_output("psi_dot", "rad/s", "Yaw rate"),
 )

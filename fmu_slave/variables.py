@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Variability
-from pythonfmu.variables import Boolean, Integer, Real, ScalarVariable
+from pythonfmu.variables import Boolean, Integer, Real, ScalarVariable, String
 
 UNIT_BASE = {
     # unit name: SI base-unit exponents of FMI 2.0 <BaseUnit>
@@ -50,7 +50,7 @@ class Var:
     name : str
         FMU name, also the slave attribute that holds the value.
     kind : str
-        ``Real``, ``Integer`` or ``Boolean``.
+        ``Real``, ``Integer``, ``Boolean`` or ``String``.
     causality : str
         ``input``, ``output``, ``parameter`` or ``local``.
     variability : str
@@ -80,7 +80,7 @@ class Var:
 
     def to_pythonfmu(self) -> ScalarVariable:
         """The pythonfmu variable that registers this one."""
-        cls = {"Real": Real, "Integer": Integer, "Boolean": Boolean}[self.kind]
+        cls = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}[self.kind]
         initial = None
         if self.causality == "output":
             initial = Fmi2Initial.calculated
@@ -102,6 +102,25 @@ def real_output(name: str, unit: str, description: str) -> Var:
 def real_local(name: str, unit: str, description: str) -> Var:
     """A Real internal state, registered so that FMU state get/set/serialize restore it."""
     return Var(name, "Real", "local", "continuous", 0.0, unit, description, ANY)
+
+
+def local(name: str, kind: str, unit: str | None, description: str) -> Var:
+    """An internal variable of any kind that tools may read (counters, diagnostics)."""
+    return Var(name, kind, "local", "discrete" if kind != "Real" else "continuous",
+               0 if kind == "Integer" else 0.0, unit, description, ANY)
+
+
+def choice_parameter(name: str, start: str, choices: tuple[str, ...], description: str) -> Var:
+    """A fixed String parameter that takes one of ``choices``."""
+    return Var(name, "String", "parameter", "fixed", start, None,
+               f"{description} ({' or '.join(choices)})",
+               (lambda v: v in choices, "one of " + ", ".join(repr(c) for c in choices)))
+
+
+def string_parameter(name: str, start: str, description: str) -> Var:
+    """A fixed String parameter (any text)."""
+    return Var(name, "String", "parameter", "fixed", start, None, description,
+               (lambda v: isinstance(v, str), "a string"))
 
 
 def parameter(name: str, start: Any, unit: str | None, description: str,

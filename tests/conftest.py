@@ -53,3 +53,25 @@ def plant_fmu(built_fmus) -> BuiltFMU:
 def controller_fmu(built_fmus) -> BuiltFMU:
     """The built IPBSMC FMU."""
     return built_fmus["IPBSMC"]
+
+
+STANDINS = Path(__file__).parent / "standins"
+"""Stand-ins for what cannot exist here (the Quanser SDK), said to be stand-ins."""
+
+
+def _forget_quanser() -> None:
+    for name in [n for n in sys.modules if n == "quanser" or n.startswith("quanser.")]:
+        del sys.modules[name]
+
+
+@pytest.fixture
+def hw(monkeypatch):
+    """The stand-in ``quanser.hardware``, importable for the test's duration, knobs reset."""
+    monkeypatch.syspath_prepend(str(STANDINS))
+    _forget_quanser()
+    from quanser import hardware
+
+    hardware.reset()
+    yield hardware
+    hardware.reset()
+    _forget_quanser()

@@ -201,7 +201,7 @@ def test_bad_scenario_field(fmu_dir, tmp_path, capsys, old, new, field):
 
 def test_invalid_parameter_value_is_named(fmu_dir, tmp_path, capsys):
     """A physical parameter the FMU rejects: the FMU's own message reaches the user."""
-    scenario = _scenario_copy(tmp_path, "undisturbed", "theta_0 = 0.0", "theta_0 = 0.0\nJp = -1.0")
+    scenario = _scenario_copy(tmp_path, "undisturbed", "[plant]", "[plant]\nJp = -1.0")
     assert _run(fmu_dir, tmp_path / "out", "--scenario", str(scenario)) == 2
     _assert_one_line_error(capsys, "Jp")
 
@@ -260,7 +260,7 @@ def test_fmu_failure_mid_run_keeps_results(fmu_dir, tmp_path, capsys):
 
 
 def test_help_on_every_command():
-    for args in ([], ["run"], ["build"]):
+    for args in ([], ["run"], ["build"], ["emulator"]):
         proc = subprocess.run([sys.executable, "-m", "cosim", *args, "--help"],
                               capture_output=True, text=True, timeout=60)
         assert proc.returncode == 0 and "usage:" in proc.stdout

@@ -1,0 +1,183 @@
+"""Backend for the project's Aero 2 emulator (``python -m cosim emulator``) over UDP.
+
+One command packet per exchange; the emulator answers each with its latest sensor sample.
+A reply that does not come within ``reply_timeout`` is a lost packet (the exchange returns
+None and the slave keeps its previous outputs); a reply that comes later is recognised by the
+command number it answers and dropped as late. With no reply for ``watchdog_timeout`` the
+device is reported lost. The socket is connected, so a dead emulator shows as
+``ConnectionRefusedError`` (ICMP port unreachable): treated as silence, the same rule applies.
+"""
+from __future__ import annotations
+
+import socket
+import time
+
+from . import protocol
+from .backend import Backend, DeviceError, SensorReading, clamp_voltage
+
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_PORT = 18960
+"""Port of ``python -m cosim emulator`` when none is given."""
+_STOP_PACKETS = 3
+"""0 V commands sent on stop: UDP may drop one; the emulator's watchdog covers the rest."""
+
+
+def parse_address(address: str) -> tuple[str, int]:
+    """(host, port) of ``host:port``, ``:port`` or ``""`` (the default emulator)."""
+    if not address:
+        return DEFAULT_HOST, DEFAULT_PORT
+    host, sep, port = address.rpartition(":")
+    if not sep:
+        host, port = address, str(DEFAULT_PORT)
+    try:
+        number = int(port)
+    except ValueError:
+        raise DeviceError(f"emulator address {address!r}: port {port!r} is not a number") from None
+    if not 0 < number < 65536:
+        raise DeviceError(f"emulator address {address!r}: port {number} out of range")
+    return host or DEFAULT_HOST, number
+
+
+class EmulatorBackend(Backend):
+    """The emulator as a device.
+
+    Parameters
+    ----------
+    address : str
+        ``host:port`` of the emulator (default 127.0.0.1:18960).
+    watchdog_timeout : float
+        s without any reply after which the device counts as lost.
+    v_max : float
+        Voltage limit, V.
+    zero_encoders : bool
+        Ask the emulator to zero its encoders on open.
+    reply_timeout : float
+        s to wait for the reply to one command before counting it lost.
+    """
+
+    name = "emulator"
+
+    def __init__(self, address: str, watchdog_timeout: float, v_max: float,
+                 zero_encoders: bool = True, reply_timeout: float = 0.001) -> None:
+        super().__init__(address, watchdog_timeout, v_max, zero_encoders)
+        self.host, self.port = parse_address(address)
+        self.reply_timeout = reply_timeout
+        self._sock: socket.socket | None = None
+        self._seq = 0
+        self._last_reply = 0.0
+        self._round_trip = float("nan")
+
+    def open(self) -> None:
+        try:
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sock.connect((self.host, self.port))
+        except OSError as exc:
+            raise DeviceError(f"emulator at {self.host}:{self.port}: {exc}") from None
+        self._sock = sock
+        self._seq = 0
+        self.stats = type(self.stats)()
+        self._last_reply = time.perf_counter()
+        # The first command carries the encoder reset; repeat it until the emulator answers.
+        deadline = self._last_reply + self.watchdog_timeout
+        while True:
+            reading = self._send_and_wait(0.0, 0.0, False, self.zero_encoders,
+                                          min(self.watchdog_timeout, 0.05))
+            if reading is not None:
+                return
+            if time.perf_counter() > deadline:
+                self.safe_stop()
+                raise DeviceError(f"no answer from the emulator at {self.host}:{self.port} "
+                                  f"within {self.watchdog_timeout:g} s (is "
+                                  f"'python -m cosim emulator' running?)")
+
+    def exchange(self, Vp: float, Vy: float, enable: bool = True) -> SensorReading | None:
+        if self._sock is None:
+            raise DeviceError("device closed")
+        self.stats.exchanges += 1
+        if enable:
+            Vp, Vy = clamp_voltage(Vp, self.v_max), clamp_voltage(Vy, self.v_max)
+        else:
+            Vp = Vy = 0.0
+        reading = self._send_and_wait(Vp, Vy, enable, False, self.reply_timeout)
+        if reading is None:
+            self.stats.lost += 1
+            silent = time.perf_counter() - self._last_reply
+            if silent > self.watchdog_timeout:
+                raise DeviceError(f"lost contact with the emulator at {self.host}:{self.port}: "
+                                  f"no reply for {silent:.3f} s (watchdog {self.watchdog_timeout:g} s)")
+        return reading
+
+    def _send_and_wait(self, Vp: float, Vy: float, enable: bool, zero: bool,
+                       timeout: float) -> SensorReading | None:
+        sock = self._sock
+        self._seq += 1
+        seq = self._seq
+        sent = time.perf_counter()
+        try:
+            sock.send(protocol.encode_command(seq, Vp, Vy, enable, zero))
+        except OSError:
+            return None  # refused (no emulator) or no buffer: silence, judged by the watchdog
+        end = sent + timeout
+        while True:
+            remaining = end - time.perf_counter()
+            if remaining <= 0.0:
+                return None
+            sock.settimeout(remaining)
+            try:
+                packet = sock.recv(protocol.MAX_PACKET + 1)
+            except (TimeoutError, OSError):
+                return None
+            try:
+                kind, _, payload = protocol.decode(packet)
+            except protocol.ProtocolError:
+                continue
+            if kind != protocol.SENSORS:
+                continue
+            answered = payload[0]
+            if answered != seq:
+                self.stats.late += 1  # the answer to a command we gave up on
+                continue
+            now = time.perf_counter()
+            self._round_trip = now - sent
+            self._last_reply = now
+            return SensorReading(payload[1], payload[2], payload[3], payload[4], payload[5])
+
+    def round_trip(self) -> float:
+        return self._round_trip
+
+    def safe_stop(self) -> None:
+        sock, self._sock = self._sock, None
+        if sock is None:
+            return
+        for _ in range(_STOP_PACKETS):
+            self._seq += 1
+            try:
+                sock.send(protocol.encode_command(self._seq, 0.0, 0.0, False))
+            except OSError:
+                break
+        try:
+            sock.close()
+        except OSError:
+            pass
+
+
+def query_status(address: str, timeout: float = 1.0) -> dict:
+    """The emulator's status packet (counters, applied voltages, state); it does not feed
+    the emulator's watchdog, so it can watch a run without changing it.
+
+    Raises
+    ------
+    DeviceError
+        If no status comes within ``timeout`` s.
+    """
+    host, port = parse_address(address)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.settimeout(timeout)
+        try:
+            sock.sendto(protocol.encode_status_request(1), (host, port))
+            while True:
+                kind, _, payload = protocol.decode(sock.recv(protocol.MAX_PACKET))
+                if kind == protocol.STATUS:
+                    return payload
+        except (OSError, protocol.ProtocolError) as exc:
+            raise DeviceError(f"no status from the emulator at {host}:{port}: {exc}") from None

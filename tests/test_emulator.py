@@ -1,0 +1,133 @@
+"""The emulator as a separate process on 127.0.0.1: protocol, clamping, watchdog, and every
+kind of bad datagram (dropped, counted, never moving a motor or stopping the emulator)."""
+from __future__ import annotations
+
+import math
+import socket
+import time
+
+import pytest
+
+from cosim.hil import EmulatorProcess
+from fmu_src.device import protocol
+from fmu_src.device.udp import parse_address, query_status
+
+WATCHDOG = 0.1  # s
+
+
+@pytest.fixture
+def emulator():
+    """A fresh emulator process (aero2_hifi, 500 Hz), ended by its id after the test."""
+    with EmulatorProcess("aero2_hifi", WATCHDOG) as process:
+        yield process
+
+
+@pytest.fixture
+def client(emulator):
+    """A UDP socket talking to the emulator."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.connect(parse_address(emulator.address))
+    sock.settimeout(1.0)
+    yield sock
+    sock.close()
+
+
+def command(sock, seq, vp, vy, enable=True):
+    """Send a command and return the decoded sensor payload answering it."""
+    sock.send(protocol.encode_command(seq, vp, vy, enable))
+    while True:
+        kind, _, payload = protocol.decode(sock.recv(protocol.MAX_PACKET))
+        if kind == protocol.SENSORS and payload[0] == seq:
+            return payload
+
+
+def test_emulator_answers_and_clamps_to_24V(emulator, client):
+    """A command is answered with counts, rates, a timestamp and the voltages applied;
+    100 V is applied as 24 V, and a disabled command applies 0 V."""
+    answered, pitch, yaw, rate_p, rate_y, stamp, vp, vy, flags = command(client, 1, 100.0, -100.0)
+    assert answered == 1 and (vp, vy) == (24.0, -24.0) and flags & protocol.FLAG_ENABLE
+    assert isinstance(pitch, int) and isinstance(yaw, int) and math.isfinite(stamp)
+    payload = command(client, 2, 5.0, 5.0, enable=False)
+    assert payload[6:8] == (0.0, 0.0) and not payload[8] & protocol.FLAG_ENABLE
+    assert query_status(emulator.address)["applied_V"] == [0.0, 0.0]
+
+
+def test_emulator_plant_moves_under_voltage(emulator, client):
+    """Pitch rises under +V on the front motor (thrust gain Kpp > 0): the model runs."""
+    for seq in range(1, 101):
+        payload = command(client, seq, 10.0, 0.0)
+        time.sleep(0.002)
+    assert payload[1] > 0 and payload[3] > 0  # pitch counts and rate (counts/s)
+    command(client, 101, 0.0, 0.0, enable=False)
+
+
+def test_malformed_packets_are_dropped_and_counted(emulator, client):
+    """Oversized, short, foreign, bad checksum, unknown type, stale, NaN voltages and a
+    second client: each dropped and counted; no voltage applied; the emulator still answers."""
+    command(client, 10, 1.0, 1.0)
+    good = protocol.encode_command(11, 20.0, 20.0, True)
+    bad = [b"\x00" * (protocol.MAX_PACKET + 100), b"A2", b"XX" + good[2:],
+           good[:-1] + bytes([good[-1] ^ 1]), protocol.encode_command(5, 20.0, 20.0, True),
+           protocol.encode_command(12, math.nan, 20.0, True),
+           protocol.encode_sensors(13, 1, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, True, False)]
+    for packet in bad:
+        client.send(packet)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as intruder:
+        intruder.sendto(protocol.encode_command(100, 20.0, 20.0, True), parse_address(emulator.address))
+    time.sleep(0.05)
+    status = query_status(emulator.address)
+    dropped = status["dropped"]
+    for reason in ("oversized", "short", "foreign", "checksum", "stale", "not_finite", "type",
+                   "other_client"):
+        assert dropped[reason] == 1, (reason, dropped)
+    assert status["applied_V"] == [1.0, 1.0]  # still the last valid command
+    assert status["accepted"] == 1
+    assert command(client, 14, 0.0, 0.0, enable=False)[0] == 14
+
+
+def test_watchdog_zeroes_motors_within_its_timeout(emulator, client):
+    """One command at 10 V, then silence: the motors go to 0 V between WATCHDOG and
+    WATCHDOG plus two ticks (measured by the emulator itself); commands then resume."""
+    command(client, 1, 10.0, 10.0)
+    assert query_status(emulator.address)["applied_V"] == [10.0, 10.0]
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline:
+        status = query_status(emulator.address)
+        if status["applied_V"] == [0.0, 0.0]:
+            break
+        time.sleep(0.01)
+    assert status["applied_V"] == [0.0, 0.0] and not status["enabled"]
+    assert status["watchdog_trips"] == 1
+    trip_after = status["last_trip_after_s"]
+    print(f"watchdog zeroed the motors {trip_after * 1e3:.1f} ms after the last command")
+    assert WATCHDOG <= trip_after <= WATCHDOG + 2 / 500 + 0.02
+    assert command(client, 2, 3.0, 3.0)[6:8] == (3.0, 3.0)  # commands resume
+    command(client, 3, 0.0, 0.0, enable=False)
+
+
+def test_fault_injection_drop_everything_answers_nothing():
+    """--drop close to 1 drops commands unanswered (and never applies them)."""
+    with EmulatorProcess("aero2", WATCHDOG, ("--drop", "0.999", "--seed", "3")) as emulator:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            sock.connect(parse_address(emulator.address))
+            sock.settimeout(0.02)
+            answered = 0
+            for seq in range(1, 51):
+                sock.send(protocol.encode_command(seq, 5.0, 5.0, True))
+                try:
+                    sock.recv(protocol.MAX_PACKET)
+                    answered += 1
+                except TimeoutError:
+                    pass
+        status = query_status(emulator.address)
+    assert answered <= 2 and status["dropped"]["injected"] >= 48
+
+
+def test_emulator_rejects_bad_options(tmp_path):
+    """A bad option is one line naming it, exit 2."""
+    import subprocess
+    import sys
+    proc = subprocess.run([sys.executable, "-m", "cosim", "emulator", "--rate", "-5"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "--rate" in proc.stderr

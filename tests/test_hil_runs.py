@@ -1,0 +1,215 @@
+"""``python -m cosim run --plant hil``: the IPBSMC FMU against the emulator process in real
+time, and the faults a lab meets (device lost, packet loss, delay spikes, garbage on the
+wire, the master killed, Ctrl-C). Only 127.0.0.1; every process started here is ended."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.cli import main
+from cosim.hil import EmulatorProcess
+from cosim.observers import read_result_csv
+from cosim.scenario import SCENARIO_DIR
+from fmu_src.device.udp import parse_address, query_status
+
+WATCHDOG = 0.1
+TRACKING_BOUND = 0.05
+"""rad. The paper's steady-state band. Against the emulator the loop has what simulation
+lacks: one step of actuation delay, up to one tick of sensor delay, encoders (2.2 mrad on
+pitch), the rotor lag and yaw friction of aero2_hifi that the controller does not model.
+Measured over the first 3 s: 0.002 rad pitch, 0.012 rad yaw."""
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("hil_fmus")
+    assert main(["build", "--out", str(out)]) == 0
+    return out
+
+
+def short_scenario(tmp_path: Path, seconds: float, name: str = "undisturbed") -> Path:
+    text = (SCENARIO_DIR / f"{name}.toml").read_text()
+    assert "duration = 30.0" in text
+    path = tmp_path / f"{name}_{seconds:g}s.toml"
+    path.write_text(text.replace("duration = 30.0", f"duration = {seconds}"))
+    return path
+
+
+def run_args(fmu_dir: Path, out: Path, scenario: Path, *extra: str) -> list[str]:
+    return ["run", "--scenario", str(scenario), "--plant", "hil", "--fmu-dir", str(fmu_dir),
+            "--out", str(out), "--no-progress", "--no-plots", "--hil-watchdog", str(WATCHDOG),
+            *extra]
+
+
+def max_errors(out: Path) -> tuple[float, float]:
+    columns, _ = read_result_csv(out / "results.csv")
+    return tuple(float(np.max(np.abs(columns[a] - columns[f"{a}_ref"]))) for a in ("theta", "psi"))
+
+
+def test_closed_loop_against_a_started_emulator(fmu_dir, tmp_path, capsys):
+    """No address: the run starts its own emulator, tracks, writes the HIL report."""
+    out = tmp_path / "out"
+    assert main(run_args(fmu_dir, out, short_scenario(tmp_path, 3.0))) == 0
+    printed = capsys.readouterr().out
+    assert "HIL report: 1500 steps" in printed and "lateness: median" in printed
+    columns, status = read_result_csv(out / "results.csv")
+    assert status == "complete" and len(columns["time"]) == 1500
+    e_theta, e_psi = max_errors(out)
+    print(f"max |e| theta {e_theta:.4f} rad, psi {e_psi:.4f} rad")
+    assert e_theta < TRACKING_BOUND and e_psi < TRACKING_BOUND
+    report = json.loads((out / "hil_report.json").read_text())
+    assert report["steps"] == 1500 and report["lost_packets"] == 0
+    for key in ("median_s", "p99_s", "max_s"):
+        assert report["lateness"][key] >= 0 and report["round_trip"][key] > 0
+    assert json.loads((out / "metrics.json").read_text())["hil"]["steps"] == 1500
+
+
+def test_emulator_killed_mid_run(fmu_dir, tmp_path, capsys):
+    """The device dies at about 1 s: the master stops with a clear message, the steps
+    before are on disk marked incomplete, and the HIL report is written."""
+    out = tmp_path / "out"
+    with EmulatorProcess("aero2_hifi", WATCHDOG) as emulator:
+        killer = threading.Timer(1.0, os.kill, (emulator.process.pid, signal.SIGKILL))
+        killer.start()
+        code = main(run_args(fmu_dir, out, short_scenario(tmp_path, 5.0),
+                             "--hil-address", emulator.address))
+        killer.join()
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "lost contact with the emulator" in err and "incomplete" in err
+    columns, status = read_result_csv(out / "results.csv")
+    assert status.startswith("incomplete")
+    stopped_at = columns["time"][-1]
+    print(f"device killed at about 1.0 s, run stopped at t = {stopped_at:.3f} s")
+    assert 0.8 < stopped_at < 1.0 + WATCHDOG + 0.3
+    assert (out / "hil_report.json").is_file()
+
+
+@pytest.mark.parametrize("faults, check", [
+    (("--drop", "0.2", "--seed", "1"), "loss"),
+    (("--delay-probability", "0.05", "--delay", "0.004", "--seed", "2"), "spikes"),
+])
+def test_packet_loss_and_delay_spikes(fmu_dir, tmp_path, faults, check):
+    """20 % of the commands dropped, or 5 % of the replies 4 ms late: the soft-deadline run
+    completes, counts what happened, and still tracks within the bound."""
+    out = tmp_path / "out"
+    with EmulatorProcess("aero2_hifi", WATCHDOG, faults) as emulator:
+        assert main(run_args(fmu_dir, out, short_scenario(tmp_path, 2.0),
+                             "--hil-address", emulator.address)) == 0
+    report = json.loads((out / "hil_report.json").read_text())
+    if check == "loss":
+        assert 0.12 < report["lost_packets"] / report["steps"] < 0.28, report
+    else:
+        assert report["late_packets"] > 0 and report["lost_packets"] >= report["late_packets"], report
+    assert max(max_errors(out)) < TRACKING_BOUND
+
+
+def test_malformed_packets_during_a_run(fmu_dir, tmp_path):
+    """Garbage sent to the emulator during a run is dropped and counted; the run completes."""
+    out = tmp_path / "out"
+    with EmulatorProcess("aero2_hifi", WATCHDOG) as emulator:
+        stop = threading.Event()
+
+        def spam():
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+                while not stop.is_set():
+                    for packet in (b"\xff" * 40, b"A2\x01\x01" + b"\x00" * 30, b"x" * 2000):
+                        sock.sendto(packet, parse_address(emulator.address))
+                    time.sleep(0.005)
+
+        thread = threading.Thread(target=spam)
+        thread.start()
+        try:
+            assert main(run_args(fmu_dir, out, short_scenario(tmp_path, 1.5),
+                                 "--hil-address", emulator.address)) == 0
+        finally:
+            stop.set()
+            thread.join()
+        dropped = query_status(emulator.address)["dropped"]
+    assert dropped["foreign"] > 10 and dropped["oversized"] > 10 and dropped["length"] > 10
+    assert max(max_errors(out)) < TRACKING_BOUND
+
+
+def _master(fmu_dir: Path, out: Path, scenario: Path, address: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "cosim", *run_args(fmu_dir, out, scenario,
+                                                                      "--hil-address", address)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_driven(address: str, timeout: float = 60.0) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        status = query_status(address)
+        if status["enabled"] and status["model_time"] > 0:
+            return
+        time.sleep(0.02)
+    raise AssertionError("the master never drove the emulator")
+
+
+def test_master_killed_without_terminate(fmu_dir, tmp_path):
+    """SIGKILL to the master while the motors are driven: nothing can run in it, so the
+    emulator's watchdog zeroes the motors; measured from the emulator's own clock."""
+    with EmulatorProcess("aero2_hifi", WATCHDOG) as emulator:
+        master = _master(fmu_dir, tmp_path / "out", short_scenario(tmp_path, 20.0), emulator.address)
+        try:
+            _wait_driven(emulator.address)
+            time.sleep(0.5)
+            os.kill(master.pid, signal.SIGKILL)
+            killed = time.monotonic()
+            master.wait(timeout=10)
+            while time.monotonic() - killed < 2.0:
+                status = query_status(emulator.address)
+                if status["applied_V"] == [0.0, 0.0]:
+                    break
+                time.sleep(0.005)
+            zeroed_after = time.monotonic() - killed
+        finally:
+            if master.poll() is None:
+                master.kill()
+                master.wait()
+    print(f"watchdog zeroed the motors {status['last_trip_after_s'] * 1e3:.1f} ms after the last "
+          f"command ({zeroed_after * 1e3:.0f} ms after the kill, as seen by polling)")
+    assert status["applied_V"] == [0.0, 0.0] and status["watchdog_trips"] == 1
+    assert WATCHDOG <= status["last_trip_after_s"] <= WATCHDOG + 0.03
+
+
+def test_ctrl_c_zeroes_the_motors_then_writes_results(fmu_dir, tmp_path):
+    """SIGINT mid-run: the slave stops the device at once (no watchdog trip), the master
+    writes the steps so far marked incomplete, and exits non-zero."""
+    out = tmp_path / "out"
+    with EmulatorProcess("aero2_hifi", WATCHDOG) as emulator:
+        master = _master(fmu_dir, out, short_scenario(tmp_path, 20.0), emulator.address)
+        try:
+            _wait_driven(emulator.address)
+            time.sleep(0.5)
+            master.send_signal(signal.SIGINT)
+            _, err = master.communicate(timeout=30)
+        finally:
+            if master.poll() is None:
+                master.kill()
+                master.wait()
+        status = query_status(emulator.address)
+    assert master.returncode != 0
+    assert "interrupted" in err
+    assert status["applied_V"] == [0.0, 0.0] and status["watchdog_trips"] == 0
+    columns, state = read_result_csv(out / "results.csv")
+    assert state.startswith("incomplete") and 0 < len(columns["time"]) < 10000
+
+
+def test_hil_benchmark_runs():
+    """benchmarks/hil_loop.py prints its table (timings are its business, not a test's)."""
+    script = Path(__file__).parent.parent / "benchmarks" / "hil_loop.py"
+    proc = subprocess.run([sys.executable, str(script), "--seconds", "0.3", "--rates", "500"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "500 Hz | 150 |" in proc.stdout and "complete" in proc.stdout
