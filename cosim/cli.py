@@ -5,10 +5,10 @@ import argparse
 import sys
 import traceback
 
-from . import build_command, emulator, run
+from . import build_command, emulator, run, study, tune
 from .exceptions import BuildError, ConfigError, FMUError, ParameterError
 
-COMMANDS = (build_command, run, emulator)
+COMMANDS = (build_command, run, study, tune, emulator)
 USER_ERRORS = (BuildError, ConfigError, FMUError, ParameterError, OSError)
 
 

@@ -19,4 +19,9 @@ class BuildError(RuntimeError):
     """Building an FMU failed."""
 
 
-__all__ = ["BuildError", "ConfigError", "FMUError", "ParameterError"]
+class StudyInterrupted(RuntimeError):
+    """A study stopped before every run finished (a worker died, the cluster failed); the
+    finished runs are on disk and ``--resume`` runs the rest."""
+
+
+__all__ = ["BuildError", "ConfigError", "FMUError", "ParameterError", "StudyInterrupted"]

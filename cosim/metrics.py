@@ -74,3 +74,17 @@ def run_metrics(result: dict[str, np.ndarray], h: float, v_max: float,
 def rms(values: np.ndarray) -> float:
     """Root mean square."""
     return float(np.sqrt(np.mean(np.asarray(values) ** 2)))
+
+
+AXIS_METRICS = ("rmse", "iae", "ise", "itae", "max_abs_error", "steady_state_band",
+                "settling_time", "overshoot")
+VOLTAGE_METRICS = ("peak_abs", "effort", "total_variation", "saturated_fraction")
+METRIC_NAMES = tuple([f"{axis}.{m}" for axis in ("theta", "psi") for m in AXIS_METRICS]
+                     + [f"{volt}.{m}" for volt in ("Vp", "Vy") for m in VOLTAGE_METRICS])
+"""Flat names of every metric of :func:`run_metrics` (``theta.iae``, ``Vp.peak_abs``...)."""
+
+
+def flatten(metrics: dict[str, dict[str, float]]) -> dict[str, float]:
+    """:func:`run_metrics` output as ``{"theta.iae": ..., ...}`` in :data:`METRIC_NAMES` order."""
+    return {name: metrics[group][key]
+            for name in METRIC_NAMES for group, key in [name.split(".", 1)]}

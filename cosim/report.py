@@ -40,6 +40,8 @@ def summarize(result: RunResult) -> dict[str, Any]:
         "duration": s.duration,
         "parameter_set": s.plant_set,
         "controller_parameter_set": s.controller_set,
+        "controller_values": s.controller_values,
+        "plant_values": s.plant_values,
         "V_max": result.v_max if math.isfinite(result.v_max) else "inf",
         "disturbance_std_V": list(result.disturbance_std) if result.disturbance_std else None,
         "wall_time_s": result.wall_time,

@@ -12,7 +12,7 @@ from .hil import HILOptions, format_hil_report
 from .presets import PRESETS, preset_variants
 from .report import comparison_table, write_run
 from .runner import run_scenario
-from .scenario import load_scenario
+from .scenario import apply_gains, load_scenario
 from .system import DEFAULT_SYSTEM, load_system
 
 DEFAULT_OUT = Path("results")
@@ -34,6 +34,9 @@ def add_common_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", choices=PRESETS, default="aero2",
                         help="'paper' runs Table 1 as printed, with and without the 24 V limit")
     parser.add_argument("--step", type=float, help="communication step, s (default: the scenario's)")
+    parser.add_argument("--gains", type=Path,
+                        help="gains file ([controller] and [plant] values over the scenario's), "
+                             "e.g. the best_gains.toml of 'python -m cosim tune'")
     parser.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"),
                         help="master algorithm (default: the scenario's)")
     hil = parser.add_argument_group("hardware in the loop (with --plant hil)")
@@ -86,6 +89,8 @@ def run_cases(names: list[str], args) -> int:
     summaries, failed = {}, False
     for name in names:
         scenario = load_scenario(name)
+        if args.gains is not None:
+            scenario = apply_gains(scenario, args.gains)
         if args.step is not None:
             scenario = scenario.with_changes(step=args.step)
         variants = preset_variants(scenario, args.preset)

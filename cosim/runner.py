@@ -129,14 +129,36 @@ def run_scenario(scenario: Scenario, spec: SystemSpec | None = None,
 def _run_loaded(scenario: Scenario, spec: SystemSpec, paths: dict[str, Path],
                 std: tuple[float, float] | None, algorithm_name: str, progress: bool,
                 device_values: dict[str, Any] | None) -> RunResult:
-    signals = scenario.signals(std).tolist()
     slaves: dict[str, Slave] = {}
-    bar = None
     try:
         for name, path in paths.items():
             slaves[name] = FMUSlave(path, name)
         system = System(spec, slaves, list(SIGNALS))
-        plant = slaves[spec.plant]
+        return simulate(scenario, system, std, algorithm_name, progress, device_values)
+    finally:
+        for slave in slaves.values():
+            slave.terminate()
+        for slave in slaves.values():
+            slave.free()
+
+
+def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None,
+             algorithm_name: str, progress: bool = False,
+             device_values: dict[str, Any] | None = None) -> RunResult:
+    """One run on instantiated (or reset) slaves: set the scenario's values, initialise,
+    step, terminate. The slaves are left terminated, not freed: a study worker resets and
+    reuses them for its next run.
+
+    Raises
+    ------
+    ConfigError, FMUError
+        Before the first step, as :func:`run_scenario`.
+    """
+    spec, slaves = system.spec, system.slaves
+    signals = scenario.signals(std).tolist()
+    plant = slaves[spec.plant]
+    bar = None
+    try:
         _apply_values(plant, scenario.plant_start_values(), scenario.plant_values, scenario, "plant")
         if device_values is not None:
             plant.set_start_values(device_values)
@@ -177,5 +199,3 @@ def _run_loaded(scenario: Scenario, spec: SystemSpec, paths: dict[str, Path],
             bar.close()
         for slave in slaves.values():
             slave.terminate()
-        for slave in slaves.values():
-            slave.free()

@@ -169,6 +169,16 @@ def _values(f: Fields) -> dict[str, Any]:
     return values
 
 
+def apply_gains(scenario: Scenario, path: Path) -> Scenario:
+    """``scenario`` with the ``[controller]`` and ``[plant]`` values of a gains file over its
+    own (the file ``python -m cosim tune`` writes)."""
+    f = Fields(read_toml(Path(path)), Path(path))
+    controller, plant = _values(f.table("controller")), _values(f.table("plant"))
+    f.done()
+    return scenario.with_changes(controller_values={**scenario.controller_values, **controller},
+                                 plant_values={**scenario.plant_values, **plant})
+
+
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """Read a scenario file and check every field.
 

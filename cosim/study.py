@@ -1,0 +1,175 @@
+"""``python -m cosim study FILE``: run a study's runs over the FMUs in parallel, write each
+run as it finishes, then the summary and the plots. The same engine serves the tuner.
+
+Order of work: everything that can be wrong with the study file is checked (names against
+the FMUs' model descriptions) before the first run; the noise level is calibrated once on
+the nominal scenario; the runs go to the engine; each outcome is appended to ``runs.csv``
+and pushed to disk the moment it arrives.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from .build import DEFAULT_FMU_DIR
+from .exceptions import ConfigError, FMUError, StudyInterrupted
+from .metrics import rms
+from .runner import resolve_fmu, run_scenario
+from .scenario import Scenario
+from .study_engine import Engine, make_engine
+from .study_file import Study, load_study
+from .study_plan import Target, check_names, nominal_values, scenario_for_run
+from .study_results import ResultsTable, summarize_table, write_summary
+from .study_worker import FMUBlob, RunOutcome, RunTask
+from .system import DEFAULT_SYSTEM, SystemSpec, load_system
+
+DEFAULT_STUDY_OUT = Path("results") / "studies"
+
+
+@dataclass
+class Prepared:
+    """What every run of a study or a tuning shares."""
+
+    scenario: Scenario
+    spec: SystemSpec
+    targets: dict[str, Target]
+    nominal: dict[str, float]
+    calm_rms: tuple[float, float] | None
+    payload: tuple[SystemSpec, tuple[FMUBlob, ...]]
+
+    def task(self, run_id: int, values: dict[str, Any]) -> RunTask:
+        """The task of one run."""
+        scenario, std = scenario_for_run(self.scenario, self.targets, values, self.calm_rms)
+        return RunTask(run_id, values, scenario, std, scenario.algorithm)
+
+
+def prepare(scenario: Scenario, names: list[str], plot_metrics: tuple[str, ...], source: Path,
+            system: Path, fmu_dir: Path) -> Prepared:
+    """Check the names, find the nominal values, calibrate the noise, read the FMUs."""
+    spec = load_system(system)
+    paths = {name: resolve_fmu(ref, fmu_dir) for name, ref in spec.components.items()}
+    targets = check_names(names, plot_metrics, spec, paths, source)
+    nominal = nominal_values(scenario, targets)
+    calm_rms = None
+    d = scenario.disturbance
+    if d.enabled and d.std is None:
+        calm = run_scenario(scenario.with_changes(disturbance=type(d)(enabled=False)), spec,
+                            fmu_dir, progress=False)
+        if not calm.complete:
+            raise FMUError(f"calibration run of the nominal scenario failed: {calm.error}")
+        calm_rms = (rms(calm.columns["Vp"]), rms(calm.columns["Vy"]))
+    blobs = tuple(FMUBlob.read(name, path) for name, path in paths.items())
+    return Prepared(scenario, spec, targets, nominal, calm_rms, (spec, blobs))
+
+
+def execute(engine: Engine, tasks: list[RunTask], table: ResultsTable | None, label: str,
+            total: int, already: int = 0, progress: bool = True,
+            extra_of: Callable[[RunOutcome], dict[str, Any]] | None = None) -> list[RunOutcome]:
+    """Run ``tasks``; append each outcome (with ``extra_of(outcome)`` columns) to ``table``
+    as it arrives; a progress bar shows runs done, failures and the time left."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, initial=already, desc=label, unit="run", disable=not progress,
+               dynamic_ncols=True)
+    outcomes, failed = [], 0
+    try:
+        for outcome in engine.run(tasks):
+            if table is not None:
+                table.add(outcome, extra_of(outcome) if extra_of else None)
+            outcomes.append(outcome)
+            failed += outcome.status != "complete"
+            bar.update(1)
+            bar.set_postfix(failed=failed, refresh=False)
+    finally:
+        bar.close()
+    return outcomes
+
+
+def run_study(study: Study, out_dir: Path, args: argparse.Namespace) -> int:
+    """Run (or resume) ``study`` into ``out_dir``; return the exit status."""
+    prepared = prepare(study.scenario, study.parameter_names, study.plot_metrics, study.source,
+                       args.system, args.fmu_dir)
+    planned = dict(enumerate(study.runs(prepared.nominal)))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    table = ResultsTable(out_dir / "runs.csv", study.parameter_names, resume=args.resume)
+    status = 0
+    try:
+        table.check_planned(planned)
+        missing = [i for i in planned if i not in table.done_ids()]
+        (out_dir / "study.json").write_text(json.dumps(
+            {"study": str(study.source), "runs": len(planned), "parameters": study.parameter_names,
+             "nominal": prepared.nominal, "noise_rms_of_nominal_V": prepared.calm_rms},
+            indent=2) + "\n", encoding="utf-8")
+        print(f"{study.name}: {len(planned)} runs, {len(planned) - len(missing)} already done, "
+              f"{len(missing)} to run -> {out_dir}")
+        tasks = [prepared.task(i, planned[i]) for i in missing]
+        try:
+            with make_engine(prepared.payload, args.workers, args.dask) as engine:
+                execute(engine, tasks, table, study.name, len(planned),
+                        len(planned) - len(missing), progress=not args.no_progress)
+        except StudyInterrupted as exc:
+            print(f"error: {exc}; {len(table.done_ids())} of {len(planned)} runs are in "
+                  f"{table.path}: run again with --resume for the rest", file=sys.stderr)
+            status = 1
+        except KeyboardInterrupt:
+            print(f"error: interrupted; {len(table.done_ids())} of {len(planned)} runs are in "
+                  f"{table.path}: run again with --resume for the rest", file=sys.stderr)
+            status = 130
+    finally:
+        table.close()
+    summary = summarize_table(table.path)
+    write_summary(summary, out_dir)
+    if not args.no_plots and summary["complete"]:
+        from .study_plots import plot_study
+        plot_study(study, table.path, out_dir)
+    print(f"{summary['complete']} complete, {summary['failed']} failed of {summary['runs']} "
+          f"on disk")
+    for metric in study.plot_metrics:
+        stats = summary["metrics"].get(metric)
+        if stats:
+            print(f"  {metric}: median {stats['p50']:.4g} (5-95 %: {stats['p5']:.4g} .. "
+                  f"{stats['p95']:.4g})")
+    return status
+
+
+def add_engine_options(parser: argparse.ArgumentParser) -> None:
+    """Options shared by ``study`` and ``tune``."""
+    parser.add_argument("--workers", type=int, help="processes (default: one per core)")
+    parser.add_argument("--dask", nargs="?", const=True, default=None, metavar="ADDRESS",
+                        help="run on a Dask cluster: a scheduler address, 'local' for a "
+                             "LocalCluster, or nothing for the configured scheduler")
+    parser.add_argument("--system", type=Path, default=DEFAULT_SYSTEM, help="system file")
+    parser.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR, help="FMU folder")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+
+
+def register(subparsers) -> None:
+    """Add the ``study`` command."""
+    parser = subparsers.add_parser(
+        "study", help="run a parameter study (grid, Monte Carlo)",
+        description="Run every run of a study file over the FMUs in parallel; write runs.csv "
+                    "as runs finish, summary.json/.csv and plots.")
+    parser.add_argument("file", help="study file (.toml) or shipped name: lambda_gamma_grid, "
+                                      "robustness_mc, noise_seeds")
+    parser.add_argument("--out", type=Path, help=f"output folder (default: ./{DEFAULT_STUDY_OUT}/<name>)")
+    parser.add_argument("--resume", action="store_true", help="run only the runs not yet in runs.csv")
+    add_engine_options(parser)
+    parser.set_defaults(handler=study_command)
+
+
+def check_workers(args: argparse.Namespace) -> None:
+    """A bad --workers is a user error."""
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f"--workers {args.workers}: must be >= 1")
+
+
+def study_command(args: argparse.Namespace) -> int:
+    """``python -m cosim study FILE``."""
+    check_workers(args)
+    study = load_study(args.file)
+    return run_study(study, args.out or DEFAULT_STUDY_OUT / study.name, args)

@@ -1,0 +1,225 @@
+"""``python -m cosim tune FILE``: gains that minimise a stated objective, found by scipy's
+differential evolution whose populations run through the study engine in parallel.
+
+Objective of one run (all terms from the ``python -m cosim`` metrics)::
+
+    J = w_iae (IAE_theta + IAE_psi) + w_effort (effort_Vp + effort_Vy)
+        + w_tv (TV_Vp + TV_Vy) [+ saturation_penalty (1 + sat_Vp + sat_Vy) if |V| reached V_max]
+
+|V| <= V_max is the constraint: the controller FMU limits its output, so a run that reached
+the limit (saturated fraction > 0) is penalised rather than rejected; a failed run scores
+:data:`FAILED_OBJECTIVE`. The best gains are written as a gains file that ``python -m cosim
+run --gains FILE`` takes; every evaluation goes to ``history.csv`` as it finishes.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .exceptions import ConfigError, StudyInterrupted
+from .scenario import load_scenario
+from .study import Prepared, add_engine_options, check_workers, execute, prepare
+from .study_engine import Engine, make_engine
+from .study_file import resolve_study_path
+from .study_results import ResultsTable
+from .study_worker import RunOutcome
+from .tomlfile import Fields, read_toml
+
+FAILED_OBJECTIVE = 1e12
+DEFAULT_TUNE_OUT = Path("results") / "tuning"
+
+
+@dataclass(frozen=True)
+class Objective:
+    """Weights of the objective (see the module docstring)."""
+
+    iae: float = 1.0
+    effort: float = 0.0
+    total_variation: float = 0.0
+    saturation_penalty: float = 1000.0
+
+    def __call__(self, outcome: RunOutcome) -> float:
+        if outcome.status != "complete":
+            return FAILED_OBJECTIVE
+        m = outcome.metrics
+        value = (self.iae * (m["theta.iae"] + m["psi.iae"])
+                 + self.effort * (m["Vp.effort"] + m["Vy.effort"])
+                 + self.total_variation * (m["Vp.total_variation"] + m["Vy.total_variation"]))
+        saturated = m["Vp.saturated_fraction"] + m["Vy.saturated_fraction"]
+        if saturated > 0:
+            value += self.saturation_penalty * (1.0 + saturated)
+        return value if math.isfinite(value) else FAILED_OBJECTIVE
+
+
+@dataclass(frozen=True)
+class TuneSpec:
+    """A parsed tune file."""
+
+    name: str
+    scenario: object
+    bounds: dict[str, tuple[float, float]]
+    objective: Objective
+    maxiter: int
+    popsize: int
+    seed: int
+    source: Path
+
+
+def load_tune(path: Path | str) -> TuneSpec:
+    """Read a tune file strictly (see ``cosim/studies/tune_ipbsmc.toml``)."""
+    path = resolve_study_path(path)
+    f = Fields(read_toml(path), path)
+    ref = f.get("scenario", str)
+    scenario = load_scenario(path.parent / ref if ref.endswith(".toml") and not Path(ref).is_absolute() else ref)
+    duration = f.get("duration", float, None)
+    if duration is not None:
+        if not duration > 0:
+            raise ConfigError(f"{path}: field 'duration' must be > 0")
+        scenario = scenario.with_changes(duration=duration)
+    params = f.table("parameters", required=True)
+    bounds = {}
+    for key in params.data:
+        sub = params.table(key)
+        low, high = sub.get("low", float), sub.get("high", float)
+        sub.done()
+        if not (math.isfinite(low) and math.isfinite(high) and high > low):
+            raise ConfigError(f"{path}: field 'parameters.{key}': need finite low < high, "
+                              f"got {low}, {high}")
+        bounds[key] = (low, high)
+    params.done()
+    if not bounds:
+        raise ConfigError(f"{path}: field 'parameters' is empty: nothing to tune")
+    o = f.table("objective")
+    objective = Objective(o.get("iae", float, 1.0), o.get("effort", float, 0.0),
+                          o.get("total_variation", float, 0.0), o.get("saturation_penalty", float, 1000.0))
+    o.done()
+    if any(w < 0 for w in (objective.iae, objective.effort, objective.total_variation)):
+        raise ConfigError(f"{path}: [objective] weights must be >= 0")
+    opt = f.table("optimizer")
+    maxiter, popsize, seed = opt.get("maxiter", int, 20), opt.get("popsize", int, 6), opt.get("seed", int, 1)
+    opt.done()
+    if maxiter < 1 or popsize < 1:
+        raise ConfigError(f"{path}: [optimizer] maxiter and popsize must be >= 1")
+    spec = TuneSpec(f.get("name", str, path.stem), scenario, bounds, objective, maxiter,
+                    popsize, seed, path)
+    f.done()
+    return spec
+
+
+class Evaluator:
+    """Scores parameter vectors through the engine; records every evaluation."""
+
+    def __init__(self, spec: TuneSpec, prepared: Prepared, engine: Engine,
+                 table: ResultsTable, progress: bool) -> None:
+        self.spec, self.prepared, self.engine, self.table = spec, prepared, engine, table
+        self.names = list(spec.bounds)
+        self.progress = progress
+        self.scores: list[float] = []
+        self.best: tuple[float, dict[str, float]] = (math.inf, {})
+
+    def evaluate(self, vectors: list[np.ndarray]) -> list[float]:
+        first = len(self.scores)
+        tasks = [self.prepared.task(first + i, dict(zip(self.names, map(float, x))))
+                 for i, x in enumerate(vectors)]
+        outcomes = {o.run_id: o for o in execute(
+            self.engine, tasks, self.table, f"{self.spec.name} (evaluations {first}+)",
+            len(tasks), progress=self.progress,
+            extra_of=lambda o: {"objective": self.spec.objective(o)})}
+        scores = [self.spec.objective(outcomes[t.run_id]) for t in tasks]
+        for task, score in zip(tasks, scores):
+            self.scores.append(score)
+            if score < self.best[0]:
+                self.best = (score, task.values)
+        return scores
+
+    def map(self, _func, population) -> list[float]:
+        """scipy's ``workers`` map: the whole population in parallel (``_func`` is scipy's
+        wrapper of the same objective, evaluated here through the engine instead)."""
+        return self.evaluate(list(population))
+
+
+def write_gains(path: Path, spec: TuneSpec, prepared: Prepared, values: dict[str, float],
+                score: float, start_score: float) -> None:
+    """A gains file for ``python -m cosim run --gains``."""
+    tables: dict[str, dict[str, float]] = {"controller": {}, "plant": {}}
+    for name, value in values.items():
+        target = prepared.targets[name]
+        tables[target.role][target.variable] = value
+    lines = [f"# Tuned by 'python -m cosim tune {spec.source}' on scenario {spec.scenario.name!r}",
+             f"# ({spec.scenario.duration:g} s): objective {score:.6g}, start {start_score:.6g}.",
+             "# Use: python -m cosim run --scenario NAME --gains THIS_FILE"]
+    for table, entries in tables.items():
+        if entries:
+            lines.append(f"\n[{table}]")
+            lines += [f"{k} = {v!r}" for k, v in entries.items()]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def tune(spec: TuneSpec, out_dir: Path, args: argparse.Namespace) -> int:
+    """Run the optimisation; write history.csv, best_gains.toml, tune.json, convergence.png."""
+    from scipy.optimize import differential_evolution
+
+    prepared = prepare(spec.scenario, list(spec.bounds), (), spec.source, args.system, args.fmu_dir)
+    for name, t in prepared.targets.items():
+        if t.role == "disturbance" or t.type != "Real":
+            raise ConfigError(f"{spec.source}: parameter {name!r}: only Real FMU parameters can be tuned")
+    start = np.array([min(max(prepared.nominal[n], lo), hi) for n, (lo, hi) in spec.bounds.items()])
+    out_dir.mkdir(parents=True, exist_ok=True)
+    table = ResultsTable(out_dir / "history.csv", list(spec.bounds), resume=False, extra=("objective",))
+    status = 0
+    try:
+        with make_engine(prepared.payload, args.workers, args.dask) as engine:
+            evaluator = Evaluator(spec, prepared, engine, table, progress=not args.no_progress)
+            start_score = evaluator.evaluate([start])[0]
+            print(f"{spec.name}: start objective {start_score:.6g}")
+            try:
+                result = differential_evolution(
+                    lambda x: math.nan, list(spec.bounds.values()), x0=start, seed=spec.seed,
+                    maxiter=spec.maxiter, popsize=spec.popsize, polish=False,
+                    updating="deferred", workers=evaluator.map)
+                message = str(result.message)
+            except (StudyInterrupted, KeyboardInterrupt) as exc:
+                message = f"stopped early: {exc or 'interrupted'}"
+                print(f"error: {message}; the evaluations so far are in {table.path}", file=sys.stderr)
+                status = 1
+    finally:
+        table.close()
+    best_score, best = evaluator.best
+    write_gains(out_dir / "best_gains.toml", spec, prepared, best, best_score, start_score)
+    (out_dir / "tune.json").write_text(json.dumps(
+        {"tune": str(spec.source), "evaluations": len(evaluator.scores), "start": dict(zip(spec.bounds, start.tolist())),
+         "start_objective": start_score, "best": best, "best_objective": best_score,
+         "optimizer": "scipy.optimize.differential_evolution", "message": message}, indent=2) + "\n",
+        encoding="utf-8")
+    if not args.no_plots:
+        from .study_plots import plot_convergence
+        plot_convergence(np.array(evaluator.scores), out_dir, f"{spec.name}: objective")
+    print(f"best objective {best_score:.6g} (start {start_score:.6g}) after "
+          f"{len(evaluator.scores)} evaluations: " + ", ".join(f"{k} = {v:.6g}" for k, v in best.items()))
+    print(f"gains file: {out_dir / 'best_gains.toml'}")
+    return status
+
+
+def register(subparsers) -> None:
+    """Add the ``tune`` command."""
+    parser = subparsers.add_parser(
+        "tune", help="tune gains against an objective (differential evolution)",
+        description="Minimise a weighted sum of IAE, effort and total variation over the "
+                    "parameters of a tune file; write the best gains and the history.")
+    parser.add_argument("file", help="tune file (.toml) or shipped name (tune_ipbsmc)")
+    parser.add_argument("--out", type=Path, help=f"output folder (default: ./{DEFAULT_TUNE_OUT}/<name>)")
+    add_engine_options(parser)
+    parser.set_defaults(handler=tune_command)
+
+
+def tune_command(args: argparse.Namespace) -> int:
+    """``python -m cosim tune FILE``."""
+    check_workers(args)
+    spec = load_tune(args.file)
+    return tune(spec, args.out or DEFAULT_TUNE_OUT / spec.name, args)

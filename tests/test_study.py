@@ -1,0 +1,276 @@
+"""Parameter studies and tuning, end to end over the built FMUs: the local spawn pool and a
+Dask LocalCluster agree run for run; an interrupted study resumes to the same table; bad
+study files are one-line errors before any run; the tuner improves on its start."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.cli import main
+from cosim.study_results import read_table
+from cosim.study_worker import FMUBlob, RunTask, _LOCAL, _discard_workspace, run_task
+from cosim.system import load_system
+
+SMALL = """
+name = "small"
+scenario = "disturbed"
+duration = 0.6
+plot_metrics = ["theta.iae", "Vp.peak_abs"]
+[grid]
+"IPBSMC.lambda_theta" = [2.0, 4.0]
+"IPBSMC.gamma_theta" = {{ start = 0.002, stop = 0.006, num = 2 }}
+{extra}
+"""
+MONTE_CARLO = """
+[monte_carlo]
+count = 3
+seed = 7
+[monte_carlo.parameters]
+"Aero2Plant.Jp" = { distribution = "uniform", relative = 0.2 }
+"Aero2Plant.Kyy" = { distribution = "normal", relative = 0.1 }
+"""
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("study_fmus")
+    assert main(["build", "--out", str(out)]) == 0
+    return out
+
+
+def write(tmp_path: Path, text: str, name: str = "study.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def study(fmu_dir: Path, file: Path, out: Path, *extra: str) -> int:
+    return main(["study", str(file), "--out", str(out), "--fmu-dir", str(fmu_dir),
+                 "--no-progress", *extra])
+
+
+def comparable(path: Path) -> dict:
+    table = read_table(path)
+    table.pop("wall_time_s")
+    return table
+
+
+def assert_same_table(a: Path, b: Path) -> None:
+    ta, tb = comparable(a), comparable(b)
+    assert ta.keys() == tb.keys()
+    for key in ta:
+        if key in ("status", "error"):
+            assert ta[key] == tb[key], key
+        else:
+            np.testing.assert_array_equal(ta[key], tb[key], err_msg=key)
+
+
+@pytest.fixture(scope="module")
+def local_run(fmu_dir, tmp_path_factory) -> Path:
+    """The small grid x Monte Carlo study (12 runs) on the local pool of 2 processes."""
+    tmp = tmp_path_factory.mktemp("local")
+    out = tmp / "out"
+    assert study(fmu_dir, write(tmp, SMALL.format(extra=MONTE_CARLO)), out, "--workers", "2") == 0
+    return out
+
+
+def test_study_end_to_end_on_the_local_pool(local_run):
+    table = read_table(local_run / "runs.csv")
+    assert list(table["run_id"]) == list(range(12))
+    assert table["status"] == ["complete"] * 12
+    assert sorted(set(table["IPBSMC.lambda_theta"])) == [2.0, 4.0]
+    assert sorted(set(table["IPBSMC.gamma_theta"])) == [0.002, 0.006]
+    jp = table["Aero2Plant.Jp"]
+    assert np.all((jp >= 0.0232 * 0.8) & (jp <= 0.0232 * 1.2))
+    # Common random numbers: every grid point gets the same three Monte Carlo samples.
+    np.testing.assert_array_equal(jp[:3], jp[3:6])
+    assert len(set(jp[:3])) == 3
+    summary = json.loads((local_run / "summary.json").read_text())
+    assert summary["complete"] == 12 and summary["failed"] == 0
+    iae = np.asarray(table["theta.iae"])
+    assert summary["metrics"]["theta.iae"]["p50"] == pytest.approx(np.percentile(iae, 50))
+    assert summary["metrics"]["theta.iae"]["p95"] == pytest.approx(np.percentile(iae, 95))
+    assert (local_run / "heatmap_theta_iae.png").stat().st_size > 0
+    with (local_run / "summary.csv").open() as handle:
+        assert next(csv.reader(handle))[:2] == ["metric", "mean"]
+
+
+def test_dask_local_cluster_agrees_run_for_run(fmu_dir, local_run, tmp_path):
+    """The same study on a Dask LocalCluster (FMUs scattered as bytes): identical table."""
+    out = tmp_path / "dask"
+    assert study(fmu_dir, write(tmp_path, SMALL.format(extra=MONTE_CARLO)), out,
+                 "--dask", "local", "--workers", "2") == 0
+    assert_same_table(local_run / "runs.csv", out / "runs.csv")
+
+
+def test_monte_carlo_alone_and_failed_runs_are_recorded(fmu_dir, tmp_path):
+    """A run whose FMU rejects its parameters is recorded as failed with the message; the
+    study goes on; a Monte Carlo-only study plots distributions."""
+    text = """
+name = "mc"
+scenario = "undisturbed"
+duration = 0.4
+plot_metrics = ["psi.iae"]
+[monte_carlo]
+count = 6
+seed = 2
+[monte_carlo.parameters]
+"Aero2Plant.Jy" = { distribution = "normal", mean = 0.0, std = 0.03 }
+"""
+    out = tmp_path / "out"
+    assert study(fmu_dir, write(tmp_path, text), out, "--workers", "2") == 0
+    table = read_table(out / "runs.csv")
+    negative = table["Aero2Plant.Jy"] <= 0
+    assert negative.any() and (~negative).any()
+    for status, error, bad in zip(table["status"], table["error"], negative):
+        assert (status == "failed") == bad
+        if bad:
+            assert "Jy" in error
+    assert (out / "distribution_psi_iae.png").is_file()
+
+
+def test_workers_reuse_their_instances(fmu_dir):
+    """In one worker the FMUs are extracted and instantiated once; a reset instance gives
+    exactly what a fresh one gives."""
+    from cosim.scenario import load_scenario
+    spec = load_system()
+    blobs = tuple(FMUBlob.read(name, fmu_dir / f"{name}.fmu") for name in spec.components)
+    scenario = load_scenario("undisturbed").with_changes(duration=0.3)
+    task = RunTask(0, {}, scenario, None, "gauss-seidel")
+    try:
+        first = run_task((spec, blobs), task)
+        workspace = _LOCAL.workspace
+        second = run_task((spec, blobs), task)
+        assert _LOCAL.workspace is workspace and workspace.runs == 2
+        _discard_workspace()
+        fresh = run_task((spec, blobs), task)
+    finally:
+        _discard_workspace()
+    assert first.status == second.status == fresh.status == "complete"
+    assert first.metrics == second.metrics == fresh.metrics
+
+
+def _pool_workers(pid: int) -> list[int]:
+    """The spawned pool workers among the children of ``pid`` (not its resource tracker)."""
+    found = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        for child in (task / "children").read_text().split():
+            cmdline = Path(f"/proc/{child}/cmdline").read_bytes().replace(b"\0", b" ")
+            if b"spawn_main" in cmdline:
+                found.append(int(child))
+    return found
+
+
+def _rows(path: Path) -> int:
+    try:
+        return max(0, len(path.read_text().splitlines()) - 1)
+    except FileNotFoundError:
+        return 0
+
+
+def test_resume_after_a_killed_worker_gives_the_same_table(fmu_dir, tmp_path):
+    """Kill a worker process mid-study: the study stops (exit 1, says --resume), keeps what
+    finished; --resume runs only the rest; the table equals an uninterrupted one."""
+    text = SMALL.format(extra="").replace('"IPBSMC.lambda_theta" = [2.0, 4.0]',
+                                          '"IPBSMC.lambda_theta" = { start = 1.0, stop = 8.0, num = 12 }')
+    file = write(tmp_path, text)
+    out = tmp_path / "interrupted"
+    command = [sys.executable, "-m", "cosim", "study", str(file), "--out", str(out),
+               "--fmu-dir", str(fmu_dir), "--no-progress", "--no-plots", "--workers", "2"]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while _rows(out / "runs.csv") < 3 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.01)
+        workers = _pool_workers(proc.pid) if proc.poll() is None else []
+        assert workers, "the study ended before a worker could be killed"
+        os.kill(workers[0], signal.SIGKILL)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1, err
+    assert "--resume" in err
+    done = _rows(out / "runs.csv")
+    assert 3 <= done < 24
+    resumed = subprocess.run(command + ["--resume"], capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert f"{done} already done, {24 - done} to run" in resumed.stdout
+    reference = tmp_path / "reference"
+    assert study(fmu_dir, file, reference, "--workers", "2", "--no-plots") == 0
+    assert_same_table(reference / "runs.csv", out / "runs.csv")
+
+
+def test_existing_table_needs_resume(fmu_dir, local_run, tmp_path, capsys):
+    file = write(tmp_path, SMALL.format(extra=MONTE_CARLO))
+    assert study(fmu_dir, file, local_run) == 2
+    assert "--resume" in capsys.readouterr().err
+    changed = write(tmp_path, SMALL.format(extra=MONTE_CARLO).replace("seed = 7", "seed = 8"), "changed.toml")
+    assert study(fmu_dir, changed, local_run, "--resume") == 2
+    assert "other parameter values" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("edit, named", [
+    (('"IPBSMC.lambda_theta"', '"IPBSMC.lambda_thetaa"'), "IPBSMC.lambda_thetaa"),
+    (('"IPBSMC.lambda_theta"', '"Plant.lambda_theta"'), "unknown component 'Plant'"),
+    (("num = 2", "num = 0"), "grid.IPBSMC.gamma_theta.num"),
+    (('{ start = 0.002, stop = 0.006, num = 2 }', '{ start = 0.006, stop = 0.002, step = 0.001 }'),
+     "empty range"),
+    (("count = 3", "count = -1"), "monte_carlo.count"),
+    (('distribution = "uniform"', 'distribution = "cauchy"'), "distribution"),
+    (('duration = 0.6', 'duration = 0.6\nspeed = 2'), "speed"),
+    (('"theta.iae"', '"theta.iaee"'), "theta.iaee"),
+    (("[2.0, 4.0]", "[]"), "empty list"),
+])
+def test_bad_study_file_is_one_line_before_any_run(fmu_dir, tmp_path, capsys, edit, named):
+    text = SMALL.format(extra=MONTE_CARLO).replace(*edit)
+    out = tmp_path / "out"
+    assert study(fmu_dir, write(tmp_path, text), out) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and named in err, err
+    assert not (out / "runs.csv").exists()
+
+
+def test_tuner_improves_on_its_start_and_writes_a_gains_file(fmu_dir, tmp_path):
+    text = """
+name = "short_tune"
+scenario = "realistic"
+duration = 1.0
+[parameters]
+"IPBSMC.lambda_theta" = { low = 0.5, high = 12.0 }
+"IPBSMC.lambda_psi" = { low = 0.5, high = 12.0 }
+[objective]
+iae = 1.0
+effort = 1e-5
+[optimizer]
+maxiter = 2
+popsize = 3
+seed = 3
+"""
+    out = tmp_path / "tune"
+    assert main(["tune", str(write(tmp_path, text)), "--out", str(out), "--fmu-dir", str(fmu_dir),
+                 "--no-progress", "--workers", "2"]) == 0
+    result = json.loads((out / "tune.json").read_text())
+    assert result["best_objective"] < result["start_objective"]
+    history = read_table(out / "history.csv")
+    assert len(history["run_id"]) == result["evaluations"] > 1
+    assert history["objective"][0] == pytest.approx(result["start_objective"])
+    assert min(history["objective"]) == pytest.approx(result["best_objective"])
+    assert (out / "convergence.png").is_file()
+    # The gains file runs, and gives the tuned objective's tracking.
+    run_out = tmp_path / "run"
+    assert main(["run", "--scenario", "realistic", "--gains", str(out / "best_gains.toml"),
+                 "--fmu-dir", str(fmu_dir), "--out", str(run_out), "--no-progress",
+                 "--no-plots", "--step", "0.002"]) == 0
+    values = json.loads((run_out / "metrics.json").read_text())["controller_values"]
+    assert values["lambda_theta"] == pytest.approx(result["best"]["IPBSMC.lambda_theta"])
