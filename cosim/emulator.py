@@ -11,9 +11,10 @@ hardware it has
 - encoders (pitch 2880, yaw 4096 counts/rev) and rate channels in counts/s, optional rate
   noise, and one sample of I/O delay (a command is answered with the sample of the last
   tick, and applied from the next tick on);
-- one client at a time: while a client is active, commands from any other address are
-  dropped; so are stale (not increasing) sequence numbers, NaN voltages and every malformed
-  datagram. Each drop is counted by reason, and the counters are in the status packet.
+- one client at a time: while a client is active (until it releases the device or the
+  watchdog trips), commands from any other address are dropped; so are stale (not
+  increasing, per address) sequence numbers, NaN voltages and every malformed datagram.
+  Each drop is counted by reason, and the counters are in the status packet.
 
 Fault injection for tests: drop a fraction of the commands, delay some replies, stop
 answering after some time.
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import random
 import select
 import signal
@@ -39,6 +41,8 @@ from fmu_src.plant import Aero2Plant, initial_state
 from .exceptions import ConfigError
 
 DROP_REASONS = (*protocol.REASONS, "stale", "other_client", "not_finite", "injected", "error")
+PARENT_CHECK_TICKS = 100
+"""Ticks between checks that the parent (``--parent-pid``) still lives."""
 
 
 @dataclass(frozen=True)
@@ -67,6 +71,8 @@ class EmulatorConfig:
     duration: float = math.inf
     """s after which it exits."""
     seed: int = 0
+    parent_pid: int = 0
+    """Exit when this process is no longer the parent (0: never)."""
 
     def check(self) -> None:
         """Raise :class:`ConfigError` naming the first bad option."""
@@ -135,6 +141,8 @@ class Emulator:
         self._held: list[tuple[float, tuple[str, int], bytes]] = []
         self._running = False
         self._ticks = 0
+        self._last_seq: dict[tuple[str, int], int] = {}
+        self._tripped: set[tuple[str, int]] = set()
         self._started = time.perf_counter()
         self._sample = self._measure()
 
@@ -154,6 +162,7 @@ class Emulator:
             if s.enabled or s.applied != (0.0, 0.0):
                 self.stats.watchdog_trips += 1
                 self.stats.last_trip_after = now - s.last_command
+                self._tripped.add(s.address)
             self.session = _Session()
         vp, vy = self.session.applied
         self.state = self.plant.step(self.state, vp, vy, 0.0, 0.0, dt)
@@ -202,7 +211,9 @@ class Emulator:
         if s.address is not None and address != s.address:
             self._drop("other_client")
             return
-        if s.address == address and seq <= s.last_seq:
+        # Sequence numbers are remembered per address beyond the session: a command delayed
+        # past a watchdog trip must not drive the motors again.
+        if seq <= self._last_seq.get(address, 0):
             self._drop("stale")
             return
         vp, vy, flags = payload
@@ -212,17 +223,21 @@ class Emulator:
         if self.config.drop > 0 and self.rng.random() < self.config.drop:
             self._drop("injected")
             return
-        enabled = bool(flags & protocol.FLAG_ENABLE)
+        self._last_seq[address] = seq
+        release = bool(flags & protocol.FLAG_RELEASE)
+        enabled = bool(flags & protocol.FLAG_ENABLE) and not release
         if flags & protocol.FLAG_ZERO_ENCODERS:
             self.offsets = counts_of(*self.state[:2])
         applied = ((clamp_voltage(vp, HARDWARE_V_MAX), clamp_voltage(vy, HARDWARE_V_MAX))
                    if enabled else (0.0, 0.0))
-        self.session = _Session(address, seq, now, enabled, applied)
+        self.session = _Session() if release else _Session(address, seq, now, enabled, applied)
         self.stats.accepted += 1
+        tripped = address in self._tripped
+        self._tripped.discard(address)
         pitch, yaw, rate_p, rate_y = self._sample
         self._reply(protocol.encode_sensors(self._seq, seq, pitch, yaw, rate_p, rate_y,
                                             self.model_time, applied[0], applied[1], enabled,
-                                            False), address, now)
+                                            tripped), address, now)
 
     def _serve_until(self, deadline: float) -> None:
         sock = self.sock
@@ -244,7 +259,9 @@ class Emulator:
             readable, _, _ = select.select([sock], [], [], wait)
             if not readable:
                 continue
-            while True:
+            # Drain what is there, but never past the tick: a flood must not starve the
+            # model or the watchdog.
+            while time.perf_counter() < deadline:
                 try:
                     packet, address = sock.recvfrom(protocol.MAX_PACKET + 1)
                 except (BlockingIOError, InterruptedError):
@@ -272,6 +289,8 @@ class Emulator:
         k = 0
         try:
             while self._running and k * period < c.duration:
+                if c.parent_pid and k % PARENT_CHECK_TICKS == 0 and os.getppid() != c.parent_pid:
+                    break  # the process that started us is gone: no one will stop us
                 deadline = start + (k + 1) * period
                 self._serve_until(deadline)
                 now = time.perf_counter()
@@ -311,6 +330,8 @@ def register(subparsers) -> None:
                    help="fault: stop answering after this many s")
     p.add_argument("--duration", type=float, default=math.inf, help="exit after this many s")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise and fault draws")
+    p.add_argument("--parent-pid", type=int, default=0,
+                   help="exit when the process of this id is no longer the parent")
     p.set_defaults(handler=emulator_command)
 
 
@@ -318,7 +339,8 @@ def emulator_command(args) -> int:
     """``python -m cosim emulator``."""
     config = EmulatorConfig(args.host, args.port, args.preset, args.rate, args.watchdog,
                             args.speed, args.rate_noise, args.drop, args.delay_probability,
-                            args.delay, args.silent_after, args.duration, args.seed)
+                            args.delay, args.silent_after, args.duration, args.seed,
+                            args.parent_pid)
     emulator = Emulator(config)
     host, port = emulator.address
     if host not in ("127.0.0.1", "::1", "localhost"):

@@ -86,8 +86,11 @@ class EmulatorProcess:
 
     def __init__(self, preset: str = "aero2_hifi", watchdog: float = 0.1,
                  extra_args: tuple[str, ...] = ()) -> None:
+        # --parent-pid: it is in a session of its own (Ctrl-C is for the master, which stops
+        # it), so it must notice by itself when the master dies.
         self.args = [sys.executable, "-m", "cosim", "emulator", "--host", "127.0.0.1",
-                     "--port", "0", "--preset", preset, "--watchdog", repr(watchdog), *extra_args]
+                     "--port", "0", "--preset", preset, "--watchdog", repr(watchdog),
+                     "--parent-pid", str(os.getpid()), *extra_args]
         self.process: subprocess.Popen | None = None
         self.address = ""
         self.output: list[str] = []

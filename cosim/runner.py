@@ -119,7 +119,10 @@ def run_scenario(scenario: Scenario, spec: SystemSpec | None = None,
         return _run_loaded(scenario, spec, paths, std, algorithm_name, progress, None)
     check_hil_options(hil)
     if hil.backend == "emulator" and not hil.address:
-        with EmulatorProcess(hil.emulator_preset, hil.watchdog_timeout) as emulator:
+        # The emulator ticks at the loop's rate and at the slave's pace.
+        pace = ("--rate", f"{1.0 / scenario.step:g}",
+                "--speed", repr(float(scenario.plant_values.get("real_time_factor", 1.0))))
+        with EmulatorProcess(hil.emulator_preset, hil.watchdog_timeout, pace) as emulator:
             return _run_loaded(scenario, spec, paths, std, algorithm_name, progress,
                                hil.plant_values(emulator.address))
     return _run_loaded(scenario, spec, paths, std, algorithm_name, progress,
@@ -136,10 +139,18 @@ def _run_loaded(scenario: Scenario, spec: SystemSpec, paths: dict[str, Path],
         system = System(spec, slaves, list(SIGNALS))
         return simulate(scenario, system, std, algorithm_name, progress, device_values)
     finally:
-        for slave in slaves.values():
-            slave.terminate()
+        terminate_all(slaves, spec.plant)
         for slave in slaves.values():
             slave.free()
+
+
+def terminate_all(slaves: dict[str, Slave], plant: str) -> None:
+    """Terminate every slave, the plant first: a device in the loop gets 0 V before anything
+    else happens."""
+    if plant in slaves:  # absent when loading stopped before it
+        slaves[plant].terminate()
+    for slave in slaves.values():
+        slave.terminate()
 
 
 def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None,
@@ -188,8 +199,7 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
         wall = time.perf_counter() - start
         # Terminate before anything else: a device in the loop gets 0 V now, not after the
         # results are assembled (FMI 2.0 lets the final values be read after terminate).
-        for slave in slaves.values():
-            slave.terminate()
+        terminate_all(slaves, spec.plant)
         return RunResult(scenario, recorder.result(), {"time": "s", **recorder.units},
                          complete=error is None, error=error, wall_time=wall,
                          disturbance_std=std, v_max=scenario.plant_parameters().V_max,
@@ -197,5 +207,4 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
     finally:
         if bar is not None:
             bar.close()
-        for slave in slaves.values():
-            slave.terminate()
+        terminate_all(slaves, spec.plant)

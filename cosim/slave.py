@@ -286,11 +286,12 @@ class FMUSlave(Slave):
     def terminate(self) -> None:
         if self._fmu is None or self._terminated:
             return
-        self._terminated = True
         try:
             self._fmu.terminate()
         except Exception:  # noqa: BLE001 - terminate after a fault may fail; nothing to do
             pass
+        # Only now: a terminate interrupted (Ctrl-C) is tried again by the caller's cleanup.
+        self._terminated = True
 
     def free(self) -> None:
         self._cleanup()

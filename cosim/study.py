@@ -17,6 +17,7 @@ from typing import Any, Callable
 
 from .build import DEFAULT_FMU_DIR
 from .exceptions import ConfigError, FMUError, StudyInterrupted
+from .hil import declares_device
 from .metrics import rms
 from .runner import resolve_fmu, run_scenario
 from .scenario import Scenario
@@ -52,6 +53,9 @@ def prepare(scenario: Scenario, names: list[str], plot_metrics: tuple[str, ...],
     """Check the names, find the nominal values, calibrate the noise, read the FMUs."""
     spec = load_system(system)
     paths = {name: resolve_fmu(ref, fmu_dir) for name, ref in spec.components.items()}
+    if declares_device(paths[spec.plant]):
+        raise ConfigError(f"{spec.source}: the plant {spec.plant} is a device in the loop: "
+                          f"studies run many co-simulations in parallel, on simulated plants only")
     targets = check_names(names, plot_metrics, spec, paths, source)
     nominal = nominal_values(scenario, targets)
     calm_rms = None

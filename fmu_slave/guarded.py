@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import math
 import traceback
+import weakref
+from functools import partial
 from typing import Any, ClassVar
 from xml.etree.ElementTree import Element, SubElement
 
@@ -31,6 +33,14 @@ from .variables import UNIT_BASE, Var
 
 TIME_TOLERANCE = 1e-9
 """Relative tolerance of the doStep time check (masters compute t0 + k*h or accumulate)."""
+
+
+def _get_attribute(owner: weakref.ref, name: str) -> Any:
+    return getattr(owner(), name)
+
+
+def _set_attribute(owner: weakref.ref, name: str, value: Any) -> None:
+    setattr(owner(), name, value)
 
 
 class GuardedSlave(Fmi2Slave):
@@ -53,9 +63,16 @@ class GuardedSlave(Fmi2Slave):
         self._by_vr: dict[int, Var] = {}
         self._names_by_kind: dict[str, dict[int, str]] = {"Real": {}, "Integer": {}, "Boolean": {},
                                                             "String": {}}
+        # pythonfmu's default getters and setters are closures over the slave: a reference
+        # cycle that keeps a reset or freed instance (and what it holds) alive until the
+        # garbage collector runs. Through a weak reference, dropping it releases it at once.
+        owner = weakref.ref(self)
         for var in self.VARIABLES:
             setattr(self, var.name, var.start)
-            self.register_variable(var.to_pythonfmu())
+            registered = var.to_pythonfmu()
+            registered.getter = partial(_get_attribute, owner, var.name)
+            registered.setter = partial(_set_attribute, owner, var.name)
+            self.register_variable(registered)
         for vr, registered in self.vars.items():
             var = next(v for v in self.VARIABLES if v.name == registered.name)
             self._by_vr[vr] = var

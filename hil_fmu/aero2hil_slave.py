@@ -13,7 +13,7 @@ the device gets 0 V, motors disabled, and is closed.
 from __future__ import annotations
 
 import atexit
-import math
+import functools
 
 from fmu_slave.guarded import GuardedSlave
 from fmu_slave.plant_interface import PLANT_INPUTS, PLANT_OUTPUTS
@@ -26,6 +26,9 @@ BACKENDS = ("emulator", "quanser")
 DEADLINE_POLICIES = ("soft", "hard")
 REPLY_FRACTION = 0.5
 """Share of the period an exchange may wait for its reply before the packet counts lost."""
+MISS_FRACTION = 0.25
+"""A step whose exchange starts later than this share of the period after its deadline has
+missed the deadline (the loop overran, or the process was paused)."""
 
 _OPEN_DEVICES: list[Backend] = []
 """Devices open in this process; all are stopped at interpreter exit."""
@@ -49,6 +52,19 @@ def make_backend(kind: str, address: str, watchdog_timeout: float, v_max: float,
                                reply_timeout=REPLY_FRACTION * period)
     from fmu_src.device.quanser import QuanserBackend
     return QuanserBackend(address, watchdog_timeout, v_max, zero_encoders)
+
+
+def _stopping_on_escape(method):
+    """``method`` that stops the device before any exception escapes into the host (a
+    KeyboardInterrupt can land in any FMI call: pythonfmu runs in the host's interpreter)."""
+    @functools.wraps(method)
+    def guarded(self, *args):
+        try:
+            return method(self, *args)
+        except BaseException:
+            self._stop_device()
+            raise
+    return guarded
 
 
 class Aero2HIL(GuardedSlave):
@@ -80,7 +96,8 @@ class Aero2HIL(GuardedSlave):
                   check=(lambda v: True, "a boolean"), kind="Boolean"),
         local("lateness", "Real", "s", "How late the last exchange started after its deadline"),
         local("round_trip", "Real", "s", "Duration of the last exchange (write and read)"),
-        local("missed_deadlines", "Integer", None, "Steps that began after their deadline"),
+        local("missed_deadlines", "Integer", None,
+              "Steps whose exchange started more than a quarter period after the deadline"),
         local("lost_packets", "Integer", None, "Exchanges with no reply in time"),
         local("late_packets", "Integer", None, "Replies that came after their exchange gave up"),
         local("device_time", "Real", "s", "Device clock of the last sample (nan: none)"),
@@ -95,9 +112,12 @@ class Aero2HIL(GuardedSlave):
 
     # --- device -----------------------------------------------------------------------
     def _stop_device(self) -> None:
-        device, self._device = self._device, None
+        # Forget the device only once it is stopped: an interruption inside safe_stop leaves
+        # it registered, so terminate or the exit hook stops it again.
+        device = self._device
         if device is not None:
             device.safe_stop()
+            self._device = None
             if device in _OPEN_DEVICES:
                 _OPEN_DEVICES.remove(device)
 
@@ -152,13 +172,13 @@ class Aero2HIL(GuardedSlave):
             self._stop_device()
             return (f"step {h!r} s: this FMU runs at a fixed communication step, "
                     f"{self._step!r} s since the first step")
-        arrival, self.lateness = self._schedule.wait(self._steps_done + 1)
-        if arrival > 0.0:
+        _, self.lateness = self._schedule.wait(self._steps_done + 1)
+        if self.lateness > MISS_FRACTION * self._schedule.period:
             self.missed_deadlines += 1
             if self.deadline_policy == "hard":
                 self._stop_device()
-                return (f"deadline missed by {arrival * 1e3:.3f} ms (deadline_policy = hard): "
-                        f"motors stopped")
+                return (f"deadline missed by {self.lateness * 1e3:.3f} ms (more than "
+                        f"{MISS_FRACTION:g} of the period; deadline_policy = hard): motors stopped")
         v_max = self.V_max
         Vp = clamp_voltage(clamp_voltage(self.Vp, v_max) + self.dVp, v_max)
         Vy = clamp_voltage(clamp_voltage(self.Vy, v_max) + self.dVy, v_max)
@@ -187,3 +207,9 @@ class Aero2HIL(GuardedSlave):
         # pythonfmu's reset drops this instance for a new one: release the device with it.
         if getattr(self, "_device", None) is not None:
             self._stop_device()
+
+
+for _entry in ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode",
+               "do_step", "terminate", "get_real", "get_integer", "get_boolean", "get_string",
+               "set_real", "set_integer", "set_boolean", "set_string"):
+    setattr(Aero2HIL, _entry, _stopping_on_escape(getattr(Aero2HIL, _entry)))

@@ -85,10 +85,20 @@ def test_malformed_packets_are_dropped_and_counted(emulator, client):
     assert command(client, 14, 0.0, 0.0, enable=False)[0] == 14
 
 
-def test_watchdog_zeroes_motors_within_its_timeout(emulator, client):
-    """One command at 10 V, then silence: the motors go to 0 V between WATCHDOG and
-    WATCHDOG plus two ticks (measured by the emulator itself); commands then resume."""
-    command(client, 1, 10.0, 10.0)
+def test_watchdog_zeroes_motors_within_its_timeout():
+    """One command at 10 V, then silence: the motors go to 0 V between the watchdog timeout
+    and the timeout plus one tick and scheduling jitter (measured by the emulator itself);
+    the next command says the watchdog expired; a command delayed past the trip is stale."""
+    watchdog = 0.3  # long enough to see the 10 V before it trips, on a busy machine
+    with EmulatorProcess("aero2_hifi", watchdog) as emulator, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as client:
+        client.connect(parse_address(emulator.address))
+        client.settimeout(1.0)
+        _watchdog_trip(emulator, client, watchdog)
+
+
+def _watchdog_trip(emulator, client, watchdog):
+    command(client, 2, 10.0, 10.0)
     assert query_status(emulator.address)["applied_V"] == [10.0, 10.0]
     deadline = time.monotonic() + 2.0
     while time.monotonic() < deadline:
@@ -100,9 +110,30 @@ def test_watchdog_zeroes_motors_within_its_timeout(emulator, client):
     assert status["watchdog_trips"] == 1
     trip_after = status["last_trip_after_s"]
     print(f"watchdog zeroed the motors {trip_after * 1e3:.1f} ms after the last command")
-    assert WATCHDOG <= trip_after <= WATCHDOG + 2 / 500 + 0.02
-    assert command(client, 2, 3.0, 3.0)[6:8] == (3.0, 3.0)  # commands resume
-    command(client, 3, 0.0, 0.0, enable=False)
+    assert watchdog <= trip_after <= watchdog + 1 / 500 + 0.05
+    client.send(protocol.encode_command(1, 9.0, 9.0, True))  # older than the last command
+    time.sleep(0.05)
+    assert query_status(emulator.address)["dropped"]["stale"] == 1
+    payload = command(client, 3, 3.0, 3.0)  # commands resume, told of the trip once
+    assert payload[6:8] == (3.0, 3.0) and payload[8] & protocol.FLAG_WATCHDOG_EXPIRED
+    assert not command(client, 4, 3.0, 3.0)[8] & protocol.FLAG_WATCHDOG_EXPIRED
+    command(client, 5, 0.0, 0.0, enable=False)
+
+
+def test_release_lets_another_client_in(emulator, client):
+    """While a client is active another is dropped; once it releases, the other gets in."""
+    command(client, 1, 2.0, 2.0)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other:
+        other.connect(parse_address(emulator.address))
+        other.settimeout(0.2)
+        other.send(protocol.encode_command(1, 5.0, 5.0, True))
+        with pytest.raises(TimeoutError):
+            other.recv(protocol.MAX_PACKET)
+        client.send(protocol.encode_command(2, 0.0, 0.0, False, release=True))
+        time.sleep(0.02)
+        assert query_status(emulator.address)["client"] is None
+        assert command(other, 2, 5.0, 5.0)[6:8] == (5.0, 5.0)
+        command(other, 3, 0.0, 0.0, enable=False)
 
 
 def test_fault_injection_drop_everything_answers_nothing():

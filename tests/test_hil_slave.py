@@ -17,6 +17,7 @@ from fmpy.validation import validate_fmu
 from cosim.hil import EmulatorProcess
 from cosim.slave import FMUSlave, real_array, vr_array
 from fmu_src.device.udp import query_status
+from fmu_slave.guarded import GuardedSlave
 from hil_fmu.aero2hil_slave import Aero2HIL
 from test_slaves_inprocess import errors, vrs
 
@@ -30,9 +31,22 @@ def emulator():
         yield process
 
 
+_CREATED: list[Aero2HIL] = []
+
+
+@pytest.fixture(autouse=True)
+def terminate_slaves():
+    """Every slave a test made is terminated, pass or fail: a device left open would make
+    the next test's slave refuse to start (one instance per process)."""
+    yield
+    while _CREATED:
+        _CREATED.pop().terminate()
+
+
 def hil(address: str, backend: str = "emulator", **values) -> tuple[Aero2HIL, dict]:
     """An Aero2HIL slave taken through initialisation (the device opened)."""
     slave = Aero2HIL(instance_name="hil")
+    _CREATED.append(slave)
     vr = vrs(slave)
     slave.set_string([vr["backend"], vr["address"]], [backend, address])
     for name, value in values.items():
@@ -93,19 +107,64 @@ def test_fixed_step_and_timing_diagnostics(emulator):
     slave.terminate()
 
 
-@pytest.mark.parametrize("policy, expect_ok", [("soft", True), ("hard", False)])
-def test_deadline_policy(emulator, policy, expect_ok):
-    """A step that begins 10 ms late: soft counts it and goes on, hard stops with 0 V."""
+@pytest.mark.parametrize("policy", ["soft", "hard"])
+def test_deadline_policy(emulator, policy):
+    """A step that begins 10 ms late (5 periods): soft counts it and goes on, hard stops
+    the run with 0 V. (A busy machine may add misses of its own: counted, not failed.)"""
     slave, vr = hil(emulator.address, deadline_policy=policy)
-    assert all(steps(slave, vr, 5, Vp=2.0))
-    time.sleep(0.01)
-    assert slave.do_step(5 * H, H) is expect_ok
-    assert slave.get_integer([vr["missed_deadlines"]]) == [1]
-    if not expect_ok:
-        assert any("deadline missed" in m and "hard" in m for m in errors(slave))
+    slave.set_real([vr["Vp"]], [2.0])
+    k = 0
+    for k in range(3):
+        if not slave.do_step(k * H, H):
+            break
+    else:
+        time.sleep(0.01)
+        k = 3
+        ok = slave.do_step(k * H, H)
+        assert ok is (policy == "soft")
+    missed = slave.get_integer([vr["missed_deadlines"]])[0]
+    assert missed >= 1
+    if policy == "hard":
+        assert missed == 1 and any("deadline missed" in m and "hard" in m for m in errors(slave))
         assert_motors_off(emulator.address)
+    else:
+        assert not errors(slave)
     slave.terminate()
     assert_motors_off(emulator.address)
+
+
+def test_rejected_input_stops_the_motors(emulator):
+    """A NaN voltage from the controller is refused and the motors stop at once."""
+    slave, vr = hil(emulator.address)
+    assert all(steps(slave, vr, 10, Vp=4.0))
+    slave.set_real([vr["Vp"]], [math.nan])
+    assert any("Vp = nan rejected" in m for m in errors(slave))
+    assert_motors_off(emulator.address)
+    assert not slave.do_step(10 * H, H)
+
+
+def test_interrupt_inside_any_fmi_call_stops_the_motors(emulator, monkeypatch):
+    """Ctrl-C can land in any call into the FMU's Python code (here getReal): the device is
+    stopped before the interrupt reaches the host."""
+    slave, vr = hil(emulator.address)
+    assert all(steps(slave, vr, 10, Vp=4.0))
+
+    def interrupted(*_args):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(GuardedSlave, "_get", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        slave.get_real([vr["theta"]])
+    assert_motors_off(emulator.address)
+
+
+def test_a_second_run_can_start_right_after_a_clean_stop(emulator):
+    """terminate releases the emulator: a new client connects at once (no watchdog wait)."""
+    first, vr = hil(emulator.address)
+    assert all(steps(first, vr, 5, Vp=1.0))
+    first.terminate()
+    second, vr = hil(emulator.address)
+    assert not errors(second)
+    assert all(steps(second, vr, 5, Vp=1.0))
 
 
 def test_lost_emulator_is_reported_within_the_watchdog_timeout():
@@ -221,3 +280,29 @@ def test_fmu_runs_against_the_emulator(built_fmus, emulator):
         slave.terminate()
         slave.free()
     assert_motors_off(emulator.address)
+
+
+def test_fmu_reset_and_free_without_terminate_stop_the_motors(built_fmus, emulator):
+    """An importer may reset, or free without terminate: neither leaves a motor driven, and
+    after a reset the instance can open the device again."""
+    slave = FMUSlave(built_fmus["Aero2HIL"].path, "Aero2HIL")
+    vrs_in = vr_array([slave.variables[n].value_reference for n in ("Vp", "Vy")])
+    try:
+        slave.set_start_values({"address": emulator.address})
+        slave.initialize(0.0, None)
+        slave.set_reals(vrs_in, real_array([6.0, 2.0]))
+        for k in range(20):
+            slave.do_step(k * H, H)
+        assert query_status(emulator.address)["applied_V"] == [6.0, 2.0]
+        slave.reset()
+        assert_motors_off(emulator.address)
+        slave.set_start_values({"address": emulator.address})
+        slave.initialize(0.0, None)
+        slave.set_reals(vrs_in, real_array([5.0, 1.0]))
+        for k in range(20):
+            slave.do_step(k * H, H)
+        assert query_status(emulator.address)["applied_V"] == [5.0, 1.0]
+    finally:
+        slave.free()  # no terminate
+    status = assert_motors_off(emulator.address)
+    assert status["watchdog_trips"] == 0

@@ -49,8 +49,7 @@ def test_open_sequence(hw):
         ("set_encoder_counts", ([2, 3], 2, [0, 0])),
         ("watchdog_set_analog_expiration_state", ([0, 1], 2, [0.0, 0.0])),
         ("watchdog_set_digital_expiration_state", ([0, 1], 2, [hw.DigitalState.LOW] * 2)),
-        ("watchdog_start", (0.1,)),
-    ]
+    ]  # the watchdog starts with the first enabled exchange, not before
     backend.safe_stop()
 
 
@@ -79,9 +78,10 @@ def test_open_refused_by_the_board(hw):
 
 
 def test_open_failing_after_the_card_opened_shuts_it_down(hw):
-    hw.FAIL["watchdog_start"] = "watchdog not supported"
+    hw.FAIL["watchdog_set_analog_expiration_state"] = "watchdog not supported"
     backend = QuanserBackend("", 0.1, 18.0)
-    with pytest.raises(DeviceError, match="watchdog_start failed: watchdog not supported"):
+    with pytest.raises(DeviceError, match="watchdog_set_analog_expiration_state failed: "
+                                          "watchdog not supported"):
         backend.open()
     assert names(hw)[-len(SHUTDOWN):] == SHUTDOWN
 
@@ -104,8 +104,7 @@ def test_exchange_reads_pitch_and_yaw_and_converts(hw, device):
     hw.ENCODER_COUNTS.update({2: 720, 3: 1024})
     hw.OTHER_VALUES.update({14002: 2880.0, 14003: -4096.0})
     reading = device.exchange(0.0, 0.0, enable=False)
-    assert [(n, a[:2]) for n, a in hw.CALLS] == [
-        ("watchdog_reload", ()),
+    assert [(n, a[:2]) for n, a in hw.CALLS] == [  # disabled: no watchdog yet
         ("read_encoder", ([2, 3], 2)),
         ("read_other", ([14002, 14003], 2)),
         ("write_analog", ([0, 1], 2)),
@@ -148,7 +147,9 @@ def test_enables_written_only_on_change(hw, device):
     device.exchange(0.0, 0.0, enable=False)
     device.exchange(0.0, 0.0, enable=False)
     assert calls_of(hw, "write_digital") == [([0, 1], 2, [1, 1]), ([0, 1], 2, [0, 0])]
-    assert names(hw).count("watchdog_reload") == 5
+    # Started by the first enabled exchange, reloaded by every exchange after it.
+    assert names(hw).count("watchdog_start") == 1
+    assert names(hw).count("watchdog_reload") == 3
     assert device.stats.exchanges == 5
 
 
@@ -190,11 +191,12 @@ def test_exchange_after_safe_stop_raises(device):
 @pytest.mark.parametrize("failing", ["watchdog_reload", "read_encoder", "read_other",
                                      "write_analog", "write_digital"])
 def test_failure_mid_run_stops_the_device(hw, device, failing):
+    device.exchange(1.0, 1.0)  # enabled: the watchdog runs from here on
     device.exchange(0.0, 0.0, enable=False)
     hw.FAIL[failing] = "USB transfer failed"
     hw.CALLS.clear()
     with pytest.raises(DeviceError, match=f"{failing} failed: USB transfer failed"):
-        device.exchange(3.0, 3.0)  # enabling: write_digital is part of this exchange
+        device.exchange(3.0, 3.0)  # enabling again: write_digital is part of this exchange
     assert names(hw)[0] == "watchdog_reload"
     assert hw.CALLS[-len(SHUTDOWN):][0] == ("write_analog", ([0, 1], 2, [0.0, 0.0]))
     assert names(hw)[-len(SHUTDOWN):] == SHUTDOWN
@@ -203,10 +205,23 @@ def test_failure_mid_run_stops_the_device(hw, device, failing):
 
 
 def test_expired_watchdog_stops_the_device(hw, device):
+    device.exchange(1.0, 1.0)
     hw.WATCHDOG_EXPIRED = True
+    hw.CALLS.clear()
     with pytest.raises(DeviceError, match="watchdog expired"):
         device.exchange(1.0, 1.0)
     assert names(hw) == ["watchdog_reload", *SHUTDOWN]
+
+
+def test_watchdog_starts_with_the_first_enabled_exchange(hw, device):
+    """Not at open: a host may pause between initialisation and its first step."""
+    device.exchange(0.0, 0.0, enable=False)
+    assert "watchdog_start" not in names(hw)
+    hw.CALLS.clear()
+    device.exchange(2.0, 2.0)
+    assert names(hw) == ["watchdog_start", "read_encoder", "read_other", "write_analog",
+                         "write_digital"]
+    assert calls_of(hw, "watchdog_start") == [(0.1,)]
 
 
 def test_reopen_resets_stats_and_releases_the_old_card(hw, device):

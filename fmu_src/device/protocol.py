@@ -14,11 +14,13 @@ Every packet is one datagram, little-endian::
 Payloads:
 
 - command (17 bytes) ``<ddB``: front and rear motor voltage (V, float64), flags (bit 0:
-  motors enabled, bit 1: set the encoders to zero before this command).
+  motors enabled, bit 1: set the encoders to zero before this command, bit 2: release, the
+  client is done: 0 V, and another client may connect at once).
 - sensors (57 bytes) ``<IiidddddB``: sequence number of the command answered, pitch and yaw
   encoder counts (int32; 2880 and 4096 per revolution), pitch and yaw rate (counts/s,
   float64), device time of the sample (s), voltages applied to the front and rear motors
-  (V), flags (bit 0: motors enabled, bit 1: watchdog expired).
+  (V), flags (bit 0: motors enabled, bit 1: the watchdog zeroed the motors since this
+  client's previous command).
 - status request: empty. It is answered, and it does not feed the watchdog.
 - status: UTF-8 JSON object of the device's counters (see ``cosim/emulator.py``).
 
@@ -40,6 +42,7 @@ MAX_PACKET = 1024
 """Longest datagram either side accepts, bytes."""
 FLAG_ENABLE = 0x01
 FLAG_ZERO_ENCODERS = 0x02
+FLAG_RELEASE = 0x04
 FLAG_WATCHDOG_EXPIRED = 0x02
 
 _HEADER = struct.Struct("<2sBBIH")
@@ -65,9 +68,10 @@ def _pack(kind: int, seq: int, payload: bytes) -> bytes:
 
 
 def encode_command(seq: int, Vp: float, Vy: float, enable: bool,
-                   zero_encoders: bool = False) -> bytes:
+                   zero_encoders: bool = False, release: bool = False) -> bytes:
     """A command packet: apply (Vp, Vy) V, motors enabled or not."""
-    flags = (FLAG_ENABLE if enable else 0) | (FLAG_ZERO_ENCODERS if zero_encoders else 0)
+    flags = ((FLAG_ENABLE if enable else 0) | (FLAG_ZERO_ENCODERS if zero_encoders else 0)
+             | (FLAG_RELEASE if release else 0))
     return _pack(COMMAND, seq, _COMMAND.pack(Vp, Vy, flags))
 
 

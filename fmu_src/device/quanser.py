@@ -53,6 +53,7 @@ class QuanserBackend(Backend):
     # Class defaults so that safe_stop() and round_trip() work before any open().
     _card: Any = None
     _round_trip: float = math.nan
+    _watchdog_running = False
 
     def open(self) -> None:
         """Open the board with the motors at 0 V and disabled, and start its watchdog.
@@ -100,7 +101,10 @@ class QuanserBackend(Backend):
                    len(self._motor_ch), array("d", [0.0, 0.0]))
         self._call(card.watchdog_set_digital_expiration_state, self._enable_ch,
                    len(self._enable_ch), array("i", [hardware.DigitalState.LOW] * 2))
-        self._call(card.watchdog_start, self.watchdog_timeout)
+        # Started with the first enabled exchange, not here: until then the motors are off,
+        # and a host that pauses between initialisation and its first step must not find a
+        # latched expiry.
+        self._watchdog_running = False
 
     def exchange(self, Vp: float, Vy: float, enable: bool = True) -> SensorReading:
         """Reload the watchdog, read the sensors, then write the voltages (and enables).
@@ -126,14 +130,17 @@ class QuanserBackend(Backend):
         if card is None:
             raise DeviceError("device closed")
         start = time.perf_counter()
-        if not self._call(card.watchdog_reload):
+        enable = bool(enable)
+        if enable and not self._watchdog_running:
+            self._call(card.watchdog_start, self.watchdog_timeout)
+            self._watchdog_running = True
+        elif self._watchdog_running and not self._call(card.watchdog_reload):
             # The board has already zeroed the motors and refuses further I/O until cleared.
             self.safe_stop()
             raise DeviceError(f"Quanser Aero 2 ({self._board_id}): watchdog expired, no exchange "
                               f"for {self.watchdog_timeout} s; the motors were stopped")
         self._call(card.read_encoder, self._encoder_ch, len(self._encoder_ch), self._counts)
         self._call(card.read_other, self._rate_ch, len(self._rate_ch), self._rates)
-        enable = bool(enable)
         self._volts[0] = clamp_voltage(Vp, self.v_max) if enable else 0.0
         self._volts[1] = clamp_voltage(Vy, self.v_max) if enable else 0.0
         self._call(card.write_analog, self._motor_ch, len(self._motor_ch), self._volts)
@@ -152,7 +159,9 @@ class QuanserBackend(Backend):
         Idempotent and never raises; every call is tried even when an earlier one fails (an
         unplugged board or an expired watchdog refuses the writes, yet must still be closed).
         """
-        card, self._card = self._card, None  # from here on exchange() reports "device closed"
+        # The card is forgotten only after the sequence: an interruption inside it leaves
+        # the card set, so the next safe_stop (terminate, the exit hook) runs it again.
+        card = self._card
         if card is None:
             return
         self._enabled = False
@@ -168,6 +177,8 @@ class QuanserBackend(Backend):
             card.watchdog_clear()
         with contextlib.suppress(Exception):
             card.close()
+        self._card = None
+        self._watchdog_running = False
 
     def round_trip(self) -> float:
         """Duration of the last exchange (reload, reads and writes), s; nan before the first."""

@@ -9,6 +9,7 @@ device is reported lost. The socket is connected, so a dead emulator shows as
 """
 from __future__ import annotations
 
+import math
 import socket
 import time
 
@@ -87,13 +88,21 @@ class EmulatorBackend(Backend):
             if time.perf_counter() > deadline:
                 self.safe_stop()
                 raise DeviceError(f"no answer from the emulator at {self.host}:{self.port} "
-                                  f"within {self.watchdog_timeout:g} s (is "
-                                  f"'python -m cosim emulator' running?)")
+                                  f"within {self.watchdog_timeout:g} s ({self._why_silent()})")
+
+    def _why_silent(self) -> str:
+        try:
+            client = query_status(f"{self.host}:{self.port}", timeout=0.2).get("client")
+        except DeviceError:
+            return "is 'python -m cosim emulator' running there?"
+        return (f"it is driven by another client, {client}" if client
+                else "it answers status requests but not commands")
 
     def exchange(self, Vp: float, Vy: float, enable: bool = True) -> SensorReading | None:
         if self._sock is None:
             raise DeviceError("device closed")
         self.stats.exchanges += 1
+        self._round_trip = math.nan
         if enable:
             Vp, Vy = clamp_voltage(Vp, self.v_max), clamp_voltage(Vy, self.v_max)
         else:
@@ -140,25 +149,31 @@ class EmulatorBackend(Backend):
             now = time.perf_counter()
             self._round_trip = now - sent
             self._last_reply = now
+            if payload[8] & protocol.FLAG_WATCHDOG_EXPIRED:
+                raise DeviceError(f"the emulator at {self.host}:{self.port} zeroed the motors: "
+                                  f"its watchdog expired before this command")
             return SensorReading(payload[1], payload[2], payload[3], payload[4], payload[5])
 
     def round_trip(self) -> float:
         return self._round_trip
 
     def safe_stop(self) -> None:
-        sock, self._sock = self._sock, None
+        # The socket is forgotten only after the stop commands went out: an interruption
+        # here leaves it set, so a second safe_stop (terminate, the exit hook) sends them.
+        sock = self._sock
         if sock is None:
             return
         for _ in range(_STOP_PACKETS):
             self._seq += 1
             try:
-                sock.send(protocol.encode_command(self._seq, 0.0, 0.0, False))
+                sock.send(protocol.encode_command(self._seq, 0.0, 0.0, False, release=True))
             except OSError:
                 break
         try:
             sock.close()
         except OSError:
             pass
+        self._sock = None
 
 
 def query_status(address: str, timeout: float = 1.0) -> dict:
