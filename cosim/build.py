@@ -60,6 +60,9 @@ _HARDWARE = (("needsExecutionTool", False), ("canHandleVariableCommunicationStep
 FMUS = {
     "Aero2Plant": FMUSpec("Aero2Plant", "plant_fmu", "aero2plant_slave", _STATEFUL),
     "IPBSMC": FMUSpec("IPBSMC", "controller_fmu", "ipbsmc_slave", _STATEFUL),
+    "PID": FMUSpec("PID", "controller_fmu", "pid_slave", _STATEFUL),
+    "LQR": FMUSpec("LQR", "controller_fmu", "lqr_slave", _STATEFUL),
+    "SMC": FMUSpec("SMC", "controller_fmu", "smc_slave", _STATEFUL),
     "Aero2HIL": FMUSpec("Aero2HIL", "hil_fmu", "aero2hil_slave", _HARDWARE),
 }
 

@@ -6,10 +6,10 @@ import signal
 import sys
 import traceback
 
-from . import build_command, emulator, run, study, tune
+from . import build_command, compare, emulator, run, study, tune
 from .exceptions import BuildError, ConfigError, FMUError, ParameterError
 
-COMMANDS = (build_command, run, study, tune, emulator)
+COMMANDS = (build_command, run, study, tune, compare, emulator)
 USER_ERRORS = (BuildError, ConfigError, FMUError, ParameterError, OSError)
 
 

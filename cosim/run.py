@@ -6,12 +6,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from .build import DEFAULT_FMU_DIR
+from .build import DEFAULT_FMU_DIR, FMUS
 from .exceptions import ConfigError
 from .hil import HILOptions, format_hil_report
 from .presets import PRESETS, preset_variants
 from .report import comparison_table, write_run
-from .runner import run_scenario
+from .runner import model_identifier, run_scenario
 from .scenario import apply_gains, load_scenario
 from .system import DEFAULT_SYSTEM, load_system
 
@@ -30,7 +30,10 @@ def add_common_options(parser: argparse.ArgumentParser) -> None:
                         help="system file: components and connections (default: the paper's loop)")
     parser.add_argument("--plant", help="plant FMU to use instead of the system's: a .fmu path, "
                                         "or 'hil' for the Aero2HIL device in the loop")
-    parser.add_argument("--controller", help="controller FMU to use instead of the system's")
+    parser.add_argument("--controller",
+                        help="controller to use instead of the system's: IPBSMC, PID, LQR, SMC "
+                             "or a .fmu path (the scenario's [controller] gains apply only to "
+                             "the controller they are for; see --gains)")
     parser.add_argument("--preset", choices=PRESETS, default="aero2",
                         help="'paper' runs Table 1 as printed, with and without the 24 V limit")
     parser.add_argument("--step", type=float, help="communication step, s (default: the scenario's)")
@@ -73,8 +76,9 @@ def _system(args):
         if role == "plant" and fmu == "hil":
             spec.replace_fmu(role, "Aero2HIL")
         elif fmu:
-            if not fmu.endswith(".fmu"):
-                raise ConfigError(f"--{role} {fmu!r}: expected a path to a .fmu file")
+            if not fmu.endswith(".fmu") and fmu not in FMUS:
+                raise ConfigError(f"--{role} {fmu!r}: expected a project FMU "
+                                  f"({', '.join(FMUS)}) or a path to a .fmu file")
             spec.replace_fmu(role, fmu)
     return spec
 
@@ -88,7 +92,8 @@ def run_cases(names: list[str], args) -> int:
                      args.emulator_preset)
     summaries, failed = {}, False
     for name in names:
-        scenario = load_scenario(name)
+        scenario = load_scenario(name).for_controller(
+            model_identifier(spec.components[spec.controller], args.fmu_dir))
         if args.gains is not None:
             scenario = apply_gains(scenario, args.gains)
         if args.step is not None:

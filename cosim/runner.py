@@ -58,6 +58,19 @@ def resolve_fmu(reference: str, fmu_dir: Path) -> Path:
     return path
 
 
+def model_identifier(reference: str, fmu_dir: Path | str) -> str:
+    """The model identifier of a component's FMU (a project name is its own)."""
+    if reference in FMUS:
+        return reference
+    from fmpy import read_model_description
+
+    try:
+        md = read_model_description(str(resolve_fmu(reference, Path(fmu_dir))), validate=False)
+    except Exception as exc:  # noqa: BLE001 - FMPy raises bare exceptions for bad archives
+        raise FMUError(f"{reference}: not a readable FMU ({type(exc).__name__}: {exc})") from None
+    return md.coSimulation.modelIdentifier if md.coSimulation else md.modelName
+
+
 def _apply_values(slave: Slave, defaults: dict[str, Any], overrides: dict[str, Any],
                   scenario: Scenario, table: str) -> None:
     for name in overrides:

@@ -70,6 +70,8 @@ class Scenario:
     disturbance: Disturbance
     metrics: MetricWindows = field(default_factory=MetricWindows)
     source: Path | None = None
+    controller_for: str = "IPBSMC"
+    """The controller (FMU model identifier) that the ``[controller]`` gains are for."""
 
     @property
     def steps(self) -> int:
@@ -79,6 +81,14 @@ class Scenario:
     def with_changes(self, **changes: Any) -> "Scenario":
         """A copy with fields replaced."""
         return replace(self, **changes)
+
+    def for_controller(self, name: str) -> "Scenario":
+        """The scenario run by controller ``name``: the ``[controller]`` gains are dropped if
+        they are another controller's (the controller then starts from its own defaults; a
+        gains file can set them)."""
+        if name == self.controller_for:
+            return self
+        return replace(self, controller_values={}, controller_for=name)
 
     def plant_parameters(self) -> PlantParameters:
         """The plant's physical parameters (set plus overrides)."""
@@ -203,6 +213,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         disturbance=_disturbance(f.table("disturbance")),
         metrics=_metric_windows(f.table("metrics")),
         source=path,
+        controller_for=f.get("gains_for", str, "IPBSMC"),
     )
     reference = f.table("reference")
     for axis in reference.data:

@@ -9,6 +9,7 @@ and pushed to disk the moment it arrives.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 from dataclasses import dataclass
@@ -23,7 +24,8 @@ from .runner import resolve_fmu, run_scenario
 from .scenario import Scenario
 from .study_engine import Engine, make_engine
 from .study_file import Study, load_study
-from .study_plan import Target, check_names, nominal_values, scenario_for_run
+from .study_plan import (Target, check_names, check_scenario_values, nominal_values,
+                         scenario_for_run)
 from .study_results import ResultsTable, summarize_table, write_summary
 from .study_worker import FMUBlob, RunOutcome, RunTask
 from .system import DEFAULT_SYSTEM, SystemSpec, load_system
@@ -42,6 +44,13 @@ class Prepared:
     calm_rms: tuple[float, float] | None
     payload: tuple[SystemSpec, tuple[FMUBlob, ...]]
 
+    def fingerprint(self) -> str:
+        """What a resumed study must share with the one on disk: the scenario, the system
+        and the FMUs (by content)."""
+        text = repr((self.scenario, str(self.spec.source), self.spec.components,
+                     [b.digest for b in self.payload[1]]))
+        return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
     def task(self, run_id: int, values: dict[str, Any]) -> RunTask:
         """The task of one run."""
         scenario, std = scenario_for_run(self.scenario, self.targets, values, self.calm_rms)
@@ -49,14 +58,20 @@ class Prepared:
 
 
 def prepare(scenario: Scenario, names: list[str], plot_metrics: tuple[str, ...], source: Path,
-            system: Path, fmu_dir: Path) -> Prepared:
-    """Check the names, find the nominal values, calibrate the noise, read the FMUs."""
+            system: Path, fmu_dir: Path, controller: str | None = None) -> Prepared:
+    """Check the names, find the nominal values, calibrate the noise, read the FMUs.
+
+    ``controller`` (a project FMU name or a .fmu path) replaces the system's controller.
+    """
     spec = load_system(system)
+    if controller:
+        spec.replace_fmu("controller", controller)
     paths = {name: resolve_fmu(ref, fmu_dir) for name, ref in spec.components.items()}
     if declares_device(paths[spec.plant]):
         raise ConfigError(f"{spec.source}: the plant {spec.plant} is a device in the loop: "
                           f"studies run many co-simulations in parallel, on simulated plants only")
-    targets = check_names(names, plot_metrics, spec, paths, source)
+    check_scenario_values(scenario, spec, paths)
+    targets = check_names(names, plot_metrics, spec, paths, source, scenario)
     nominal = nominal_values(scenario, targets)
     calm_rms = None
     d = scenario.disturbance
@@ -70,44 +85,67 @@ def prepare(scenario: Scenario, names: list[str], plot_metrics: tuple[str, ...],
     return Prepared(scenario, spec, targets, nominal, calm_rms, (spec, blobs))
 
 
+class RunBar:
+    """A progress bar of runs: done, failed, and the time left (tqdm's estimate)."""
+
+    def __init__(self, label: str, total: int, already: int = 0, enabled: bool = True) -> None:
+        from tqdm import tqdm
+
+        self.failed = 0
+        self.bar = tqdm(total=total, initial=already, desc=label, unit="run",
+                        disable=not enabled, dynamic_ncols=True)
+
+    def done(self, outcome: RunOutcome) -> None:
+        self.failed += outcome.status != "complete"
+        self.bar.update(1)
+        self.bar.set_postfix(failed=self.failed, refresh=False)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
 def execute(engine: Engine, tasks: list[RunTask], table: ResultsTable | None, label: str,
             total: int, already: int = 0, progress: bool = True,
-            extra_of: Callable[[RunOutcome], dict[str, Any]] | None = None) -> list[RunOutcome]:
+            extra_of: Callable[[RunOutcome], dict[str, Any]] | None = None,
+            bar: RunBar | None = None) -> list[RunOutcome]:
     """Run ``tasks``; append each outcome (with ``extra_of(outcome)`` columns) to ``table``
-    as it arrives; a progress bar shows runs done, failures and the time left."""
-    from tqdm import tqdm
-
-    bar = tqdm(total=total, initial=already, desc=label, unit="run", disable=not progress,
-               dynamic_ncols=True)
-    outcomes, failed = [], 0
+    as it arrives, and count it on ``bar`` (a bar of its own when None)."""
+    own = bar is None
+    bar = bar or RunBar(label, total, already, progress)
+    outcomes = []
     try:
         for outcome in engine.run(tasks):
             if table is not None:
                 table.add(outcome, extra_of(outcome) if extra_of else None)
             outcomes.append(outcome)
-            failed += outcome.status != "complete"
-            bar.update(1)
-            bar.set_postfix(failed=failed, refresh=False)
+            bar.done(outcome)
     finally:
-        bar.close()
+        if own:
+            bar.close()
     return outcomes
 
 
 def run_study(study: Study, out_dir: Path, args: argparse.Namespace) -> int:
     """Run (or resume) ``study`` into ``out_dir``; return the exit status."""
     prepared = prepare(study.scenario, study.parameter_names, study.plot_metrics, study.source,
-                       args.system, args.fmu_dir)
+                       args.system, args.fmu_dir, controller=study.controller)
     planned = dict(enumerate(study.runs(prepared.nominal)))
     out_dir.mkdir(parents=True, exist_ok=True)
+    plan = {"study": str(study.source), "runs": len(planned), "parameters": study.parameter_names,
+            "nominal": prepared.nominal, "noise_rms_of_nominal_V": prepared.calm_rms,
+            "fingerprint": prepared.fingerprint()}
+    plan_path = out_dir / "study.json"
+    if args.resume and plan_path.is_file():
+        earlier = json.loads(plan_path.read_text(encoding="utf-8")).get("fingerprint")
+        if earlier != plan["fingerprint"]:
+            raise ConfigError(f"{plan_path}: the study on disk ran another scenario, system or "
+                              f"FMUs than this one: use another --out")
     table = ResultsTable(out_dir / "runs.csv", study.parameter_names, resume=args.resume)
     status = 0
     try:
         table.check_planned(planned)
         missing = [i for i in planned if i not in table.done_ids()]
-        (out_dir / "study.json").write_text(json.dumps(
-            {"study": str(study.source), "runs": len(planned), "parameters": study.parameter_names,
-             "nominal": prepared.nominal, "noise_rms_of_nominal_V": prepared.calm_rms},
-            indent=2) + "\n", encoding="utf-8")
+        plan_path.write_text(json.dumps(plan, indent=2) + "\n", encoding="utf-8")
         print(f"{study.name}: {len(planned)} runs, {len(planned) - len(missing)} already done, "
               f"{len(missing)} to run -> {out_dir}")
         tasks = [prepared.task(i, planned[i]) for i in missing]

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -85,6 +85,12 @@ class Study:
     seed: int
     plot_metrics: tuple[str, ...]
     source: Path
+    controller: str | None = None
+    """A project controller FMU (PID, ...) or .fmu path that replaces the system's."""
+
+    def with_count(self, count: int) -> "Study":
+        """The same study with ``count`` Monte Carlo samples (the first draws are shared)."""
+        return replace(self, count=count)
 
     @property
     def parameter_names(self) -> list[str]:
@@ -198,6 +204,9 @@ def load_study(path: Path | str) -> Study:
     if candidate.suffix == ".toml" and not candidate.is_absolute():
         candidate = path.parent / candidate
     scenario = load_scenario(candidate if candidate.suffix == ".toml" else scenario_ref)
+    controller = f.get("controller", str, None)
+    if controller:
+        scenario = scenario.for_controller(controller)
     duration = f.get("duration", float, None)
     if duration is not None:
         if not duration > 0:
@@ -223,7 +232,7 @@ def load_study(path: Path | str) -> Study:
     study = Study(name=f.get("name", str, path.stem), description=f.get("description", str, ""),
                   scenario=scenario, grid=grid, distributions=distributions, count=count,
                   seed=seed, plot_metrics=tuple(f.get("plot_metrics", list, ["theta.iae", "psi.iae"])),
-                  source=path)
+                  source=path, controller=controller)
     f.done()
     if not study.parameter_names:
         raise ConfigError(f"{path}: nothing to vary: give a [grid] or a [monte_carlo] table")

@@ -30,20 +30,29 @@ class Target:
 
 
 def check_names(names: list[str], plot_metrics: tuple[str, ...], spec: SystemSpec,
-                fmu_paths: dict[str, Path], source: Path) -> dict[str, Target]:
-    """Resolve every parameter name; a name the FMUs do not have is a :class:`ConfigError`
-    naming the file, the key and what is allowed."""
+                fmu_paths: dict[str, Path], source: Path, scenario: Scenario) -> dict[str, Target]:
+    """Resolve every parameter name; a name the FMUs do not have, or one that would change
+    nothing, is a :class:`ConfigError` naming the file, the key and why."""
     from fmpy import read_model_description
 
     parameters = {}
     for role in ("plant", "controller"):
         component = getattr(spec, role)
         md = read_model_description(str(fmu_paths[component]), validate=False)
-        parameters[component] = (role, {v.name: v for v in md.modelVariables
-                                         if v.causality == "parameter"})
+        entry = (role, {v.name: v for v in md.modelVariables if v.causality == "parameter"})
+        # A parameter is named after its component or after the FMU in it (PID.kp_theta
+        # when the controller component runs PID.fmu).
+        parameters[component] = entry
+        parameters.setdefault(md.coSimulation.modelIdentifier, entry)
     targets = {}
     for name in names:
         if name in ("disturbance.seed", "disturbance.scale"):
+            if not scenario.disturbance.enabled:
+                raise ConfigError(f"{source}: parameter {name!r}: scenario {scenario.name!r} "
+                                  f"has no disturbance (its [disturbance] is not enabled)")
+            if name == "disturbance.scale" and scenario.disturbance.std is not None:
+                raise ConfigError(f"{source}: parameter {name!r}: scenario {scenario.name!r} "
+                                  f"gives the noise std directly, so scale changes nothing")
             targets[name] = Target(name, "disturbance", name.split(".")[1],
                                    "Integer" if name.endswith("seed") else "Real", None)
             continue
@@ -66,6 +75,21 @@ def check_names(names: list[str], plot_metrics: tuple[str, ...], spec: SystemSpe
     return targets
 
 
+def check_scenario_values(scenario: Scenario, spec: SystemSpec, fmu_paths: dict[str, Path]) -> None:
+    """The scenario's ``[plant]`` and ``[controller]`` keys must be parameters of the FMUs:
+    checked once before a study, not found wrong by every run."""
+    from fmpy import read_model_description
+
+    for role, values in (("plant", scenario.plant_values), ("controller", scenario.controller_values)):
+        component = getattr(spec, role)
+        md = read_model_description(str(fmu_paths[component]), validate=False)
+        known = {v.name for v in md.modelVariables if v.causality in ("parameter", "input")}
+        for name in values:
+            if name not in known:
+                raise ConfigError(f"{scenario.source}: field '{role}.{name}': {component} "
+                                  f"({fmu_paths[component].name}) has no parameter {name!r}")
+
+
 def nominal_values(scenario: Scenario, targets: dict[str, Target]) -> dict[str, float]:
     """The value each parameter has in the scenario (or its FMU start value)."""
     plant, controller = scenario.plant_start_values(), scenario.controller_start_values()
@@ -75,9 +99,17 @@ def nominal_values(scenario: Scenario, targets: dict[str, Target]) -> dict[str, 
             values[name] = float(getattr(scenario.disturbance, t.variable))
         else:
             table = plant if t.role == "plant" else controller
-            start = table.get(t.variable, t.start)
-            values[name] = float(start) if start is not None else float("nan")
+            values[name] = _number(table.get(t.variable, t.start), t.type)
     return values
+
+
+def _number(value: Any, kind: str) -> float:
+    # Start values from a model description are strings ("false", "0.0232").
+    if value is None:
+        return float("nan")
+    if kind == "Boolean":
+        return float(value if isinstance(value, bool) else str(value).lower() in ("true", "1"))
+    return float(value)
 
 
 def scenario_for_run(scenario: Scenario, targets: dict[str, Target], values: dict[str, Any],

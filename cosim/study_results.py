@@ -46,17 +46,18 @@ class ResultsTable:
     """``runs.csv`` of a study, opened for appending."""
 
     def __init__(self, path: Path, parameter_names: list[str], resume: bool,
-                 extra: tuple[str, ...] = ()) -> None:
+                 extra: tuple[str, ...] = (), resumable: bool = True) -> None:
         self.path = path
         self.columns = columns_of(parameter_names, extra)
         self.extra = extra
         self.parameter_names = parameter_names
         self.rows: dict[int, dict[str, str]] = {}
         if path.exists() and resume:
+            _cut_partial_line(path)
             self.rows = self._read()
         elif path.exists() and path.stat().st_size > 0:
-            raise ConfigError(f"{path}: a study table is already there: use --resume to "
-                              f"complete it, or another --out")
+            raise ConfigError(f"{path}: a table is already there: use another --out"
+                              + (" or --resume to complete it" if resumable else ""))
         path.parent.mkdir(parents=True, exist_ok=True)
         new = not path.exists() or path.stat().st_size == 0
         self.handle = path.open("a", newline="", encoding="utf-8")
@@ -114,12 +115,30 @@ class ResultsTable:
         self.handle.close()
 
 
+def _cut_partial_line(path: Path) -> None:
+    """Drop a last row that a crash cut short (no newline): that run is simply missing, and
+    the next row must not be appended to it."""
+    data = path.read_bytes()
+    end = data.rfind(b"\n") + 1
+    if end < len(data):
+        with path.open("r+b") as handle:
+            handle.truncate(end)
+
+
 def read_table(path: Path) -> dict[str, np.ndarray | list[str]]:
     """A study table as columns: numbers as float arrays, ``status``/``error`` as lists,
-    sorted by run id."""
+    sorted by run id (one row per id, the last written; rows cut short are skipped)."""
     with Path(path).open(newline="", encoding="utf-8") as handle:
-        rows = list(csv.DictReader(handle))
-    rows.sort(key=lambda r: int(r["run_id"]))
+        reader = csv.reader(handle)
+        header = next(reader, [])
+        by_id = {}
+        for line in reader:
+            if len(line) == len(header):
+                try:
+                    by_id[int(line[0])] = dict(zip(header, line))
+                except ValueError:
+                    continue
+    rows = [by_id[k] for k in sorted(by_id)]
     out: dict[str, Any] = {}
     for name in rows[0].keys() if rows else []:
         values = [r[name] for r in rows]

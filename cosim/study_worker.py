@@ -1,10 +1,12 @@
 """What runs inside a study worker process: the FMUs arrive as bytes (no shared file system
-needed), are extracted and instantiated once per worker (per thread, for Dask workers with
-several threads), and every run resets and reuses the instances: FMPy users hit crashes after
+needed), are extracted and instantiated once per worker process, and every run resets and reuses the
+instances: FMPy users hit crashes after
 about a thousand fresh instantiations, and instantiating costs more than a short run.
 
 Everything that crosses the process boundary is plain data: :class:`FMUBlob`,
-:class:`RunTask`, :class:`RunOutcome`, :class:`~cosim.system.SystemSpec`.
+:class:`RunTask`, :class:`RunOutcome`, :class:`~cosim.system.SystemSpec`. A worker holds one
+set of instances and runs one task at a time (a Dask worker with several threads gains
+nothing from more: pythonfmu runs on the interpreter lock).
 """
 from __future__ import annotations
 
@@ -13,6 +15,8 @@ import hashlib
 import math
 import os
 import shutil
+import signal
+import socket
 import tempfile
 import threading
 import time
@@ -26,6 +30,9 @@ from .runner import simulate
 from .scenario import SIGNALS, Scenario
 from .slave import FMUSlave
 from .system import System, SystemSpec
+
+PARENT_POLL = 0.5
+"""s between a pool worker's checks that the main process still lives."""
 
 
 @dataclass(frozen=True)
@@ -72,11 +79,11 @@ class RunOutcome:
 
 
 class Workspace:
-    """The extracted FMUs and their instances, wired as a system, for one worker thread."""
+    """The extracted FMUs and their instances, wired as a system, for one worker process."""
 
-    def __init__(self, spec: SystemSpec, blobs: tuple[FMUBlob, ...]) -> None:
-        self.key = (spec.source, tuple(b.digest for b in blobs))
-        self.folder = Path(tempfile.mkdtemp(prefix="cosim_worker_"))
+    def __init__(self, spec: SystemSpec, blobs: tuple[FMUBlob, ...], scratch: Path | None) -> None:
+        self.key = workspace_key(spec, blobs)
+        self.folder = Path(tempfile.mkdtemp(prefix="cosim_worker_", dir=scratch))
         self.slaves: dict[str, FMUSlave] = {}
         try:
             for blob in blobs:
@@ -89,10 +96,12 @@ class Workspace:
             raise
         self.runs = 0
 
+    def reset(self) -> None:
+        """Back to instantiated (raises FMUError if an instance cannot be reset)."""
+        for slave in self.slaves.values():
+            slave.reset()
+
     def run(self, task: RunTask) -> RunOutcome:
-        if self.runs:
-            for slave in self.slaves.values():
-                slave.reset()
         self.runs += 1
         result = simulate(task.scenario, self.system, task.disturbance_std, task.algorithm)
         s = task.scenario
@@ -113,61 +122,60 @@ class Workspace:
         shutil.rmtree(self.folder, ignore_errors=True)
 
 
-_LOCAL = threading.local()
-_ALL: list[Workspace] = []
-_ALL_LOCK = threading.Lock()
+def workspace_key(spec: SystemSpec, blobs: tuple[FMUBlob, ...]) -> tuple:
+    """What identifies a workspace: the system and the FMUs' digests."""
+    return (str(spec.source), tuple(b.digest for b in blobs))
 
 
-def _close_all() -> None:
-    with _ALL_LOCK:
-        for workspace in _ALL:
-            workspace.close()
-        _ALL.clear()
+# One workspace per process, and one run at a time in it: a Dask worker with several
+# threads would otherwise run several pythonfmu instances on one interpreter lock for no
+# gain. The lock makes extra threads wait instead.
+_RUN_LOCK = threading.Lock()
+_WORKSPACE: Workspace | None = None
+_SCRATCH: Path | None = None
 
 
-atexit.register(_close_all)
-
-
-def _workspace(spec: SystemSpec, blobs: tuple[FMUBlob, ...]) -> Workspace:
-    current = getattr(_LOCAL, "workspace", None)
-    key = (spec.source, tuple(b.digest for b in blobs))
-    if current is not None and current.key == key:
-        return current
-    if current is not None:
-        current.close()
-    workspace = Workspace(spec, blobs)
-    _LOCAL.workspace = workspace
-    with _ALL_LOCK:
-        _ALL.append(workspace)
-    return workspace
-
-
-def _discard_workspace() -> None:
-    workspace = getattr(_LOCAL, "workspace", None)
-    _LOCAL.workspace = None
+def _close_workspace() -> None:
+    global _WORKSPACE
+    workspace, _WORKSPACE = _WORKSPACE, None
     if workspace is not None:
         workspace.close()
-        with _ALL_LOCK:
-            if workspace in _ALL:
-                _ALL.remove(workspace)
+
+
+atexit.register(_close_workspace)
+
+
+def _workspace(spec: SystemSpec, blobs: tuple[FMUBlob, ...], fresh: bool = False) -> Workspace:
+    global _WORKSPACE
+    if _WORKSPACE is not None and _WORKSPACE.key == workspace_key(spec, blobs) and not fresh:
+        if _WORKSPACE.runs:
+            try:
+                _WORKSPACE.reset()
+            except FMUError:
+                fresh = True  # an instance that cannot reset is rebuilt, once
+        if not fresh:
+            return _WORKSPACE
+    _close_workspace()
+    _WORKSPACE = Workspace(spec, blobs, _SCRATCH)
+    return _WORKSPACE
 
 
 def run_task(payload: tuple[SystemSpec, tuple[FMUBlob, ...]], task: RunTask) -> RunOutcome:
     """Run one task in this worker; never raises for a run's own failure (it is recorded)."""
     spec, blobs = payload
     start = time.perf_counter()
-    worker = f"{os.getpid()}"
-    try:
-        outcome = _workspace(spec, blobs).run(task)
-    except (ConfigError, FMUError, ParameterError) as exc:
-        # The instances may be in any state after a failed set-up: start the next run afresh.
-        _discard_workspace()
-        outcome = RunOutcome(task.run_id, task.values, "failed", str(exc))
-    except Exception as exc:  # noqa: BLE001 - one broken run must not end the study
-        _discard_workspace()
-        outcome = RunOutcome(task.run_id, task.values, "failed", f"{type(exc).__name__}: {exc}")
+    with _RUN_LOCK:
+        try:
+            outcome = _workspace(spec, blobs).run(task)
+        except (ConfigError, FMUError, ParameterError) as exc:
+            # A run refused in set-up (a rejected parameter): the next run resets the
+            # instances, which clears the fault; no re-instantiation.
+            outcome = RunOutcome(task.run_id, task.values, "failed", str(exc))
+        except Exception as exc:  # noqa: BLE001 - one broken run must not end the study
+            _close_workspace()
+            outcome = RunOutcome(task.run_id, task.values, "failed", f"{type(exc).__name__}: {exc}")
     outcome.wall_time = time.perf_counter() - start
-    outcome.worker = worker
+    outcome.worker = f"{socket.gethostname()}:{os.getpid()}"
     if outcome.status == "complete":
         for name in METRIC_NAMES:
             outcome.metrics.setdefault(name, math.nan)
@@ -178,10 +186,23 @@ def run_task(payload: tuple[SystemSpec, tuple[FMUBlob, ...]], task: RunTask) -> 
 _PAYLOAD: tuple[SystemSpec, tuple[FMUBlob, ...]] | None = None
 
 
-def init_pool_worker(payload: tuple[SystemSpec, tuple[FMUBlob, ...]]) -> None:
-    """ProcessPoolExecutor initializer: keep the FMUs for this process's runs."""
-    global _PAYLOAD
+def init_pool_worker(payload: tuple[SystemSpec, tuple[FMUBlob, ...]], scratch: str,
+                     parent: int) -> None:
+    """ProcessPoolExecutor initializer: keep the FMUs for this process's runs, extract them
+    under the pool's ``scratch`` folder, leave Ctrl-C to the main process, and exit when
+    the main process is gone."""
+    global _PAYLOAD, _SCRATCH
     _PAYLOAD = payload
+    _SCRATCH = Path(scratch)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+
+
+def _watch_parent(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(PARENT_POLL)
+    _close_workspace()
+    os._exit(1)
 
 
 def run_pool_task(task: RunTask) -> RunOutcome:

@@ -24,9 +24,9 @@ import numpy as np
 
 from .exceptions import ConfigError, StudyInterrupted
 from .scenario import load_scenario
-from .study import Prepared, add_engine_options, check_workers, execute, prepare
+from .study import Prepared, RunBar, add_engine_options, check_workers, execute, prepare
 from .study_engine import Engine, make_engine
-from .study_file import resolve_study_path
+from .study_file import STUDY_DIR, resolve_study_path
 from .study_results import ResultsTable
 from .study_worker import RunOutcome
 from .tomlfile import Fields, read_toml
@@ -66,9 +66,10 @@ class TuneSpec:
     bounds: dict[str, tuple[float, float]]
     objective: Objective
     maxiter: int
-    popsize: int
+    population: int
     seed: int
     source: Path
+    controller: str | None = None
 
 
 def load_tune(path: Path | str) -> TuneSpec:
@@ -77,6 +78,9 @@ def load_tune(path: Path | str) -> TuneSpec:
     f = Fields(read_toml(path), path)
     ref = f.get("scenario", str)
     scenario = load_scenario(path.parent / ref if ref.endswith(".toml") and not Path(ref).is_absolute() else ref)
+    controller = f.get("controller", str, None)
+    if controller:
+        scenario = scenario.for_controller(controller)
     duration = f.get("duration", float, None)
     if duration is not None:
         if not duration > 0:
@@ -99,15 +103,19 @@ def load_tune(path: Path | str) -> TuneSpec:
     objective = Objective(o.get("iae", float, 1.0), o.get("effort", float, 0.0),
                           o.get("total_variation", float, 0.0), o.get("saturation_penalty", float, 1000.0))
     o.done()
-    if any(w < 0 for w in (objective.iae, objective.effort, objective.total_variation)):
-        raise ConfigError(f"{path}: [objective] weights must be >= 0")
+    for name in ("iae", "effort", "total_variation", "saturation_penalty"):
+        if not getattr(objective, name) >= 0:
+            raise ConfigError(f"{path}: field 'objective.{name}' must be >= 0")
     opt = f.table("optimizer")
-    maxiter, popsize, seed = opt.get("maxiter", int, 20), opt.get("popsize", int, 6), opt.get("seed", int, 1)
+    maxiter, population = opt.get("maxiter", int, 10), opt.get("population", int, 24)
+    seed = opt.get("seed", int, 1)
     opt.done()
-    if maxiter < 1 or popsize < 1:
-        raise ConfigError(f"{path}: [optimizer] maxiter and popsize must be >= 1")
+    if maxiter < 1:
+        raise ConfigError(f"{path}: field 'optimizer.maxiter' must be >= 1, got {maxiter}")
+    if population < 5:
+        raise ConfigError(f"{path}: field 'optimizer.population' must be >= 5, got {population}")
     spec = TuneSpec(f.get("name", str, path.stem), scenario, bounds, objective, maxiter,
-                    popsize, seed, path)
+                    population, seed, path, controller)
     f.done()
     return spec
 
@@ -116,10 +124,11 @@ class Evaluator:
     """Scores parameter vectors through the engine; records every evaluation."""
 
     def __init__(self, spec: TuneSpec, prepared: Prepared, engine: Engine,
-                 table: ResultsTable, progress: bool) -> None:
+                 table: ResultsTable, bar: RunBar) -> None:
         self.spec, self.prepared, self.engine, self.table = spec, prepared, engine, table
         self.names = list(spec.bounds)
-        self.progress = progress
+        self.bar = bar
+        self.generation = 0
         self.scores: list[float] = []
         self.best: tuple[float, dict[str, float]] = (math.inf, {})
 
@@ -127,10 +136,11 @@ class Evaluator:
         first = len(self.scores)
         tasks = [self.prepared.task(first + i, dict(zip(self.names, map(float, x))))
                  for i, x in enumerate(vectors)]
+        generation = self.generation
+        self.generation += 1
         outcomes = {o.run_id: o for o in execute(
-            self.engine, tasks, self.table, f"{self.spec.name} (evaluations {first}+)",
-            len(tasks), progress=self.progress,
-            extra_of=lambda o: {"objective": self.spec.objective(o)})}
+            self.engine, tasks, self.table, self.spec.name, len(tasks), bar=self.bar,
+            extra_of=lambda o: {"objective": self.spec.objective(o), "generation": generation})}
         scores = [self.spec.objective(outcomes[t.run_id]) for t in tasks]
         for task, score in zip(tasks, scores):
             self.scores.append(score)
@@ -144,6 +154,18 @@ class Evaluator:
         return self.evaluate(list(population))
 
 
+def initial_population(spec: TuneSpec) -> np.ndarray:
+    """A Latin hypercube of ``population`` points in the bounds (scipy puts the start point
+    in place of the first): the budget, (maxiter + 1) x population evaluations, does not
+    depend on how many parameters are tuned, so controllers with more or fewer gains get
+    the same number of runs."""
+    from scipy.stats import qmc
+
+    low, high = np.array(list(spec.bounds.values())).T
+    sample = qmc.LatinHypercube(d=len(spec.bounds), seed=spec.seed).random(spec.population)
+    return qmc.scale(sample, low, high)
+
+
 def write_gains(path: Path, spec: TuneSpec, prepared: Prepared, values: dict[str, float],
                 score: float, start_score: float) -> None:
     """A gains file for ``python -m cosim run --gains``."""
@@ -151,7 +173,9 @@ def write_gains(path: Path, spec: TuneSpec, prepared: Prepared, values: dict[str
     for name, value in values.items():
         target = prepared.targets[name]
         tables[target.role][target.variable] = value
-    lines = [f"# Tuned by 'python -m cosim tune {spec.source}' on scenario {spec.scenario.name!r}",
+    shipped = spec.source.parent.resolve() == STUDY_DIR.resolve()
+    lines = [f"# Tuned by 'python -m cosim tune {spec.source.stem if shipped else spec.source}' "
+             f"on scenario {spec.scenario.name!r}",
              f"# ({spec.scenario.duration:g} s): objective {score:.6g}, start {start_score:.6g}.",
              "# Use: python -m cosim run --scenario NAME --gains THIS_FILE"]
     for table, entries in tables.items():
@@ -165,31 +189,37 @@ def tune(spec: TuneSpec, out_dir: Path, args: argparse.Namespace) -> int:
     """Run the optimisation; write history.csv, best_gains.toml, tune.json, convergence.png."""
     from scipy.optimize import differential_evolution
 
-    prepared = prepare(spec.scenario, list(spec.bounds), (), spec.source, args.system, args.fmu_dir)
+    prepared = prepare(spec.scenario, list(spec.bounds), (), spec.source, args.system,
+                       args.fmu_dir, controller=spec.controller)
     for name, t in prepared.targets.items():
         if t.role == "disturbance" or t.type != "Real":
             raise ConfigError(f"{spec.source}: parameter {name!r}: only Real FMU parameters can be tuned")
     start = np.array([min(max(prepared.nominal[n], lo), hi) for n, (lo, hi) in spec.bounds.items()])
     out_dir.mkdir(parents=True, exist_ok=True)
-    table = ResultsTable(out_dir / "history.csv", list(spec.bounds), resume=False, extra=("objective",))
+    table = ResultsTable(out_dir / "history.csv", list(spec.bounds), resume=False,
+                         extra=("objective", "generation"), resumable=False)
+    bar = RunBar(spec.name, (spec.maxiter + 1) * spec.population, enabled=not args.no_progress)
     status = 0
     try:
         with make_engine(prepared.payload, args.workers, args.dask) as engine:
-            evaluator = Evaluator(spec, prepared, engine, table, progress=not args.no_progress)
-            start_score = evaluator.evaluate([start])[0]
-            print(f"{spec.name}: start objective {start_score:.6g}")
+            evaluator = Evaluator(spec, prepared, engine, table, bar)
             try:
+                # scipy puts x0 first in the initial population: evaluation 0 is the start.
                 result = differential_evolution(
                     lambda x: math.nan, list(spec.bounds.values()), x0=start, seed=spec.seed,
-                    maxiter=spec.maxiter, popsize=spec.popsize, polish=False,
-                    updating="deferred", workers=evaluator.map)
+                    maxiter=spec.maxiter, init=initial_population(spec), polish=False,
+                    updating="deferred", workers=evaluator.map, tol=0.0)  # the whole budget
                 message = str(result.message)
             except (StudyInterrupted, KeyboardInterrupt) as exc:
                 message = f"stopped early: {exc or 'interrupted'}"
                 print(f"error: {message}; the evaluations so far are in {table.path}", file=sys.stderr)
                 status = 1
     finally:
+        bar.close()
         table.close()
+    if not evaluator.scores:
+        return status
+    start_score = evaluator.scores[0]
     best_score, best = evaluator.best
     write_gains(out_dir / "best_gains.toml", spec, prepared, best, best_score, start_score)
     (out_dir / "tune.json").write_text(json.dumps(

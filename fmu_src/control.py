@@ -81,6 +81,23 @@ class ControlOutput:
     Vy_demand: float
 
 
+def voltage_of_torque(model: PlantParameters) -> tuple[float, float, float, float]:
+    """(D_t Lambda)^-1 as (pp, py, yp, yy), V/(N*m): the voltages that give a torque pair.
+
+    Raises
+    ------
+    ParameterError
+        If Lambda is singular.
+    """
+    det = model.thrust_determinant
+    if abs(det) < SINGULAR_DETERMINANT:
+        raise ParameterError(
+            f"thrust matrix Lambda is singular: Kpp*Kyy - Kpy*Kyp = {det:.3g}, "
+            "eq. 25 needs its inverse")
+    scale = 1.0 / (model.D_t * det)
+    return model.Kyy * scale, -model.Kpy * scale, -model.Kyp * scale, model.Kpp * scale
+
+
 class IPBSMCLaw:
     """Evaluate eq. 25 for one measurement.
 
@@ -97,17 +114,14 @@ class IPBSMCLaw:
         If Lambda is singular (eq. 25 needs its inverse).
     """
 
+    PASSIVITY = 1.0
+    """Weight of the passivity term -1/2 M' s (1: the paper's law; conventional SMC: 0)."""
+
     def __init__(self, model: PlantParameters, gains: IPBSMCGains) -> None:
-        det = model.thrust_determinant
-        if abs(det) < SINGULAR_DETERMINANT:
-            raise ParameterError(
-                f"thrust matrix Lambda is singular: Kpp*Kyy - Kpy*Kyp = {det:.3g}, "
-                "eq. 25 needs its inverse")
         self.model = model
         self.gains = gains
         self.dynamics = Aero2Dynamics(model)
-        scale = 1.0 / (model.D_t * det)
-        self._inv = (model.Kyy * scale, -model.Kpy * scale, -model.Kyp * scale, model.Kpp * scale)
+        self._inv = voltage_of_torque(model)
 
     def _switch(self, s: float) -> float:
         if self.gains.use_sign:
@@ -131,7 +145,7 @@ class IPBSMCLaw:
                  - k.gamma_theta * self._switch(s_theta))
         tau_y = (m.Dy * psi_dot - 2.0 * c_sc * psi_dot * theta_dot
                  - m_yaw * (k.lambda_psi * e_psi_dot + k.lambda_i_psi * e_psi - psi_ref_ddot)
-                 - 0.5 * m_yaw_dot * s_psi
+                 - self.PASSIVITY * 0.5 * m_yaw_dot * s_psi
                  - k.gamma_psi * self._switch(s_psi))
         return tau_p, tau_y
 
@@ -179,6 +193,10 @@ class IPBSMCController:
 
     def __init__(self, law: IPBSMCLaw) -> None:
         self.law = law
+
+    def initial_state(self, measured, reference_theta, reference_psi) -> tuple[float, float]:
+        """The error integrals start at 0."""
+        return (0.0, 0.0)
 
     def step(self, measured: tuple[float, float, float, float],
              reference_theta: tuple[float, float, float],

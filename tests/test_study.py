@@ -17,7 +17,8 @@ import pytest
 
 from cosim.cli import main
 from cosim.study_results import read_table
-from cosim.study_worker import FMUBlob, RunTask, _LOCAL, _discard_workspace, run_task
+from cosim import study_worker
+from cosim.study_worker import FMUBlob, RunTask, run_task
 from cosim.system import load_system
 
 SMALL = """
@@ -96,9 +97,6 @@ def test_study_end_to_end_on_the_local_pool(local_run):
     assert len(set(jp[:3])) == 3
     summary = json.loads((local_run / "summary.json").read_text())
     assert summary["complete"] == 12 and summary["failed"] == 0
-    iae = np.asarray(table["theta.iae"])
-    assert summary["metrics"]["theta.iae"]["p50"] == pytest.approx(np.percentile(iae, 50))
-    assert summary["metrics"]["theta.iae"]["p95"] == pytest.approx(np.percentile(iae, 95))
     assert (local_run / "heatmap_theta_iae.png").stat().st_size > 0
     with (local_run / "summary.csv").open() as handle:
         assert next(csv.reader(handle))[:2] == ["metric", "mean"]
@@ -148,13 +146,13 @@ def test_workers_reuse_their_instances(fmu_dir):
     task = RunTask(0, {}, scenario, None, "gauss-seidel")
     try:
         first = run_task((spec, blobs), task)
-        workspace = _LOCAL.workspace
+        workspace = study_worker._WORKSPACE
         second = run_task((spec, blobs), task)
-        assert _LOCAL.workspace is workspace and workspace.runs == 2
-        _discard_workspace()
+        assert study_worker._WORKSPACE is workspace and workspace.runs == 2
+        study_worker._close_workspace()
         fresh = run_task((spec, blobs), task)
     finally:
-        _discard_workspace()
+        study_worker._close_workspace()
     assert first.status == second.status == fresh.status == "complete"
     assert first.metrics == second.metrics == fresh.metrics
 
@@ -177,38 +175,166 @@ def _rows(path: Path) -> int:
         return 0
 
 
-def test_resume_after_a_killed_worker_gives_the_same_table(fmu_dir, tmp_path):
-    """Kill a worker process mid-study: the study stops (exit 1, says --resume), keeps what
-    finished; --resume runs only the rest; the table equals an uninterrupted one."""
-    text = SMALL.format(extra="").replace('"IPBSMC.lambda_theta" = [2.0, 4.0]',
-                                          '"IPBSMC.lambda_theta" = { start = 1.0, stop = 8.0, num = 12 }')
-    file = write(tmp_path, text)
-    out = tmp_path / "interrupted"
-    command = [sys.executable, "-m", "cosim", "study", str(file), "--out", str(out),
-               "--fmu-dir", str(fmu_dir), "--no-progress", "--no-plots", "--workers", "2"]
-    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+LONGER = SMALL.format(extra="").replace('"IPBSMC.lambda_theta" = [2.0, 4.0]',
+                                        '"IPBSMC.lambda_theta" = { start = 1.0, stop = 8.0, num = 24 }'
+                                        ).replace("duration = 0.6", "duration = 2.0")
+"""48 runs of 2 s: long enough (about 2 s on 2 workers) to interrupt mid-way."""
+
+
+def _study_process(fmu_dir: Path, file: Path, out: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "cosim", "study", str(file), "--out", str(out),
+                             "--fmu-dir", str(fmu_dir), "--no-progress", "--no-plots",
+                             "--workers", "2", *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_rows(proc: subprocess.Popen, table: Path, rows: int) -> None:
+    deadline = time.monotonic() + 120
+    while _rows(table) < rows and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.005)
+    assert proc.poll() is None, "the study ended before it could be interrupted"
+
+
+@pytest.fixture(scope="module")
+def reference(fmu_dir, tmp_path_factory) -> Path:
+    """The longer study, uninterrupted."""
+    tmp = tmp_path_factory.mktemp("reference")
+    assert study(fmu_dir, write(tmp, LONGER), tmp / "out", "--workers", "2", "--no-plots") == 0
+    return tmp / "out" / "runs.csv"
+
+
+def test_a_killed_worker_does_not_stop_the_study(fmu_dir, tmp_path, reference):
+    """SIGKILL to a pool worker mid-study: the pool is rebuilt, the runs it held are run
+    again, the study completes with the table of an uninterrupted one."""
+    file, out = write(tmp_path, LONGER), tmp_path / "out"
+    proc = _study_process(fmu_dir, file, out)
     try:
-        deadline = time.monotonic() + 120
-        while _rows(out / "runs.csv") < 3 and time.monotonic() < deadline and proc.poll() is None:
-            time.sleep(0.01)
-        workers = _pool_workers(proc.pid) if proc.poll() is None else []
-        assert workers, "the study ended before a worker could be killed"
-        os.kill(workers[0], signal.SIGKILL)
+        _wait_rows(proc, out / "runs.csv", 3)
+        os.kill(_pool_workers(proc.pid)[0], signal.SIGKILL)
         _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 1, err
-    assert "--resume" in err
-    done = _rows(out / "runs.csv")
-    assert 3 <= done < 24
-    resumed = subprocess.run(command + ["--resume"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, err
+    assert_same_table(reference, out / "runs.csv")
+
+
+def test_resume_after_the_main_process_is_killed(fmu_dir, tmp_path, reference):
+    """SIGKILL to the study itself (a crashed machine, as far as it can tell): the rows on
+    disk stay, even a last row cut short is dealt with, its workers exit by themselves, and
+    --resume runs only the rest, to the table of an uninterrupted study."""
+    file, out = write(tmp_path, LONGER), tmp_path / "out"
+    proc = _study_process(fmu_dir, file, out)
+    try:
+        _wait_rows(proc, out / "runs.csv", 5)
+        workers = _pool_workers(proc.pid)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    deadline = time.monotonic() + 10
+    while any(Path(f"/proc/{w}").exists() and Path(f"/proc/{w}/stat").read_text().split()[2] != "Z"
+              for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(Path(f"/proc/{w}").exists() and Path(f"/proc/{w}/stat").read_text().split()[2] != "Z"
+                   for w in workers), "orphaned pool workers"
+    with (out / "runs.csv").open("a") as handle:
+        handle.write("47,complete,,0.1,8.0")  # a row cut short, as by a crash mid-write
+    done = _rows(out / "runs.csv") - 1
+    assert 5 <= done < 48
+    resumed = subprocess.run([sys.executable, "-m", "cosim", "study", str(file), "--out", str(out),
+                              "--fmu-dir", str(fmu_dir), "--no-progress", "--no-plots",
+                              "--workers", "2", "--resume"], capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
-    assert f"{done} already done, {24 - done} to run" in resumed.stdout
-    reference = tmp_path / "reference"
-    assert study(fmu_dir, file, reference, "--workers", "2", "--no-plots") == 0
-    assert_same_table(reference / "runs.csv", out / "runs.csv")
+    assert f"{done} already done, {48 - done} to run" in resumed.stdout
+    assert_same_table(reference, out / "runs.csv")
+
+
+CRASHING = '''
+import os
+from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Real
+
+
+class CrashingController(Fmi2Slave):
+    """Outputs 0 V; with crash = 1 it ends its process in doStep, as a segfault would."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        for name in ("theta", "psi", "theta_dot", "psi_dot", "theta_ref", "psi_ref",
+                     "theta_ref_dot", "psi_ref_dot", "theta_ref_ddot", "psi_ref_ddot"):
+            setattr(self, name, 0.0)
+            self.register_variable(Real(name, causality=Fmi2Causality.input))
+        for name in ("Vp", "Vy"):
+            setattr(self, name, 0.0)
+            self.register_variable(Real(name, causality=Fmi2Causality.output))
+        self.crash = 0.0
+        self.register_variable(Real("crash", causality=Fmi2Causality.parameter,
+                                    variability=Fmi2Variability.tunable))
+
+    def do_step(self, current_time, step_size):
+        if self.crash > 0.5:
+            os._exit(3)
+        return True
+'''
+
+
+def test_a_run_that_kills_its_worker_is_recorded_failed(fmu_dir, tmp_path):
+    """One run whose FMU ends its process every time: recorded as failed ("worker process
+    died"), every other run completes."""
+    from pythonfmu.builder import FmuBuilder
+
+    script = tmp_path / "crashing_controller.py"
+    script.write_text(CRASHING)
+    fmu = FmuBuilder.build_FMU(script, dest=tmp_path / "crashing")
+    sys.modules.pop("crashing_controller", None)
+    text = (f'name = "crash"\nscenario = "undisturbed"\nduration = 0.2\ncontroller = "{fmu}"\n'
+            '[grid]\n"CrashingController.crash" = [0.0, 0.0, 1.0, 0.0, 0.0]\n')
+    out = tmp_path / "out"
+    assert main(["study", str(write(tmp_path, text)), "--out", str(out), "--fmu-dir", str(fmu_dir),
+                 "--no-progress", "--no-plots", "--workers", "2"]) == 0
+    table = read_table(out / "runs.csv")
+    assert table["status"] == ["complete", "complete", "failed", "complete", "complete"]
+    assert "worker process died" in table["error"][2]
+
+
+def test_summary_percentiles_by_hand(tmp_path):
+    """Five complete runs with theta.iae = 1..5 and one failed: p50 = 3, p25 = 2, p5 = 1.2,
+    mean 3, counted 5 complete and 1 failed."""
+    from cosim.study_results import columns_of, summarize_table
+    header = columns_of(["x"])
+    path = tmp_path / "runs.csv"
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(header)
+        for run_id, value in enumerate([3.0, 1.0, 5.0, 2.0, 4.0]):
+            row = dict.fromkeys(header, "nan") | {"run_id": run_id, "status": "complete",
+                                                 "error": "", "x": run_id, "theta.iae": value}
+            writer.writerow([row[c] for c in header])
+        writer.writerow([5, "failed", "boom", 0.0, 5] + [""] * (len(header) - 5))
+    summary = summarize_table(path)
+    assert (summary["complete"], summary["failed"]) == (5, 1)
+    stats = summary["metrics"]["theta.iae"]
+    assert (stats["p50"], stats["p25"], stats["mean"], stats["min"], stats["max"]) == (3.0, 2.0, 3.0, 1.0, 5.0)
+    assert stats["p5"] == pytest.approx(1.2)
+
+
+def test_parameters_that_would_change_nothing_are_refused(fmu_dir, tmp_path, capsys):
+    text = 'name = "x"\nscenario = "undisturbed"\n[grid]\n"disturbance.seed" = [1, 2]\n'
+    assert study(fmu_dir, write(tmp_path, text), tmp_path / "out") == 2
+    assert "has no disturbance" in capsys.readouterr().err
+
+
+def test_boolean_parameter_grid(fmu_dir, tmp_path):
+    text = ('name = "b"\nscenario = "disturbed"\nduration = 0.3\n'
+            '[grid]\n"IPBSMC.use_sign" = [false, true]\n')
+    out = tmp_path / "out"
+    assert study(fmu_dir, write(tmp_path, text), out, "--workers", "1", "--no-plots") == 0
+    table = read_table(out / "runs.csv")
+    assert list(table["IPBSMC.use_sign"]) == [0.0, 1.0] and table["status"] == ["complete"] * 2
+    assert table["Vp.total_variation"][1] > table["Vp.total_variation"][0]  # sign chatters
 
 
 def test_existing_table_needs_resume(fmu_dir, local_run, tmp_path, capsys):
@@ -254,7 +380,7 @@ iae = 1.0
 effort = 1e-5
 [optimizer]
 maxiter = 2
-popsize = 3
+population = 6
 seed = 3
 """
     out = tmp_path / "tune"
@@ -267,7 +393,7 @@ seed = 3
     assert history["objective"][0] == pytest.approx(result["start_objective"])
     assert min(history["objective"]) == pytest.approx(result["best_objective"])
     assert (out / "convergence.png").is_file()
-    # The gains file runs, and gives the tuned objective's tracking.
+    # The gains file runs with the tuned values.
     run_out = tmp_path / "run"
     assert main(["run", "--scenario", "realistic", "--gains", str(out / "best_gains.toml"),
                  "--fmu-dir", str(fmu_dir), "--out", str(run_out), "--no-progress",
