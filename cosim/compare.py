@@ -34,6 +34,8 @@ from .system import load_system
 
 CONTROLLERS = ("IPBSMC", "PID", "LQR", "SMC")
 SCENARIOS = ("undisturbed", "disturbed", "mismatch")
+EXTRA_SCENARIOS = ("realistic",)
+"""Also available: the scenario the tuned gains were tuned on (aero2_hifi plant)."""
 GAINS_DIR = Path(__file__).parent / "gains"
 DEFAULT_COMPARE_OUT = Path("results") / "compare"
 COLUMNS = (
@@ -82,7 +84,7 @@ def cases(name: str, seeds: int) -> tuple[list[str], list[dict[str, float]]]:
     if name == "undisturbed":
         return [], [{}]
     seeded = [{"disturbance.seed": k} for k in range(1, seeds + 1)]
-    if name == "disturbed":
+    if name in ("disturbed", "realistic"):
         return ["disturbance.seed"], seeded
     study = load_study("robustness_mc")
     return [d.name for d in study.distributions] + ["disturbance.seed"], seeded
@@ -169,7 +171,9 @@ def register(subparsers) -> None:
         "compare", help="compare IPBSMC with PID, LQR and SMC on identical conditions",
         description="Run every controller on the same scenarios, noise seeds and plant "
                     "perturbations; write a table and overlay plots.")
-    parser.add_argument("--scenarios", nargs="+", choices=SCENARIOS, default=list(SCENARIOS))
+    parser.add_argument("--scenarios", nargs="+", choices=SCENARIOS + EXTRA_SCENARIOS,
+                        default=list(SCENARIOS),
+                        help="cases (default: %(default)s; 'realistic' is the tuning scenario)")
     parser.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS))
     parser.add_argument("--seeds", type=int, default=10,
                         help="noise seeds (and plant draws of 'mismatch') per case (default 10)")
