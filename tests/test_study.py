@@ -253,6 +253,27 @@ def test_resume_after_the_main_process_is_killed(fmu_dir, tmp_path, reference):
     assert_same_table(reference, out / "runs.csv")
 
 
+def test_ctrl_c_keeps_what_finished(fmu_dir, tmp_path):
+    """SIGINT to the study: exit 130 with a line saying --resume, the finished rows on disk,
+    the summary written, no pool worker left."""
+    file, out = write(tmp_path, LONGER), tmp_path / "out"
+    proc = _study_process(fmu_dir, file, out)
+    try:
+        _wait_rows(proc, out / "runs.csv", 3)
+        workers = _pool_workers(proc.pid)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert "--resume" in err
+    assert 3 <= _rows(out / "runs.csv") and (out / "summary.json").is_file()
+    assert not any(Path(f"/proc/{w}").exists() and Path(f"/proc/{w}/stat").read_text().split()[2] != "Z"
+                   for w in workers)
+
+
 CRASHING = '''
 import os
 from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Real
