@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from fmu_slave.controller_interface import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS,
-                                            SLIDING_OUTPUTS, ControllerSlave, common_parameters,
+                                            ControllerSlave, common_parameters,
                                             gain_parameters, state_locals)
 from fmu_src.control import GAIN_NAMES, IPBSMCController, IPBSMCGains, IPBSMCLaw
 
@@ -30,11 +30,9 @@ class IPBSMC(ControllerSlave):
 
     GAINS = GAIN_NAMES
     STATE = ("e_int_theta", "e_int_psi")
-    SLIDING = True
     VARIABLES = (
         *CONTROLLER_INPUTS,
         *CONTROLLER_OUTPUTS,
-        *SLIDING_OUTPUTS,
         *gain_parameters(IPBSMCGains(), GAIN_DOC, positive=("phi",)),
         *common_parameters(),
         *state_locals((("e_int_theta", "rad.s", "Integral of the pitch error (controller state)"),

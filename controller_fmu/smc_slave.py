@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from fmu_slave.controller_interface import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS,
-                                            SLIDING_OUTPUTS, ControllerSlave, common_parameters,
+                                            ControllerSlave, common_parameters,
                                             gain_parameters)
 from fmu_src.baselines import SMC_GAIN_NAMES, SMCController, SMCGains
 
@@ -26,11 +26,9 @@ class SMC(ControllerSlave):
     version = "0.1.0"
 
     GAINS = SMC_GAIN_NAMES
-    SLIDING = True
     VARIABLES = (
         *CONTROLLER_INPUTS,
         *CONTROLLER_OUTPUTS,
-        *SLIDING_OUTPUTS,
         *gain_parameters(SMCGains(), GAIN_DOC, positive=("phi",)),
         *common_parameters(),
     )

@@ -4,11 +4,11 @@ plots.
 
 Fairness, as implemented:
 
-- the noise level of a scenario is calibrated once, on IPBSMC (the paper's controller),
-  and the same standard deviation and the same seeds (1..N) are given to every controller;
-- ``mismatch`` is the disturbed scenario on plants drawn as in the ``robustness_mc`` study
-  (inertias, damping, thrust gains +-20 %), sample k with noise seed k, the same draws for
-  every controller, whose model stays nominal;
+- the noise level of a scenario is calibrated on the system's own controller (IPBSMC, the
+  paper's), whichever controller runs, and the same seeds (1..N) go to every controller;
+- ``mismatch`` is the disturbed scenario on N plants drawn with the distributions of the
+  ``robustness_mc`` study (inertias, damping, thrust gains uniform within +-20 %, its seed),
+  draw k with noise seed k, the same draws for every controller, whose model stays nominal;
 - gains: ``default`` (each controller's defaults; IPBSMC's are the scenarios') or ``tuned``
   (``cosim/gains/<NAME>_tuned.toml``, each found by ``python -m cosim tune`` on the same
   objective with the same budget, ``cosim/studies/tune_<name>.toml``).
@@ -24,13 +24,12 @@ from pathlib import Path
 import numpy as np
 
 from .exceptions import ConfigError
-from .metrics import rms
 from .runner import run_scenario
 from .scenario import Scenario, apply_gains, load_scenario
-from .study import add_engine_options, check_workers, execute, prepare
+from .study import Prepared, add_engine_options, check_workers, execute, prepare
 from .study_engine import make_engine
 from .study_file import load_study
-from .system import load_system
+from .study_worker import RunOutcome, RunTask
 
 CONTROLLERS = ("IPBSMC", "PID", "LQR", "SMC")
 SCENARIOS = ("undisturbed", "disturbed", "mismatch")
@@ -62,32 +61,66 @@ def gains_file(controller: str, gains: str) -> Path | None:
 
 
 def base_scenario(name: str, duration: float | None) -> Scenario:
-    """The scenario a comparison case starts from (``mismatch`` is ``disturbed``)."""
+    """The scenario a comparison case starts from (``mismatch`` is ``disturbed``); shortened
+    to ``duration``, with the steady-state window moved to its second half if it would be
+    empty."""
     scenario = load_scenario("disturbed" if name == "mismatch" else name)
-    return scenario.with_changes(duration=duration) if duration else scenario
-
-
-def calibrated(scenario: Scenario, system: Path, fmu_dir: Path) -> Scenario:
-    """``scenario`` with its noise standard deviation fixed from an IPBSMC calibration run."""
-    d = scenario.disturbance
-    if not d.enabled or d.std is not None:
+    if not duration:
         return scenario
-    calm = run_scenario(scenario.with_changes(disturbance=replace(d, enabled=False)),
-                        load_system(system), fmu_dir, progress=False)
-    std = (d.scale * rms(calm.columns["Vp"]), d.scale * rms(calm.columns["Vy"]))
-    return scenario.with_changes(disturbance=replace(d, std=std))
+    metrics = scenario.metrics
+    if metrics.steady_state_from >= duration:
+        metrics = replace(metrics, steady_state_from=duration / 2)
+    return scenario.with_changes(duration=duration, metrics=metrics)
 
 
-def cases(name: str, seeds: int) -> tuple[list[str], list[dict[str, float]]]:
-    """Parameter names and values of every run of case ``name`` (for ``mismatch`` the plant
-    draws need the nominal values: they are added once the case is prepared)."""
-    if name == "undisturbed":
-        return [], [{}]
+CASE_NOISE = {"undisturbed": False, "disturbed": True, "mismatch": True, "realistic": True}
+
+
+def case_parameters(case: str) -> list[str]:
+    """What varies between the runs of ``case``: the noise seed, and for ``mismatch`` the
+    plant parameters of the robustness_mc study."""
+    plant = [d.name for d in load_study("robustness_mc").distributions] if case == "mismatch" else []
+    return plant + (["disturbance.seed"] if CASE_NOISE[case] else [])
+
+
+def case_values(case: str, seeds: int, nominal: dict[str, float]) -> list[dict[str, float]]:
+    """Every run of ``case``: noise seeds 1..N, and for ``mismatch`` N plants drawn with
+    robustness_mc's distributions and seed (draw k with noise seed k)."""
+    if not CASE_NOISE[case]:
+        return [{}]
     seeded = [{"disturbance.seed": k} for k in range(1, seeds + 1)]
-    if name in ("disturbed", "realistic"):
-        return ["disturbance.seed"], seeded
-    study = load_study("robustness_mc")
-    return [d.name for d in study.distributions] + ["disturbance.seed"], seeded
+    if case != "mismatch":
+        return seeded
+    draws = load_study("robustness_mc").with_count(seeds).runs(nominal)
+    return [{**draw, **seed} for draw, seed in zip(draws, seeded)]
+
+
+def plan_case(case: str, controller: str, args: argparse.Namespace) -> tuple[Prepared, list[RunTask]]:
+    """The runs of one controller on one case. The noise level (calibrated on the system's
+    own controller), the seeds and the plant draws do not depend on ``controller``."""
+    base = base_scenario(case, args.duration)
+    scenario = base.for_controller(controller)
+    path = gains_file(controller, args.gains)
+    if path is not None:
+        scenario = apply_gains(scenario, path)
+    prepared = prepare(scenario, case_parameters(case), (), Path(f"compare {case}"), args.system,
+                       args.fmu_dir, controller=controller, noise_scenario=base)
+    runs = case_values(case, args.seeds, prepared.nominal)
+    return prepared, [prepared.task(i, values) for i, values in enumerate(runs)]
+
+
+def summarize_case(outcomes: list[RunOutcome]) -> dict[str, tuple[float, float]]:
+    """Mean and sample standard deviation (ddof 1; 0 for one run) of every column over the
+    complete runs; a run with a non-finite value in a column makes that column n/a."""
+    complete = [o for o in outcomes if o.status == "complete"]
+    cells = {}
+    for label, get in COLUMNS:
+        values = np.array([get(o.metrics) for o in complete])
+        if not len(values) or not np.all(np.isfinite(values)):
+            cells[label] = (math.nan, math.nan)
+        else:
+            cells[label] = (float(values.mean()), float(values.std(ddof=1)) if len(values) > 1 else 0.0)
+    return cells
 
 
 def compare(args: argparse.Namespace) -> int:
@@ -97,34 +130,22 @@ def compare(args: argparse.Namespace) -> int:
     rows: list[dict] = []
     overlays: dict[str, dict[str, dict[str, np.ndarray]]] = {}
     for case in args.scenarios:
-        scenario = calibrated(base_scenario(case, args.duration), args.system, args.fmu_dir)
-        names, runs = cases(case, args.seeds)
         for controller in args.controllers:
-            own = scenario.for_controller(controller)
-            path = gains_file(controller, args.gains)
-            if path is not None:
-                own = apply_gains(own, path)
-            prepared = prepare(own, names, (), Path(f"compare {case}"), args.system,
-                               args.fmu_dir, controller=controller)
-            if case == "mismatch":
-                draws = load_study("robustness_mc").with_count(args.seeds).runs(prepared.nominal)
-                runs = [{**draw, **seed} for draw, seed in zip(draws, runs)]
-            tasks = [prepared.task(i, values) for i, values in enumerate(runs)]
+            prepared, tasks = plan_case(case, controller, args)
             with make_engine(prepared.payload, args.workers, args.dask) as engine:
                 outcomes = execute(engine, tasks, None, f"{case} {controller}", len(tasks),
                                    progress=not args.no_progress)
             failed = [o for o in outcomes if o.status != "complete"]
-            row = {"scenario": case, "controller": controller, "runs": len(outcomes),
-                   "failed": len(failed)}
-            for label, get in COLUMNS:
-                values = np.array([get(o.metrics) for o in outcomes if o.status == "complete"])
-                values = values[np.isfinite(values)]
-                row[label] = (float(values.mean()), float(values.std())) if len(values) else (math.nan, math.nan)
-            rows.append(row)
             if failed:
                 print(f"warning: {case} {controller}: {len(failed)} runs failed: {failed[0].error}")
+            rows.append({"scenario": case, "controller": controller, "runs": len(outcomes),
+                         "failed": len(failed), **summarize_case(outcomes)})
             first = tasks[0]
-            result = run_scenario(first.scenario, prepared.spec, args.fmu_dir, progress=False)
+            scenario = first.scenario
+            if first.disturbance_std is not None:  # the run's own noise, not a new calibration
+                scenario = scenario.with_changes(
+                    disturbance=replace(scenario.disturbance, std=first.disturbance_std))
+            result = run_scenario(scenario, prepared.spec, args.fmu_dir, progress=False)
             overlays.setdefault(case, {})[controller] = result.columns
     write_tables(rows, out)
     print(format_table(rows))

@@ -3,7 +3,7 @@ run as it finishes, then the summary and the plots. The same engine serves the t
 
 Order of work: everything that can be wrong with the study file is checked (names against
 the FMUs' model descriptions) before the first run; the noise level is calibrated once on
-the nominal scenario; the runs go to the engine; each outcome is appended to ``runs.csv``
+the nominal scenario with the system's own controller; the runs go to the engine; each outcome is appended to ``runs.csv``
 and pushed to disk the moment it arrives.
 """
 from __future__ import annotations
@@ -20,7 +20,7 @@ from .build import DEFAULT_FMU_DIR
 from .exceptions import ConfigError, FMUError, StudyInterrupted
 from .hil import declares_device
 from .metrics import rms
-from .runner import resolve_fmu, run_scenario
+from .runner import model_identifier, resolve_fmu, run_scenario
 from .scenario import Scenario
 from .study_engine import Engine, make_engine
 from .study_file import Study, load_study
@@ -58,11 +58,16 @@ class Prepared:
 
 
 def prepare(scenario: Scenario, names: list[str], plot_metrics: tuple[str, ...], source: Path,
-            system: Path, fmu_dir: Path, controller: str | None = None) -> Prepared:
+            system: Path, fmu_dir: Path, controller: str | None = None,
+            noise_scenario: Scenario | None = None) -> Prepared:
     """Check the names, find the nominal values, calibrate the noise, read the FMUs.
 
     ``controller`` (a project FMU name or a .fmu path) replaces the system's controller.
+    ``noise_scenario`` is the scenario whose undisturbed run with the system's own
+    controller sets the noise level (default: ``scenario``); comparisons pass the same one
+    for every controller and every gains file.
     """
+    base = load_system(system)
     spec = load_system(system)
     if controller:
         spec.replace_fmu("controller", controller)
@@ -73,16 +78,26 @@ def prepare(scenario: Scenario, names: list[str], plot_metrics: tuple[str, ...],
     check_scenario_values(scenario, spec, paths)
     targets = check_names(names, plot_metrics, spec, paths, source, scenario)
     nominal = nominal_values(scenario, targets)
-    calm_rms = None
-    d = scenario.disturbance
-    if d.enabled and d.std is None:
-        calm = run_scenario(scenario.with_changes(disturbance=type(d)(enabled=False)), spec,
-                            fmu_dir, progress=False)
-        if not calm.complete:
-            raise FMUError(f"calibration run of the nominal scenario failed: {calm.error}")
-        calm_rms = (rms(calm.columns["Vp"]), rms(calm.columns["Vy"]))
+    calm_rms = calibrate_noise(noise_scenario or scenario, base, fmu_dir)
     blobs = tuple(FMUBlob.read(name, path) for name, path in paths.items())
     return Prepared(scenario, spec, targets, nominal, calm_rms, (spec, blobs))
+
+
+def calibrate_noise(scenario: Scenario, base: SystemSpec, fmu_dir: Path) -> tuple[float, float] | None:
+    """RMS voltages (V) of the scenario run undisturbed with the system's own controller
+    (IPBSMC): the base of the noise level, the same whichever controller a study runs, so
+    that every controller meets the same noise. None without a disturbance to scale."""
+    d = scenario.disturbance
+    if not d.enabled or d.std is not None:
+        return None
+    own = model_identifier(base.components[base.controller], fmu_dir)
+    calm = scenario.with_changes(disturbance=type(d)(enabled=False))
+    if calm.controller_for != own:  # its [controller] gains are another's: the defaults
+        calm = calm.with_changes(controller_values={}, controller_for=own)
+    result = run_scenario(calm, base, fmu_dir, progress=False)
+    if not result.complete:
+        raise FMUError(f"calibration run of the nominal scenario failed: {result.error}")
+    return rms(result.columns["Vp"]), rms(result.columns["Vy"])
 
 
 class RunBar:

@@ -89,7 +89,8 @@ class Study:
     """A project controller FMU (PID, ...) or .fmu path that replaces the system's."""
 
     def with_count(self, count: int) -> "Study":
-        """The same study with ``count`` Monte Carlo samples (the first draws are shared)."""
+        """The same study with ``count`` Monte Carlo samples (same distributions and seed;
+        the samples differ from the full study's first ones, each column being drawn in turn)."""
         return replace(self, count=count)
 
     @property

@@ -1,5 +1,6 @@
 """The controller FMUs' shared interface and their common slave: measurements and
-references in, limited voltages and errors out, the controller's own model of the plant as
+references in, limited voltages, sliding variables and errors out (every controller FMU has
+exactly these inputs and outputs), the controller's own model of the plant as
 parameters, an optional internal sinusoidal reference, and the controller's state registered
 as locals (so FMU get/set/serialize state restores it).
 
@@ -35,12 +36,10 @@ CONTROLLER_INPUTS = (
 CONTROLLER_OUTPUTS = (
     real_output("Vp", "V", "Front (pitch) motor voltage, limited to +-V_max"),
     real_output("Vy", "V", "Rear (yaw) motor voltage, limited to +-V_max"),
+    real_output("s_theta", "rad/s", "Sliding variable, pitch (a controller without one reports e' + 3 e)"),
+    real_output("s_psi", "rad/s", "Sliding variable, yaw (a controller without one reports e' + 3 e)"),
     real_output("e_theta", "rad", "Tracking error theta - theta_ref"),
     real_output("e_psi", "rad", "Tracking error psi - psi_ref"),
-)
-SLIDING_OUTPUTS = (
-    real_output("s_theta", "rad/s", "Sliding variable, pitch"),
-    real_output("s_psi", "rad/s", "Sliding variable, yaw"),
 )
 BOOLEAN = (lambda v: isinstance(v, bool), "true or false")
 _REFERENCE_DOC = {
@@ -96,8 +95,6 @@ class ControllerSlave(GuardedSlave):
 
     GAINS: ClassVar[tuple[str, ...]] = ()
     STATE: ClassVar[tuple[str, ...]] = ()
-    SLIDING: ClassVar[bool] = False
-    """Whether the controller has sliding variables (outputs s_theta, s_psi)."""
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -149,8 +146,7 @@ class ControllerSlave(GuardedSlave):
         state = tuple(getattr(self, name) for name in self.STATE)
         out, state = self._controller.step(self._measured(), ref_theta, ref_psi, state, h)
         self.Vp, self.Vy, self.e_theta, self.e_psi = out.Vp, out.Vy, out.e_theta, out.e_psi
-        if self.SLIDING:
-            self.s_theta, self.s_psi = out.s_theta, out.s_psi
+        self.s_theta, self.s_psi = out.s_theta, out.s_psi
         self._store_state(state)
 
     def advance(self, t: float, h: float) -> str | None:

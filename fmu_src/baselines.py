@@ -29,6 +29,17 @@ from .exceptions import ParameterError
 from .parameters import PlantParameters
 
 
+REPORTED_SURFACE_SLOPE = 3.0
+"""1/s. PID and LQR have no sliding surface; they report s = e' + 3 e (IPBSMC's default
+surface without its integral) on the outputs s_theta, s_psi, so that every controller FMU
+has the same outputs. Their laws do not use it."""
+
+
+def _reported_surface(measured, reference_theta, reference_psi) -> tuple[float, float]:
+    return ((measured[2] - reference_theta[1]) + REPORTED_SURFACE_SLOPE * (measured[0] - reference_theta[0]),
+            (measured[3] - reference_psi[1]) + REPORTED_SURFACE_SLOPE * (measured[1] - reference_psi[0]))
+
+
 def _check(gains: object, positive: tuple[str, ...] = ()) -> None:
     for name, value in vars(gains).items():
         if isinstance(value, bool):
@@ -70,17 +81,18 @@ class _Decoupled:
 class PIDGains:
     """Per-axis PID gains on torque, and the filter and anti-windup constants.
 
-    Defaults: with the Aero 2's inertias (0.023 kg m^2) they place the unsaturated pitch
-    loop near a double pole at -2 rad/s (Kp + K_sp = J w^2, Kd + D = 2 J w), with the
-    integral a decade slower; the same numbers serve yaw (Jy is within 3 % of Jp).
+    Defaults: each decoupled axis, J q'' = -(D + Kd) q' - (K + Kp) q - Ki int q, gets the
+    poles (s + 2)^2 (s + 0.2) on the aero2 set: Kd = 4.2 J - D, Kp = 4.8 J - K, Ki = 0.8 J
+    (pitch J = 0.0232, D = 0.00199, K = K_sp = 0.00744; yaw J = 0.0238, D = 0.00192, K = 0):
+    the speed of IPBSMC's default surface (poles -1, -2) with the integral a decade slower.
     """
 
-    kp_theta: float = 0.085     # N*m/rad
-    ki_theta: float = 0.04      # N*m/(rad*s)
-    kd_theta: float = 0.09      # N*m*s/rad
-    kp_psi: float = 0.09
-    ki_psi: float = 0.04
-    kd_psi: float = 0.09
+    kp_theta: float = 0.104     # N*m/rad
+    ki_theta: float = 0.0186    # N*m/(rad*s)
+    kd_theta: float = 0.0955    # N*m*s/rad
+    kp_psi: float = 0.114
+    ki_psi: float = 0.0190
+    kd_psi: float = 0.0980
     derivative_cutoff: float = 50.0   # rad/s, N of the derivative filter
     tracking_time: float = 0.5        # s, T_t of the back-calculation anti-windup
 
@@ -129,7 +141,8 @@ class PIDController(_Decoupled):
         blend = 1.0 - math.exp(-n * h)
         ef_theta += blend * (e_theta - ef_theta)
         ef_psi += blend * (e_psi - ef_psi)
-        out = ControlOutput(vp, vy, math.nan, math.nan, e_theta, e_psi, vp_ask, vy_ask)
+        out = ControlOutput(vp, vy, *_reported_surface(measured, reference_theta, reference_psi),
+                            e_theta, e_psi, vp_ask, vy_ask)
         return out, (i_theta, i_psi, ef_theta, ef_psi)
 
 
@@ -230,8 +243,9 @@ class LQRController(_Decoupled):
         vp_ask = ff_p - sum(k * v for k, v in zip(k_p, x))
         vy_ask = ff_y - sum(k * v for k, v in zip(k_y, x))
         v_max = m.V_max
-        out = ControlOutput(saturate(vp_ask, v_max), saturate(vy_ask, v_max), math.nan,
-                            math.nan, e_theta, e_psi, vp_ask, vy_ask)
+        out = ControlOutput(saturate(vp_ask, v_max), saturate(vy_ask, v_max),
+                            *_reported_surface(measured, reference_theta, reference_psi),
+                            e_theta, e_psi, vp_ask, vy_ask)
         return out, (state[0] + h * e_theta, state[1] + h * e_psi)
 
 

@@ -20,10 +20,11 @@ from fmu_src.baselines import (LQRWeights, PIDController, PIDGains, SMCControlle
 from fmu_src.exceptions import ParameterError
 
 BASELINES = ("PID", "LQR", "SMC")
-TRACKING_BOUND = 0.05
-"""rad: the paper's steady-state band. IPBSMC, LQR and SMC cancel the model and stay near
-1e-6 rad; PID has only the gravity/stiffness feed-forward and lags the moving reference by
-about 0.016 rad on yaw (measured): the bound must hold for a practitioner's PID too."""
+TRACKING_BOUND = {"IPBSMC": 1e-4, "LQR": 1e-4, "SMC": 1e-4, "PID": 0.05}
+"""rad, on the undisturbed scenario (the plant is the controller's model). IPBSMC, LQR and
+SMC cancel the model: the sample-and-hold leaves about 1e-6 rad (measured 0.6e-6 to 4e-6),
+so 1e-4 catches any real regression. The PID has only the gravity/stiffness feed-forward and
+lags the moving reference (measured below 0.02 rad): for it the paper's 0.05 rad band."""
 
 
 @pytest.fixture(scope="module")
@@ -57,44 +58,90 @@ def test_lqr_refuses_weights_without_a_stabilising_solution(aero2):
 
 
 def test_pid_anti_windup_keeps_the_integral_bounded(aero2):
-    """Pitch held 1 rad below its reference with a 2 V limit: the integral settles where
-    the back-calculation balances Ki e (bounded), while without it (T_t huge) it grows by
-    Ki e every second."""
+    """Pitch held 1 rad below its reference with a 2 V limit: the integral settles where the
+    back-calculation balances Ki e, I* = G(r) - Kp e - tau_sat + Ki e T_t (from I' = 0 with
+    the voltage saturated), while without it (T_t huge) it falls by Ki every second."""
     limited = aero2.with_values(V_max=2.0)
+    gains = PIDGains()
 
-    def integral_after(tracking_time, seconds):
+    def run(tracking_time, seconds):
         pid = PIDController(limited, PIDGains(tracking_time=tracking_time))
         measured, ref = (0.0, 0.0, 0.0, 0.0), ((1.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         state = pid.initial_state(measured, *ref)
+        saturated = True
         for _ in range(int(seconds / 0.002)):
             out, state = pid.step(measured, *ref, state, 0.002)
-        return state[0], out
-    i_5, out = integral_after(0.5, 5.0)
-    i_10, _ = integral_after(0.5, 10.0)
-    wound_5, _ = integral_after(1e9, 5.0)
-    wound_10, _ = integral_after(1e9, 10.0)
-    assert abs(out.Vp_demand) > 2.0 and abs(out.Vp) == 2.0  # saturated throughout
-    assert abs(i_10 - i_5) < 1e-4 * abs(wound_10)  # settled (time constant T_t = 0.5 s)
-    gains = PIDGains()
-    assert wound_10 - wound_5 == pytest.approx(-gains.ki_theta * 1.0 * 5.0, rel=1e-3)
-    assert abs(i_10) < 0.2 * abs(wound_10)
+            saturated &= abs(out.Vp_demand) > 2.0 and abs(out.Vp) == 2.0
+        return state[0], out, saturated, pid
+    i_10, out, saturated, pid = run(0.5, 10.0)
+    assert saturated  # at every step
+    tau_sat = pid.torques_of(out.Vp, out.Vy)[0]
+    e = -1.0
+    settled = pid.feedforward(1.0) - gains.kp_theta * e - tau_sat + gains.ki_theta * e * 0.5
+    assert i_10 == pytest.approx(settled, rel=1e-6)
+    wound_5, *_ = run(1e9, 5.0)
+    wound_10, *_ = run(1e9, 10.0)
+    assert wound_10 - wound_5 == pytest.approx(gains.ki_theta * e * 5.0, rel=1e-3)
 
 
 def test_pid_derivative_filter_has_no_kick_and_follows_a_ramp(aero2):
-    """The filter starts at the first error (no derivative kick), and on a ramp of the error
-    at 1 rad/s its derivative estimate approaches 1 rad/s."""
-    pid = PIDController(aero2, PIDGains(kp_theta=0, ki_theta=0, kp_psi=0, ki_psi=0))
+    """The filter starts at the first error (no derivative kick: a pure D controller gives
+    0 V at the first sample), and on an error ramp of 1 rad/s the derivative it uses settles
+    at the zero-order-hold value N h / (1 - exp(-N h)) rad/s (1.051 for N = 50, h = 2 ms)."""
+    only_d = PIDGains(kp_theta=0, ki_theta=0, kp_psi=0, ki_psi=0, kd_psi=0, kd_theta=1.0)
+    # No feed-forward torque and no limit (no anti-windup action): the voltage is the D term.
+    flat = aero2.with_values(K_sp=0.0, V_max=math.inf)
+    pid = PIDController(flat, only_d)
     ref = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     state = pid.initial_state((0.3, 0.0, 0.0, 0.0), *ref)
-    out, _ = pid.step((0.3, 0.0, 0.0, 0.0), *ref, state, 0.002)
-    assert out.Vp == pytest.approx(PIDController(aero2, PIDGains(kp_theta=0, ki_theta=0, kd_theta=0,
-                                                                 kp_psi=0, ki_psi=0, kd_psi=0)
-                                   ).step((0.3, 0, 0, 0), *ref, state, 0.002)[0].Vp)
-    for k in range(1, 1000):
-        theta = 0.3 + 0.002 * k
-        out, state = pid.step((theta, 0.0, 0.0, 0.0), *ref, state, 0.002)
-    n = PIDGains().derivative_cutoff
-    assert n * ((0.3 + 0.002 * 999) - state[2]) == pytest.approx(1.0, rel=0.05)
+    out, state = pid.step((0.3, 0.0, 0.0, 0.0), *ref, state, 0.002)
+    assert out.Vp_demand == 0.0 and out.Vy_demand == 0.0
+    h, n = 0.002, only_d.derivative_cutoff
+    for k in range(1, 2000):
+        out, state = pid.step((0.3 + h * k, 0.0, 0.0, 0.0), *ref, state, h)
+    b_pp, b_py, b_yp, b_yy = (pid.dynamics.b_pp, pid.dynamics.b_py, pid.dynamics.b_yp, pid.dynamics.b_yy)
+    torque_p = b_pp * out.Vp_demand + b_py * out.Vy_demand  # = -kd * d
+    assert -torque_p == pytest.approx(n * h / (1.0 - math.exp(-n * h)), rel=1e-9)
+
+
+def test_linearised_model_is_the_jacobian_of_the_dynamics(aero2):
+    """A and B of the LQR against central differences of Aero2Dynamics at level flight,
+    thrust coupling included."""
+    from fmu_src.baselines import linearised_model
+    from fmu_src.dynamics import Aero2Dynamics
+
+    d = Aero2Dynamics(aero2)
+    a, b = (np.array(m) for m in linearised_model(aero2))
+
+    def f(x, u):  # (theta, psi, theta', psi') -> derivatives; integrals follow e
+        dx = d.derivatives((*x, 0.0, 0.0), *u)[:4]
+        return np.array([*dx, x[0], x[1]])
+
+    eps = 1e-6
+    x0, u0 = np.zeros(4), np.zeros(2)
+    for i in range(4):
+        step = np.eye(4)[i] * eps
+        np.testing.assert_allclose((f(x0 + step, u0) - f(x0 - step, u0)) / (2 * eps), a[:, i], atol=1e-8)
+    for j in range(2):
+        step = np.eye(2)[j] * eps
+        np.testing.assert_allclose((f(x0, u0 + step) - f(x0, u0 - step)) / (2 * eps), b[:, j], atol=1e-8)
+
+
+def test_smc_has_no_passivity_term(paper):
+    """On the paper's set (m_h l_cm^2 > 0, so M' = -2 c sin cos theta' != 0), SMC's yaw
+    torque differs from the IPBSMC law with lambda_i = 0 by exactly the passivity term
+    -1/2 M'_yaw s_psi, and the pitch torque not at all."""
+    from fmu_src.baselines import _SMCLaw
+    from fmu_src.control import IPBSMCGains, IPBSMCLaw
+    gains = IPBSMCGains(lambda_i_theta=0.0, lambda_i_psi=0.0)
+    args = (0.3, 0.5, -0.4, 0.02, -0.03, 0.1, 0.2, 0.0, 0.0, 0.15, 0.25)
+    ipbsmc = IPBSMCLaw(paper, gains).torques(*args)
+    smc = _SMCLaw(paper, gains).torques(*args)
+    d = IPBSMCLaw(paper, gains).dynamics
+    m_yaw_dot = -2.0 * d.coupling_inertia * math.sin(0.3) * math.cos(0.3) * 0.5
+    assert m_yaw_dot != 0.0
+    assert smc[0] == ipbsmc[0]
+    assert smc[1] - ipbsmc[1] == pytest.approx(0.5 * m_yaw_dot * 0.25, rel=1e-12)
 
 
 def test_smc_surface_has_no_integral(aero2):
@@ -108,17 +155,14 @@ def test_smc_surface_has_no_integral(aero2):
 # --- the FMUs ------------------------------------------------------------------------------
 
 def test_fmus_validate_with_ipbsmc_interface(built_fmus):
-    ipbsmc = built_fmus["IPBSMC"].model_description.modelVariables
-    inputs = {(v.name, v.unit) for v in ipbsmc if v.causality == "input"}
-    common = {(v.name, v.unit) for v in ipbsmc if v.causality == "output"} - {("s_theta", "rad/s"),
-                                                                            ("s_psi", "rad/s")}
+    """Exactly IPBSMC's inputs and outputs (names, causality, units), and a clean validation."""
+    def interface(name):
+        return {(v.name, v.causality, v.unit) for v in built_fmus[name].model_description.modelVariables
+                if v.causality in ("input", "output")}
     for name in BASELINES:
         fmu = built_fmus[name]
         assert validate_fmu(str(fmu.path)) == [], name
-        variables = fmu.model_description.modelVariables
-        assert {(v.name, v.unit) for v in variables if v.causality == "input"} == inputs, name
-        outputs = {(v.name, v.unit) for v in variables if v.causality == "output"}
-        assert common <= outputs and outputs - common <= {("s_theta", "rad/s"), ("s_psi", "rad/s")}
+        assert interface(name) == interface("IPBSMC"), name
         cs = ET.fromstring(zipfile.ZipFile(fmu.path).read("modelDescription.xml")).find("CoSimulation")
         assert cs.get("canGetAndSetFMUstate") == "true"
 
@@ -148,7 +192,7 @@ def test_each_controller_tracks_the_undisturbed_scenario(fmu_dir, tmp_path, cont
     assert status == "complete"
     for axis in ("theta", "psi"):
         error = np.max(np.abs(columns[axis] - columns[f"{axis}_ref"]))
-        assert error < TRACKING_BOUND, (controller, axis, error)
+        assert error < TRACKING_BOUND[controller], (controller, axis, error)
     values = json.loads((out / "metrics.json").read_text())["controller_values"]
     # The scenario's [controller] gains are IPBSMC's: a baseline runs with its own defaults.
     assert (values.get("lambda_theta") == 3.0) if controller == "IPBSMC" else values == {}
@@ -166,6 +210,27 @@ def test_gains_file_for_a_baseline(fmu_dir, tmp_path):
     bad.write_text("[controller]\nlambda_theta = 3.0\n")  # an IPBSMC gain: PID has none
     assert main(["run", "--scenario", "undisturbed", "--controller", "PID", "--gains", str(bad),
                  "--fmu-dir", str(fmu_dir), "--out", str(out), "--no-progress"]) == 2
+
+
+def test_compare_gives_every_controller_the_same_runs(fmu_dir):
+    """The fairness of compare: for every controller the same noise level (calibrated on
+    IPBSMC), the same seeds and the same plant draws."""
+    import argparse
+
+    from cosim.compare import plan_case
+    from cosim.system import DEFAULT_SYSTEM
+    args = argparse.Namespace(duration=1.0, gains="tuned", system=DEFAULT_SYSTEM,
+                              fmu_dir=fmu_dir, seeds=3)
+    for case in ("disturbed", "mismatch"):
+        plans = {c: plan_case(case, c, args)[1] for c in ("IPBSMC", *BASELINES)}
+        reference = [(t.values, t.disturbance_std, t.scenario.disturbance.seed,
+                      t.scenario.plant_values) for t in plans["IPBSMC"]]
+        assert len(reference) == 3 and reference[0][1] is not None
+        for controller, tasks in plans.items():
+            assert [(t.values, t.disturbance_std, t.scenario.disturbance.seed,
+                     t.scenario.plant_values) for t in tasks] == reference, controller
+        if case == "mismatch":
+            assert len({t.scenario.plant_values["Jp"] for t in plans["PID"]}) == 3
 
 
 def test_compare_end_to_end(fmu_dir, tmp_path, capsys):
