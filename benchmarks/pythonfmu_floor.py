@@ -1,0 +1,97 @@
+"""What a pythonfmu FMU costs before it computes anything: two FMUs with the project's
+interfaces (4 inputs/4 outputs like Aero2Plant, 10 inputs/6 outputs like IPBSMC) whose
+doStep does nothing, closed in a loop by the cosim master exactly as the real ones are.
+
+    python benchmarks/pythonfmu_floor.py [--steps 15000] [--repeat 5]
+
+The difference between this floor and the real co-simulation is what the FMUs' own work and
+the project's checks cost; the floor itself (the C++ wrapper, the Python calls, the value
+conversions of pythonfmu) is what no master and no slave code can remove. Prints figures;
+asserts nothing.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+EMPTY = '''
+from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+
+
+class {name}(Fmi2Slave):
+    """{inputs} inputs, {outputs} outputs, nothing computed."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        for i in range({inputs}):
+            setattr(self, f"u{{i}}", 0.0)
+            self.register_variable(Real(f"u{{i}}", causality=Fmi2Causality.input))
+        for i in range({outputs}):
+            setattr(self, f"y{{i}}", 0.0)
+            self.register_variable(Real(f"y{{i}}", causality=Fmi2Causality.output))
+
+    def do_step(self, current_time, step_size):
+        return True
+'''
+
+
+def build(folder: Path, name: str, inputs: int, outputs: int) -> Path:
+    from pythonfmu.builder import FmuBuilder
+
+    script = folder / f"{name.lower()}_floor.py"
+    script.write_text(EMPTY.format(name=name, inputs=inputs, outputs=outputs))
+    path = FmuBuilder.build_FMU(script, dest=folder, needsExecutionTool=False)
+    sys.modules.pop(script.stem, None)
+    return Path(path)
+
+
+def loop_time(plant: Path, controller: Path, steps: int) -> float:
+    """Wall time of ``steps`` Gauss-Seidel steps of the two empty FMUs through the master."""
+    from cosim.algorithms import GaussSeidel
+    from cosim.slave import FMUSlave
+    from cosim.system import Connection, System, SystemSpec
+
+    connections = [Connection("P", f"y{i}", "C", f"u{i}") for i in range(4)]
+    connections += [Connection("C", f"y{i}", "P", f"u{i}") for i in range(2)]
+    connections += [Connection("scenario", "s", "C", f"u{i}") for i in range(4, 10)]
+    connections += [Connection("scenario", "s", "P", f"u{i}") for i in range(2, 4)]
+    spec = SystemSpec({"C": str(controller), "P": str(plant)}, connections, ["C", "P"], "P", "C",
+                      Path("floor"))
+    slaves = {"C": FMUSlave(controller, "C"), "P": FMUSlave(plant, "P")}
+    try:
+        system = System(spec, slaves, ["s"])
+        for slave in slaves.values():
+            slave.initialize(0.0, None)
+        signals = [[0.0]] * steps
+        start = time.perf_counter()
+        GaussSeidel().run(system, 0.0, 0.002, steps, signals, lambda k, t: None)
+        return time.perf_counter() - start
+    finally:
+        for slave in slaves.values():
+            slave.terminate()
+        for slave in slaves.values():
+            slave.free()
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=15000)
+    parser.add_argument("--repeat", type=int, default=5)
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        plant = build(Path(tmp), "FloorPlant", 4, 4)
+        controller = build(Path(tmp), "FloorController", 10, 6)
+        times = [loop_time(plant, controller, args.steps) for _ in range(args.repeat)]
+    wall = statistics.median(times)
+    per_step = wall / args.steps * 1e6
+    print(f"two empty pythonfmu FMUs, {args.steps} steps, median of {args.repeat}: "
+          f"{wall:.3f} s, {per_step:.1f} us/step, real-time factor at 2 ms: "
+          f"{0.002e6 / per_step:.0f}x")
+
+
+if __name__ == "__main__":
+    main()
