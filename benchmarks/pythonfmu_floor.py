@@ -77,6 +77,36 @@ def loop_time(plant: Path, controller: Path, steps: int) -> float:
             slave.free()
 
 
+def in_process(steps: int) -> dict[str, float]:
+    """µs per call of the real slaves' set/doStep/get, called as Python (no FMI)."""
+    from controller_fmu.ipbsmc_slave import IPBSMC
+    from plant_fmu.aero2plant_slave import Aero2Plant
+
+    costs = {}
+    for name, cls, inputs, outputs in (
+            ("Aero2Plant", Aero2Plant, ("Vp", "Vy", "dVp", "dVy"), ("theta", "psi", "theta_dot", "psi_dot")),
+            ("IPBSMC", IPBSMC, ("theta", "psi", "theta_dot", "psi_dot", "theta_ref", "psi_ref",
+                                "theta_ref_dot", "psi_ref_dot", "theta_ref_ddot", "psi_ref_ddot"),
+             ("Vp", "Vy", "s_theta", "s_psi", "e_theta", "e_psi"))):
+        slave = cls(instance_name=name)
+        vr = {v.name: ref for ref, v in slave.vars.items()}
+        slave.setup_experiment(0.0)
+        slave.enter_initialization_mode()
+        slave.exit_initialization_mode()
+        ins, outs = [vr[n] for n in inputs], [vr[n] for n in outputs]
+        values = [0.5] * len(ins)
+        for call, run in (("set", lambda k: slave.set_real(ins, values)),
+                          ("doStep", lambda k: slave.do_step(k * 0.002, 0.002)),
+                          ("get", lambda k: slave.get_real(outs))):
+            start = time.perf_counter()
+            for k in range(steps):
+                run(k)
+            costs[f"{name} {call}"] = (time.perf_counter() - start) / steps * 1e6
+            if call == "doStep":
+                slave.terminate()
+    return costs
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=15000)
@@ -91,6 +121,9 @@ def main(argv: list[str] | None = None) -> None:
     print(f"two empty pythonfmu FMUs, {args.steps} steps, median of {args.repeat}: "
           f"{wall:.3f} s, {per_step:.1f} us/step, real-time factor at 2 ms: "
           f"{0.002e6 / per_step:.0f}x")
+    print("the project's slaves called in-process (no FMI), us per call:")
+    for label, cost in in_process(args.steps).items():
+        print(f"  {label:18s} {cost:.2f}")
 
 
 if __name__ == "__main__":
