@@ -6,10 +6,10 @@ import signal
 import sys
 import traceback
 
-from . import build_command, compare, emulator, run, study, tune
+from . import build_command, compare, emulator, run, ssp_command, study, tune
 from .exceptions import BuildError, ConfigError, FMUError, ParameterError
 
-COMMANDS = (build_command, run, study, tune, compare, emulator)
+COMMANDS = (build_command, run, study, tune, compare, emulator, ssp_command)
 USER_ERRORS = (BuildError, ConfigError, FMUError, ParameterError, OSError)
 
 
