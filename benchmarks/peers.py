@@ -85,20 +85,12 @@ def time_libcosim(scenario: Scenario, ssp: Path) -> Timing:
 def time_fmpy_ssp(scenario: Scenario, ssp: Path) -> Timing:
     """``fmpy.ssp.simulate_ssp`` with the SSD's bindings passed as its ``parameter_set``."""
     from fmpy.ssp.simulation import simulate_ssp
-    from fmpy.ssp.ssd import Parameter, ParameterSet, read_ssd
+
+    from cosim.ssp import fmpy_parameter_set
 
     start = time.perf_counter()
-    convert = {"Real": float, "Integer": int, "Boolean": lambda text: text == "true"}
-    pset = ParameterSet(name="bindings")
-    for component in read_ssd(str(ssp)).system.elements:
-        for binding in component.parameterBindings:
-            for values in binding.parameterValues:
-                for p in values.parameters:
-                    param = Parameter(name=f"{component.name}.{p.name}")
-                    param.type, param.value = p.type, convert[p.type](p.value)
-                    pset.parameters.append(param)
     simulate_ssp(str(ssp), stop_time=scenario.duration, step_size=scenario.step,
-                 parameter_set=pset)
+                 parameter_set=fmpy_parameter_set(ssp))
     return time.perf_counter() - start, None
 
 

@@ -21,7 +21,6 @@ answering after some time.
 """
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import random

@@ -20,7 +20,7 @@ from fmu_src.reference import Sinusoid
 from fmu_src.simulation import ClosedLoopCase
 
 from .exceptions import ConfigError
-from .tomlfile import Fields, read_toml
+from .tomlfile import Fields, read_toml, resolve_shipped
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 SIGNALS = ("theta_ref", "psi_ref", "theta_ref_dot", "psi_ref_dot", "theta_ref_ddot",
@@ -149,14 +149,7 @@ class Scenario:
 
 def resolve_scenario_path(name_or_path: str | Path) -> Path:
     """The file of a shipped scenario name or a path."""
-    candidate = Path(name_or_path)
-    if candidate.suffix == ".toml" or candidate.exists():
-        return candidate
-    shipped = SCENARIO_DIR / f"{name_or_path}.toml"
-    if not shipped.is_file():
-        names = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
-        raise ConfigError(f"unknown scenario {str(name_or_path)!r}: use one of {names} or a .toml path")
-    return shipped
+    return resolve_shipped(name_or_path, SCENARIO_DIR, "scenario")
 
 
 def _sinusoid(f: Fields) -> Sinusoid:

@@ -383,3 +383,21 @@ def _make_container(components: list[ExportedComponent], spec: SystemSpec, step:
             node.add_link(f"{conn.source}.fmu", conn.source_var, f"{conn.target}.fmu",
                           conn.target_var)
     node.make_fmu(work)
+
+
+def fmpy_parameter_set(ssp_file: Path):
+    """The SSD's bindings as the ``parameter_set`` argument of ``fmpy.ssp.simulate_ssp``
+    (which does not apply bindings itself): names prefixed with the component, typed values
+    (its setter tests ``value != 0.0``, which the string "false" would pass)."""
+    from fmpy.ssp.ssd import Parameter, ParameterSet, read_ssd
+
+    convert = {"Real": float, "Integer": int, "Boolean": lambda text: text == "true"}
+    result = ParameterSet(name="bindings")
+    for component in read_ssd(str(ssp_file)).system.elements:
+        for binding in component.parameterBindings:
+            for values in binding.parameterValues:
+                for p in values.parameters:
+                    param = Parameter(name=f"{component.name}.{p.name}")
+                    param.type, param.value = p.type, convert[p.type](p.value)
+                    result.parameters.append(param)
+    return result

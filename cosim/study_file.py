@@ -24,7 +24,7 @@ import numpy as np
 
 from .exceptions import ConfigError
 from .scenario import Scenario, load_scenario
-from .tomlfile import Fields, read_toml
+from .tomlfile import Fields, read_toml, resolve_shipped
 
 STUDY_DIR = Path(__file__).parent / "studies"
 """Shipped study and tune files (``python -m cosim study robustness_mc``)."""
@@ -186,25 +186,17 @@ def _distribution(f: Fields, key: str) -> Distribution:
 
 def resolve_study_path(name_or_path: str | Path) -> Path:
     """A path, or the file of a shipped study or tune name."""
-    path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
-        return path
-    shipped = STUDY_DIR / f"{name_or_path}.toml"
-    if not shipped.is_file():
-        names = ", ".join(sorted(p.stem for p in STUDY_DIR.glob("*.toml")))
-        raise ConfigError(f"unknown study {str(name_or_path)!r}: use one of {names} or a .toml path")
-    return shipped
+    return resolve_shipped(name_or_path, STUDY_DIR, "study")
 
 
-def load_study(path: Path | str) -> Study:
-    """Read a study file (structure and values; names are checked by the study plan)."""
-    path = resolve_study_path(path)
-    f = Fields(read_toml(path), path)
-    scenario_ref = f.get("scenario", str)
-    candidate = Path(scenario_ref)
+def scenario_field(f: Fields, path: Path) -> Scenario:
+    """The scenario of a study or tune file: ``scenario`` (a shipped name or a .toml
+    relative to the file), run by ``controller`` if given, cut to ``duration`` if given."""
+    ref = f.get("scenario", str)
+    candidate = Path(ref)
     if candidate.suffix == ".toml" and not candidate.is_absolute():
         candidate = path.parent / candidate
-    scenario = load_scenario(candidate if candidate.suffix == ".toml" else scenario_ref)
+    scenario = load_scenario(candidate if candidate.suffix == ".toml" else ref)
     controller = f.get("controller", str, None)
     if controller:
         scenario = scenario.for_controller(controller)
@@ -213,6 +205,15 @@ def load_study(path: Path | str) -> Study:
         if not duration > 0:
             raise ConfigError(f"{path}: field 'duration' must be > 0, got {duration}")
         scenario = scenario.with_changes(duration=duration)
+    return scenario
+
+
+def load_study(path: Path | str) -> Study:
+    """Read a study file (structure and values; names are checked by the study plan)."""
+    path = resolve_study_path(path)
+    f = Fields(read_toml(path), path)
+    scenario = scenario_field(f, path)
+    controller = f.get("controller", str, None)
     grid_fields = f.table("grid")
     grid = tuple((key, _grid_values(grid_fields, key)) for key in grid_fields.data)
     grid_fields.done()

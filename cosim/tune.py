@@ -23,10 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from .exceptions import ConfigError, StudyInterrupted
-from .scenario import load_scenario
 from .study import Prepared, RunBar, add_engine_options, check_workers, execute, prepare
 from .study_engine import Engine, make_engine
-from .study_file import STUDY_DIR, resolve_study_path
+from .study_file import STUDY_DIR, resolve_study_path, scenario_field
 from .study_results import ResultsTable
 from .study_worker import RunOutcome
 from .tomlfile import Fields, read_toml
@@ -76,16 +75,8 @@ def load_tune(path: Path | str) -> TuneSpec:
     """Read a tune file strictly (see ``cosim/studies/tune_ipbsmc.toml``)."""
     path = resolve_study_path(path)
     f = Fields(read_toml(path), path)
-    ref = f.get("scenario", str)
-    scenario = load_scenario(path.parent / ref if ref.endswith(".toml") and not Path(ref).is_absolute() else ref)
+    scenario = scenario_field(f, path)
     controller = f.get("controller", str, None)
-    if controller:
-        scenario = scenario.for_controller(controller)
-    duration = f.get("duration", float, None)
-    if duration is not None:
-        if not duration > 0:
-            raise ConfigError(f"{path}: field 'duration' must be > 0")
-        scenario = scenario.with_changes(duration=duration)
     params = f.table("parameters", required=True)
     bounds = {}
     for key in params.data:

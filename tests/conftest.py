@@ -44,6 +44,12 @@ def built_fmus(tmp_path_factory) -> dict[str, BuiltFMU]:
 
 
 @pytest.fixture(scope="session")
+def fmu_dir(built_fmus) -> Path:
+    """The folder of the session's built FMUs (for ``--fmu-dir``)."""
+    return built_fmus["IPBSMC"].path.parent
+
+
+@pytest.fixture(scope="session")
 def plant_fmu(built_fmus) -> BuiltFMU:
     """The built Aero2Plant FMU."""
     return built_fmus["Aero2Plant"]

@@ -283,3 +283,48 @@ def max_abs_diff(a: np.ndarray, b: np.ndarray) -> float:
     if not np.all(np.isfinite(diff)):
         return math.inf
     return float(diff.max(initial=0.0))
+
+
+STUB_CONTROLLER = '''
+import os
+from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Real
+from pythonfmu.enums import Fmi2Status
+
+
+class {name}(Fmi2Slave):
+    """A stand-in controller with IPBSMC's inputs and Vp, Vy = {volts} V out: {doc}"""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        for name in ("theta", "psi", "theta_dot", "psi_dot", "theta_ref", "psi_ref",
+                     "theta_ref_dot", "psi_ref_dot", "theta_ref_ddot", "psi_ref_ddot"):
+            setattr(self, name, 0.0)
+            self.register_variable(Real(name, causality=Fmi2Causality.input))
+        for name in ("Vp", "Vy"):
+            setattr(self, name, {volts})
+            self.register_variable(Real(name, causality=Fmi2Causality.output))
+        self.crash = 0.0
+        self.register_variable(Real("crash", causality=Fmi2Causality.parameter,
+                                    variability=Fmi2Variability.tunable))
+
+    def do_step(self, current_time, step_size):
+{body}
+        return True
+'''
+
+
+def build_stub_controller(folder: Path, name: str, doc: str, do_step_body: str,
+                          volts: float = 0.0) -> Path:
+    """Build a stand-in controller FMU (for faults the real FMUs never make) into ``folder``;
+    ``do_step_body`` is indented Python run at every doStep (``self``, ``os``, ``Fmi2Status``
+    and the parameter ``self.crash`` are there)."""
+    import sys
+
+    from pythonfmu.builder import FmuBuilder
+
+    module = f"{name.lower()}_stub"
+    script = folder / f"{module}.py"
+    script.write_text(STUB_CONTROLLER.format(name=name, doc=doc, volts=volts, body=do_step_body))
+    fmu = FmuBuilder.build_FMU(script, dest=folder / module)
+    sys.modules.pop(module, None)
+    return Path(fmu)

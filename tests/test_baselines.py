@@ -6,7 +6,6 @@ import json
 import math
 import xml.etree.ElementTree as ET
 import zipfile
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,13 +24,6 @@ TRACKING_BOUND = {"IPBSMC": 1e-4, "LQR": 1e-4, "SMC": 1e-4, "PID": 0.05}
 SMC cancel the model: the sample-and-hold leaves about 1e-6 rad (measured 0.6e-6 to 4e-6),
 so 1e-4 catches any real regression. The PID has only the gravity/stiffness feed-forward and
 lags the moving reference (measured below 0.02 rad): for it the paper's 0.05 rad band."""
-
-
-@pytest.fixture(scope="module")
-def fmu_dir(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("baseline_fmus")
-    assert main(["build", "--out", str(out)]) == 0
-    return out
 
 
 # --- the laws ------------------------------------------------------------------------------
@@ -99,8 +91,7 @@ def test_pid_derivative_filter_has_no_kick_and_follows_a_ramp(aero2):
     h, n = 0.002, only_d.derivative_cutoff
     for k in range(1, 2000):
         out, state = pid.step((0.3 + h * k, 0.0, 0.0, 0.0), *ref, state, h)
-    b_pp, b_py, b_yp, b_yy = (pid.dynamics.b_pp, pid.dynamics.b_py, pid.dynamics.b_yp, pid.dynamics.b_yy)
-    torque_p = b_pp * out.Vp_demand + b_py * out.Vy_demand  # = -kd * d
+    torque_p = pid.dynamics.torques(out.Vp_demand, out.Vy_demand)[0]  # = -kd * d
     assert -torque_p == pytest.approx(n * h / (1.0 - math.exp(-n * h)), rel=1e-9)
 
 

@@ -13,17 +13,10 @@ from cosim.cli import main
 from cosim.observers import read_result_csv
 from cosim.scenario import SCENARIO_DIR
 from cosim.system import DEFAULT_SYSTEM
+from fmu_helpers import build_stub_controller
 
 REQUIRED_COLUMNS = ("time", "theta", "psi", "theta_ref", "psi_ref", "Vp", "Vy", "e_theta",
                     "e_psi", "s_theta", "s_psi", "dVp", "dVy")
-
-
-@pytest.fixture(scope="module")
-def fmu_dir(tmp_path_factory) -> Path:
-    """The project's FMUs, built once for this module."""
-    out = tmp_path_factory.mktemp("cli_fmus")
-    assert main(["build", "--out", str(out)]) == 0
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -211,41 +204,16 @@ def test_negative_step_option(fmu_dir, tmp_path, capsys):
     _assert_one_line_error(capsys, "--step")
 
 
-FAULTY = '''
-from pythonfmu import Fmi2Slave, Fmi2Causality, Real
-from pythonfmu.enums import Fmi2Status
-
-
-class FaultyController(Fmi2Slave):
-    """Outputs 1 V, then returns fmi2Discard from doStep at t >= 0.5 s."""
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        for name in ("theta", "psi", "theta_dot", "psi_dot", "theta_ref", "psi_ref",
-                     "theta_ref_dot", "psi_ref_dot", "theta_ref_ddot", "psi_ref_ddot"):
-            setattr(self, name, 0.0)
-            self.register_variable(Real(name, causality=Fmi2Causality.input))
-        for name in ("Vp", "Vy"):
-            setattr(self, name, 1.0)
-            self.register_variable(Real(name, causality=Fmi2Causality.output))
-
-    def do_step(self, current_time, step_size):
-        if current_time >= 0.5:
-            self.log("sensor fault injected by the test", Fmi2Status.error)
-            return False
-        return True
-'''
 
 
 def test_fmu_failure_mid_run_keeps_results(fmu_dir, tmp_path, capsys):
     """An FMU that discards at t = 0.5 s: exit 1, message names it and the time, the 250
     steps before are on disk marked incomplete."""
-    from pythonfmu.builder import FmuBuilder
-
-    script = tmp_path / "faulty_controller.py"
-    script.write_text(FAULTY)
-    fmu = FmuBuilder.build_FMU(script, dest=tmp_path / "faulty")
-    sys.modules.pop("faulty_controller", None)
+    fmu = build_stub_controller(
+        tmp_path, "FaultyController", "returns fmi2Discard from doStep at t >= 0.5 s",
+        "        if current_time >= 0.5:\n"
+        "            self.log(\"sensor fault injected by the test\", Fmi2Status.error)\n"
+        "            return False", volts=1.0)
     scenario = tmp_path / "plain.toml"
     scenario.write_text("duration = 2.0\n[reference.theta]\namplitude = 0.1\n")
     out = tmp_path / "out"
@@ -271,3 +239,12 @@ def test_debug_shows_traceback(fmu_dir, tmp_path):
                            "nonexistent_scenario", "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "Traceback" in proc.stderr
+
+
+def test_build_command_writes_every_fmu(tmp_path, capsys):
+    """``python -m cosim build --out DIR``: every project FMU, each line naming its file."""
+    from cosim.build import FMUS
+    assert main(["build", "--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    for name in FMUS:
+        assert (tmp_path / f"{name}.fmu").stat().st_size > 0 and f"built {name}" in printed

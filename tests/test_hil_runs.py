@@ -30,13 +30,6 @@ pitch), the rotor lag and yaw friction of aero2_hifi that the controller does no
 Measured over the first 3 s: 0.002 rad pitch, 0.012 rad yaw."""
 
 
-@pytest.fixture(scope="module")
-def fmu_dir(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("hil_fmus")
-    assert main(["build", "--out", str(out)]) == 0
-    return out
-
-
 def short_scenario(tmp_path: Path, seconds: float, name: str = "undisturbed") -> Path:
     text = (SCENARIO_DIR / f"{name}.toml").read_text()
     assert "duration = 30.0" in text

@@ -48,7 +48,8 @@ from cosim.cli import main as cli_main
 from cosim.exceptions import ConfigError
 from cosim.runner import run_scenario
 from cosim.scenario import load_scenario
-from cosim.ssp import NS, export_container, export_ssp, internal_reference_values
+from cosim.ssp import (NS, export_container, export_ssp, fmpy_parameter_set,
+                        internal_reference_values)
 from cosim.system import Connection, load_system
 
 DURATION = 4.0
@@ -61,12 +62,6 @@ ROOT = Path(__file__).resolve().parent.parent
 
 _KEEP_ALIVE: list = []
 """libcosim executions and FMPy instances kept to the end of the process (see above)."""
-
-
-@pytest.fixture(scope="module")
-def fmu_dir(built_fmus) -> Path:
-    """The session's built FMUs."""
-    return built_fmus["IPBSMC"].path.parent
 
 
 @pytest.fixture(scope="module")
@@ -225,24 +220,6 @@ def test_export_ssp_command(tmp_path, fmu_dir, capsys):
 
 # --- FMPy: fmpy.ssp and the container -----------------------------------------------------
 
-def _fmpy_parameter_set(ssp_file: Path):
-    """The SSD's bindings as the ``parameter_set`` argument of ``simulate_ssp`` (which does
-    not apply bindings itself): names prefixed with the component, typed values (its setter
-    tests ``value != 0.0``, which the string "false" would pass)."""
-    from fmpy.ssp.ssd import Parameter, ParameterSet, read_ssd
-
-    convert = {"Real": float, "Integer": int, "Boolean": lambda text: text == "true"}
-    result = ParameterSet(name="bindings")
-    for component in read_ssd(str(ssp_file)).system.elements:
-        for binding in component.parameterBindings:
-            for pset in binding.parameterValues:
-                for p in pset.parameters:
-                    param = Parameter(name=f"{component.name}.{p.name}")
-                    param.type, param.value = p.type, convert[p.type](p.value)
-                    result.parameters.append(param)
-    return result
-
-
 def _fmpy_ssp_columns(result) -> dict[str, np.ndarray]:
     names = {**{n: f"Aero2Plant.{n}" for n in PLANT_OUT},
              **{n: f"IPBSMC.{n}" for n in (*VOLTAGES, *CONTROLLER_OUT)}}
@@ -258,7 +235,7 @@ def test_fmpy_ssp_matches_master_jacobi(ssp_file, scenario, master):
     from fmpy.ssp.simulation import simulate_ssp
 
     result = simulate_ssp(str(ssp_file), stop_time=DURATION, step_size=scenario.step,
-                          parameter_set=_fmpy_parameter_set(ssp_file))
+                          parameter_set=fmpy_parameter_set(ssp_file))
     _assert_matches(_fmpy_ssp_columns(result), master["jacobi"], shifts=(1, 1, 0))
 
 

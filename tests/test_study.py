@@ -20,6 +20,7 @@ from cosim.study_results import read_table
 from cosim import study_worker
 from cosim.study_worker import FMUBlob, RunTask, run_task
 from cosim.system import load_system
+from fmu_helpers import build_stub_controller
 
 SMALL = """
 name = "small"
@@ -39,13 +40,6 @@ seed = 7
 "Aero2Plant.Jp" = { distribution = "uniform", relative = 0.2 }
 "Aero2Plant.Kyy" = { distribution = "normal", relative = 0.1 }
 """
-
-
-@pytest.fixture(scope="module")
-def fmu_dir(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("study_fmus")
-    assert main(["build", "--out", str(out)]) == 0
-    return out
 
 
 def write(tmp_path: Path, text: str, name: str = "study.toml") -> Path:
@@ -274,43 +268,14 @@ def test_ctrl_c_keeps_what_finished(fmu_dir, tmp_path):
                    for w in workers)
 
 
-CRASHING = '''
-import os
-from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Real
-
-
-class CrashingController(Fmi2Slave):
-    """Outputs 0 V; with crash = 1 it ends its process in doStep, as a segfault would."""
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        for name in ("theta", "psi", "theta_dot", "psi_dot", "theta_ref", "psi_ref",
-                     "theta_ref_dot", "psi_ref_dot", "theta_ref_ddot", "psi_ref_ddot"):
-            setattr(self, name, 0.0)
-            self.register_variable(Real(name, causality=Fmi2Causality.input))
-        for name in ("Vp", "Vy"):
-            setattr(self, name, 0.0)
-            self.register_variable(Real(name, causality=Fmi2Causality.output))
-        self.crash = 0.0
-        self.register_variable(Real("crash", causality=Fmi2Causality.parameter,
-                                    variability=Fmi2Variability.tunable))
-
-    def do_step(self, current_time, step_size):
-        if self.crash > 0.5:
-            os._exit(3)
-        return True
-'''
 
 
 def test_a_run_that_kills_its_worker_is_recorded_failed(fmu_dir, tmp_path):
     """One run whose FMU ends its process every time: recorded as failed ("worker process
     died"), every other run completes."""
-    from pythonfmu.builder import FmuBuilder
-
-    script = tmp_path / "crashing_controller.py"
-    script.write_text(CRASHING)
-    fmu = FmuBuilder.build_FMU(script, dest=tmp_path / "crashing")
-    sys.modules.pop("crashing_controller", None)
+    fmu = build_stub_controller(tmp_path, "CrashingController",
+                                "with crash = 1 it ends its process in doStep, as a segfault would",
+                                "        if self.crash > 0.5:\n            os._exit(3)")
     text = (f'name = "crash"\nscenario = "undisturbed"\nduration = 0.2\ncontroller = "{fmu}"\n'
             '[grid]\n"CrashingController.crash" = [0.0, 0.0, 1.0, 0.0, 0.0]\n')
     out = tmp_path / "out"
