@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import re
 import shutil
+import subprocess
 import sys
 import tempfile
 from dataclasses import dataclass
@@ -105,6 +106,26 @@ def _forget_modules(prefixes: tuple[str, ...]) -> None:
             del sys.modules[name]
 
 
+def _pythonfmu_is_installed_copy() -> bool:
+    # A loaded pythonfmu FMU puts its resources folder first on sys.path and imports the copy
+    # of pythonfmu bundled there, which has no binaries: a builder imported after that writes
+    # FMUs without binaries/. Such a process builds in a fresh interpreter instead.
+    module = sys.modules.get("pythonfmu")
+    if module is None:
+        return True
+    return (Path(module.__file__).parent / "resources" / "binaries").is_dir()
+
+
+def _build_in_subprocess(name: str, out_dir: Path) -> Path:
+    proc = subprocess.run([sys.executable, "-m", "cosim", "build", name, "--out", str(out_dir)],
+                          capture_output=True, text=True, cwd=Path(__file__).parent.parent)
+    target = out_dir / f"{name}.fmu"
+    if proc.returncode != 0 or not target.is_file():
+        last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+        raise BuildError(f"building {name}.fmu failed: {last}")
+    return target
+
+
 def build_fmu(name: str, out_dir: Path | str = DEFAULT_FMU_DIR) -> Path:
     """Build one FMU of :data:`FMUS` into ``out_dir``; return its path.
 
@@ -113,13 +134,15 @@ def build_fmu(name: str, out_dir: Path | str = DEFAULT_FMU_DIR) -> Path:
     BuildError
         If ``name`` is unknown or pythonfmu fails.
     """
-    from pythonfmu.builder import FmuBuilder
-
     if name not in FMUS:
         raise BuildError(f"unknown FMU {name!r}: choose from {', '.join(FMUS)}")
     spec = FMUS[name]
-    out_dir = Path(out_dir)
+    out_dir = Path(out_dir).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
+    if not _pythonfmu_is_installed_copy():
+        return _build_in_subprocess(name, out_dir)
+    from pythonfmu.builder import FmuBuilder
+
     target = out_dir / f"{spec.name}.fmu"
     saved_path = list(sys.path)
     with tempfile.TemporaryDirectory(prefix=f"{spec.prefix}_stage_") as tmp:

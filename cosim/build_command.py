@@ -11,6 +11,8 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "build", help="build the FMUs",
         description=f"Build {', '.join(f'{n}.fmu' for n in FMUS)} with pythonfmu.")
+    parser.add_argument("names", nargs="*", metavar="NAME",
+                        help=f"FMUs to build (default: all of {', '.join(FMUS)})")
     parser.add_argument("--out", type=Path, default=DEFAULT_FMU_DIR,
                         help=f"output folder (default: ./{DEFAULT_FMU_DIR})")
     parser.set_defaults(handler=build_command)
@@ -18,6 +20,6 @@ def register(subparsers) -> None:
 
 def build_command(args) -> int:
     """``python -m cosim build``."""
-    for name, path in build_all(args.out).items():
+    for name, path in build_all(args.out, tuple(args.names) or None).items():
         print(f"built {name}: {path}")
     return 0

@@ -248,3 +248,23 @@ def test_build_command_writes_every_fmu(tmp_path, capsys):
     printed = capsys.readouterr().out
     for name in FMUS:
         assert (tmp_path / f"{name}.fmu").stat().st_size > 0 and f"built {name}" in printed
+
+
+def test_build_after_fmus_ran_in_this_process(fmu_dir, tmp_path):
+    """A loaded FMU puts its bundled pythonfmu (without binaries) on sys.path: an FMU built
+    afterwards in the same process must still get its binaries. In a fresh interpreter, as
+    `python -m cosim compare` meets it (this test process imported pythonfmu long ago)."""
+    script = (
+        "import sys, zipfile\n"
+        "from pathlib import Path\n"
+        "from cosim.build import build_fmu\n"
+        "from cosim.runner import run_scenario\n"
+        "from cosim.scenario import load_scenario\n"
+        "from cosim.system import load_system\n"
+        f"run_scenario(load_scenario('undisturbed').with_changes(duration=0.1), load_system(), "
+        f"Path({str(fmu_dir)!r}), progress=False)\n"
+        "assert 'pythonfmu' in sys.modules\n"
+        f"print(zipfile.ZipFile(build_fmu('SMC', Path({str(tmp_path)!r}))).namelist())\n")
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "binaries/linux64/SMC.so" in proc.stdout
