@@ -228,7 +228,7 @@ def test_fmu_failure_mid_run_keeps_results(fmu_dir, tmp_path, capsys):
 
 
 def test_help_on_every_command():
-    for args in ([], ["run"], ["build"], ["emulator"]):
+    for args in ([], ["run"], ["build"], ["emulator"], ["study"], ["tune"], ["compare"], ["export-ssp"]):
         proc = subprocess.run([sys.executable, "-m", "cosim", *args, "--help"],
                               capture_output=True, text=True, timeout=60)
         assert proc.returncode == 0 and "usage:" in proc.stdout
