@@ -31,6 +31,7 @@ from typing import Any
 from .exceptions import ConfigError
 from .runner import resolve_fmu
 from .scenario import Scenario
+from .study_plan import check_scenario_values
 from .system import SIGNAL_SOURCE, SystemSpec
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -79,18 +80,6 @@ def exportable(scenario: Scenario) -> None:
                           "not have; export a scenario without a disturbance")
 
 
-def _checked_values(fmu_name: str, variables: dict[str, Any], defaults: dict[str, Any],
-                    overrides: dict[str, Any], scenario: Scenario, table: str) -> dict[str, Any]:
-    """As the runner sets them: the defaults the FMU has, then every override (which must
-    be a parameter or an input of the FMU)."""
-    for name in overrides:
-        var = variables.get(name)
-        if var is None or var.causality not in ("parameter", "input"):
-            raise ConfigError(f"{scenario.source}: field '{table}.{name}': {fmu_name} has no "
-                              f"parameter {name!r}")
-    return {**{k: v for k, v in defaults.items() if k in variables}, **overrides}
-
-
 def _connected(spec: SystemSpec, name: str) -> list[str]:
     return [c.target_var if c.target == name else c.source_var for c in spec.connections
             if SIGNAL_SOURCE not in (c.source, c.target) and name in (c.source, c.target)]
@@ -116,16 +105,18 @@ def export_components(scenario: Scenario, spec: SystemSpec,
                 or (conn.target == spec.plant and conn.target_var in ("dVp", "dVy"))):
             raise ConfigError(f"{spec.source}: connection '{conn}': a scenario signal into "
                               f"{conn.target}.{conn.target_var} has no equivalent in an SSP")
-    settings = {spec.plant: (scenario.plant_start_values(), scenario.plant_values, "plant"),
-                spec.controller: (scenario.controller_start_values(),
-                                  scenario.controller_values, "controller")}
+    paths = {name: resolve_fmu(ref, Path(fmu_dir)) for name, ref in spec.components.items()}
+    check_scenario_values(scenario, spec, paths)
+    # As the runner sets them: the defaults the FMU has, then the scenario's own values.
+    settings = {spec.plant: (scenario.plant_start_values(), scenario.plant_values),
+                spec.controller: (scenario.controller_start_values(), scenario.controller_values)}
     components = []
     for name in spec.order:
-        path = resolve_fmu(spec.components[name], Path(fmu_dir))
+        path = paths[name]
         md = read_model_description(str(path), validate=False)
         variables = {v.name: v for v in md.modelVariables}
-        defaults, overrides, table = settings.get(name, ({}, {}, ""))
-        values = _checked_values(name, variables, defaults, overrides, scenario, table)
+        defaults, overrides = settings.get(name, ({}, {}))
+        values = {**{k: v for k, v in defaults.items() if k in variables}, **overrides}
         if name == spec.controller:
             reference = internal_reference_values(scenario)
             absent = [n for n in reference if n not in variables]

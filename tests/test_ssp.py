@@ -182,7 +182,7 @@ def test_disturbed_scenario_is_refused(tmp_path, fmu_dir):
 def test_what_an_ssp_cannot_hold_is_refused(tmp_path, scenario, fmu_dir):
     """A scenario field naming no parameter, and a scenario signal into anything but the
     controller's reference inputs or the plant's disturbance inputs, are errors."""
-    with pytest.raises(ConfigError, match=r"'plant\.bogus': Aero2Plant has no parameter"):
+    with pytest.raises(ConfigError, match=r"'plant\.bogus': Aero2Plant .*has no parameter"):
         export_ssp(scenario.with_changes(plant_values={"bogus": 1.0}), load_system(), fmu_dir,
                    tmp_path / "a.ssp")
     spec = load_system()
