@@ -112,6 +112,17 @@ class Slave(ABC):
         """Release the slave's resources (never raises)."""
 
 
+_SIZES = tuple(ctypes.c_size_t(n) for n in range(256))
+"""size_t arguments for the bare entry points (a Python int would go as a C int)."""
+
+
+def _bare(dll, name: str):
+    """``name`` of ``dll`` as a function pointer with no argtypes and an int result."""
+    function = type(getattr(dll, name))((name, dll))
+    function.restype = ctypes.c_int
+    return function
+
+
 def real_array(values) -> ctypes.Array:
     """A ctypes double array holding ``values``."""
     return (ctypes.c_double * len(values))(*values)
@@ -181,9 +192,14 @@ class FMUSlave(Slave):
         dll = self._fmu.dll
         component = self._fmu.component
         self._component = component
-        # Raw ctypes entry points (FMPy set their argtypes): no per-call checks or logging.
-        self._set_real = dll.fmi2SetReal
-        self._get_real = dll.fmi2GetReal
+        # fmi2SetReal/GetReal as bare function pointers: FMPy's argtypes make ctypes convert
+        # every argument on every call (0.6 us of a 2.9 us fmi2GetReal, measured). Without
+        # them the arguments must already have their C types: the component as a void
+        # pointer, counts as size_t (_SIZES). doStep keeps FMPy's argtypes: its doubles need
+        # them (ctypes does not pass a bare Python float).
+        self._component_arg = ctypes.c_void_p(component)
+        self._set_real = _bare(dll, "fmi2SetReal")
+        self._get_real = _bare(dll, "fmi2GetReal")
         self._do_step = dll.fmi2DoStep
 
     def _last_message(self) -> str:
@@ -246,12 +262,12 @@ class FMUSlave(Slave):
             raise FMUError(f"{self.name}: initialisation failed{self._last_message()}")
 
     def set_reals(self, vrs: ctypes.Array, values: ctypes.Array) -> None:
-        status = self._set_real(self._component, vrs, len(vrs), values)
+        status = self._set_real(self._component_arg, vrs, _SIZES[len(vrs)], values)
         if status > 1:
             raise self._fail("fmi2SetReal", status)
 
     def get_reals(self, vrs: ctypes.Array, values: ctypes.Array) -> None:
-        status = self._get_real(self._component, vrs, len(vrs), values)
+        status = self._get_real(self._component_arg, vrs, _SIZES[len(vrs)], values)
         if status > 1:
             raise self._fail("fmi2GetReal", status)
 
