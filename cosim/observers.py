@@ -1,7 +1,7 @@
 """Observers: they watch a run and record it; they never change it.
 
 :class:`Recorder` copies the slaves' value buffers into one preallocated array per step
-(a few numpy slice copies, no per-variable work); :class:`Progress` drives a progress bar.
+(one row copy of the system's value frame, no per-variable work); :class:`Progress` drives a progress bar.
 """
 from __future__ import annotations
 
@@ -26,29 +26,24 @@ class Recorder:
     def __init__(self, system: System, steps: int, t0: float, h: float) -> None:
         self.t0, self.h = t0, h
         connected = {(c.source, c.source_var) for c in system.spec.connections}
-        entries = []  # (component, variable, unit, buffer view, index in view)
-        self._views = []
+        entries = []  # (component, variable, unit, index in the port's inputs + outputs)
+        port_offsets = {}  # where each port's inputs start in the system's frame
+        offset = 0
         for port in system.ordered_ports():
             variables = port.slave.variables
-            in_view = np.frombuffer(port.in_values, dtype=np.float64)
-            out_view = np.frombuffer(port.out_values, dtype=np.float64)
-            self._views.append(in_view)
-            self._views.append(out_view)
+            port_offsets[port.name] = offset
+            offset += len(port.input_names) + len(port.output_names)
             entries += [(port.name, n, variables[n].unit, i) for i, n in enumerate(port.input_names)]
             entries += [(port.name, n, variables[n].unit, len(port.input_names) + i)
                         for i, n in enumerate(port.output_names) if (port.name, n) not in connected]
-        width_per_view = [len(v) for v in self._views]
-        self._offsets = np.cumsum([0] + width_per_view)
-        self.raw = np.zeros((steps, int(self._offsets[-1])))
-        self._slices = [(int(a), int(b), v) for a, b, v in zip(self._offsets[:-1], self._offsets[1:], self._views) if b > a]
+        # The frame holds every port's buffers in this order: one row copy records a step.
+        self._frame = np.frombuffer(system.frame, dtype=np.float64, count=system.frame_size)
+        self.raw = np.zeros((steps, system.frame_size))
         counts: dict[str, int] = {}
         for _, name, _, _ in entries:
             counts[name] = counts.get(name, 0) + 1
         self.columns: dict[str, int] = {}
         self.units: dict[str, str | None] = {}
-        port_offsets = {}
-        for index, port in enumerate(system.ordered_ports()):
-            port_offsets[port.name] = int(self._offsets[2 * index])
         for comp, name, unit, local in entries:
             label = name if counts[name] == 1 else f"{comp}.{name}"
             self.columns[label] = port_offsets[comp] + local
@@ -56,9 +51,7 @@ class Recorder:
         self.steps_done = 0
 
     def __call__(self, k: int, t: float) -> None:
-        row = self.raw[k]
-        for a, b, view in self._slices:
-            row[a:b] = view
+        self.raw[k] = self._frame
         self.steps_done = k + 1
 
     def result(self) -> dict[str, np.ndarray]:

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .exceptions import ConfigError
-from .slave import Slave, real_array, vr_array
+from .slave import Slave, vr_array
 from .tomlfile import Fields, read_toml
 
 SYSTEM_DIR = Path(__file__).parent / "systems"
@@ -182,12 +182,18 @@ class System:
             if source.unit and target.unit and source.unit != target.unit:
                 raise ConfigError(f"{self.spec.source}: connection '{conn}': unit mismatch, "
                                   f"{source.unit} -> {target.unit}")
-        for port in self.ports.values():
+        # Every port's value buffers are consecutive slices of one frame, in stepping order
+        # (inputs, then outputs, of each port): an observer copies a whole step at once.
+        size = sum(len(p.input_names) + len(p.output_names) for p in self.ports.values())
+        self.frame = (ctypes.c_double * max(size, 1))()
+        offset = 0
+        for port in self.ordered_ports():
             variables = port.slave.variables
             port.in_vrs = vr_array([variables[n].value_reference for n in port.input_names])
-            port.in_values = real_array([0.0] * len(port.input_names))
             port.out_vrs = vr_array([variables[n].value_reference for n in port.output_names])
-            port.out_values = real_array([0.0] * len(port.output_names))
+            port.in_values, offset = self._slice(offset, len(port.input_names))
+            port.out_values, offset = self._slice(offset, len(port.output_names))
+        self.frame_size = offset
         for conn in self.spec.connections:
             port = self.ports[conn.target]
             index = port.input_names.index(conn.target_var)
@@ -196,6 +202,10 @@ class System:
             else:
                 src = self.ports[conn.source]
                 port.links.append((index, src.out_values, src.output_names.index(conn.source_var)))
+
+    def _slice(self, offset: int, length: int) -> tuple[ctypes.Array, int]:
+        array = (ctypes.c_double * length).from_buffer(self.frame, offset * ctypes.sizeof(ctypes.c_double))
+        return array, offset + length
 
     def ordered_ports(self) -> list[Port]:
         """Ports in the system's Gauss-Seidel order."""
