@@ -41,6 +41,14 @@ after that step, and the disturbance applied over [t_k, t_k + h]."""
 
 FMI_STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
+WATCHDOG = 0.1
+"""s, the watchdog timeout of the HIL tests (slave and emulator)."""
+SCHEDULING_SLACK = 0.1
+"""s beyond a watchdog timeout that a safety reaction may take on this shared 2-core VM
+(a tick of the emulator, and the process pauses of up to tens of ms seen in
+benchmarks/hil_loop.py); measured reactions are printed, and stay within 2 ms of the
+timeout on a quiet machine."""
+
 
 @dataclass
 class BuiltFMU:

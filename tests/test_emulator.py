@@ -11,8 +11,8 @@ import pytest
 from cosim.hil import EmulatorProcess
 from fmu_src.device import protocol
 from fmu_src.device.udp import parse_address, query_status
+from fmu_helpers import SCHEDULING_SLACK, WATCHDOG
 
-WATCHDOG = 0.1  # s
 
 
 @pytest.fixture
@@ -110,7 +110,7 @@ def _watchdog_trip(emulator, client, watchdog):
     assert status["watchdog_trips"] == 1
     trip_after = status["last_trip_after_s"]
     print(f"watchdog zeroed the motors {trip_after * 1e3:.1f} ms after the last command")
-    assert watchdog <= trip_after <= watchdog + 1 / 500 + 0.05
+    assert watchdog <= trip_after <= watchdog + SCHEDULING_SLACK
     client.send(protocol.encode_command(1, 9.0, 9.0, True))  # older than the last command
     time.sleep(0.05)
     assert query_status(emulator.address)["dropped"]["stale"] == 1

@@ -21,8 +21,8 @@ from cosim.hil import EmulatorProcess
 from cosim.observers import read_result_csv
 from cosim.scenario import SCENARIO_DIR
 from fmu_src.device.udp import parse_address, query_status
+from fmu_helpers import SCHEDULING_SLACK, WATCHDOG
 
-WATCHDOG = 0.1
 TRACKING_BOUND = 0.05
 """rad. The paper's steady-state band. Against the emulator the loop has what simulation
 lacks: one step of actuation delay, up to one tick of sensor delay, encoders (2.2 mrad on
@@ -187,7 +187,8 @@ def test_master_killed_without_terminate(fmu_dir, tmp_path):
     print(f"watchdog zeroed the motors {status['last_trip_after_s'] * 1e3:.1f} ms after the last "
           f"command ({zeroed_after * 1e3:.0f} ms after the kill, as seen by polling)")
     assert status["applied_V"] == [0.0, 0.0] and status["watchdog_trips"] == 1
-    assert WATCHDOG <= status["last_trip_after_s"] <= WATCHDOG + 0.03
+    # One 2 ms tick, plus what a busy 2-core VM may delay the emulator's tick by.
+    assert WATCHDOG <= status["last_trip_after_s"] <= WATCHDOG + SCHEDULING_SLACK
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])

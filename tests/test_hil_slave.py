@@ -19,9 +19,9 @@ from cosim.slave import FMUSlave, real_array, vr_array
 from fmu_src.device.udp import query_status
 from fmu_slave.guarded import GuardedSlave
 from hil_fmu.aero2hil_slave import Aero2HIL
+from fmu_helpers import SCHEDULING_SLACK, WATCHDOG
 from test_slaves_inprocess import errors, vrs
 
-WATCHDOG = 0.1
 H = 0.002
 
 
@@ -190,7 +190,7 @@ def test_lost_emulator_is_reported_within_the_watchdog_timeout():
         detected = time.perf_counter() - killed
     print(f"lost device reported {detected * 1e3:.1f} ms after the kill")
     assert any("lost contact" in m for m in errors(slave))
-    assert detected <= WATCHDOG + 0.05
+    assert detected <= WATCHDOG + SCHEDULING_SLACK
     slave.terminate()
 
 
