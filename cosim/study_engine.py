@@ -37,14 +37,14 @@ class Engine(ABC):
         by_id = {o.run_id: o for o in self.run(tasks)}
         return [by_id[t.run_id] for t in tasks]
 
-    def close(self) -> None:
-        """Release the workers."""
+    def close(self, abort: bool = False) -> None:
+        """Release the workers (``abort``: at once, dropping runs in flight)."""
 
     def __enter__(self) -> "Engine":
         return self
 
-    def __exit__(self, *exc_info) -> None:
-        self.close()
+    def __exit__(self, exc_type, *exc_info) -> None:
+        self.close(abort=exc_type is not None and issubclass(exc_type, KeyboardInterrupt))
 
 
 WORKER_DIED = ("the worker process died during this run (a crash in an FMU?); rerun it "
@@ -115,8 +115,16 @@ class LocalPool(Engine):
             for future in pending:
                 future.cancel()
 
-    def close(self) -> None:
-        self.pool.shutdown(wait=True, cancel_futures=True)
+    def close(self, abort: bool = False) -> None:
+        if abort:
+            # After Ctrl-C the executor's own shutdown can wait forever on a queue the
+            # interrupt broke: end our worker processes by their ids, then let it go.
+            for process in list(getattr(self.pool, "_processes", {}).values()):
+                if process.is_alive():
+                    process.terminate()
+            self.pool.shutdown(wait=False, cancel_futures=True)
+        else:
+            self.pool.shutdown(wait=True, cancel_futures=True)
         shutil.rmtree(self.scratch, ignore_errors=True)
 
 
@@ -188,7 +196,7 @@ class DaskEngine(Engine):
                                      f"{WORKER_DIED} ({type(exc).__name__}: {exc})")
             yield outcome
 
-    def close(self) -> None:
+    def close(self, abort: bool = False) -> None:
         client = getattr(self, "client", None)
         if client is not None:
             client.close()
