@@ -118,10 +118,11 @@ def test_packet_loss_and_delay_spikes(fmu_dir, tmp_path, faults, check):
     report = json.loads((out / "hil_report.json").read_text())
     if check == "loss":
         # The emulator dropped about a fifth of the commands; each is a lost exchange for the
-        # slave, which may lose a few more replies to a busy machine.
+        # slave (which may lose a few more replies to a busy machine), except drops among the
+        # commands of opening and the three 0 V commands of stopping, which wait for no reply.
         injected = status["dropped"]["injected"]
         assert 0.14 < injected / (injected + status["accepted"]) < 0.26, status
-        assert report["lost_packets"] >= injected, (report, status)
+        assert report["lost_packets"] >= injected - 5, (report, status)
     else:
         assert report["late_packets"] > 0 and report["lost_packets"] >= report["late_packets"], report
     assert_tracks(out)
