@@ -15,6 +15,7 @@ in tests).
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import tempfile
@@ -178,4 +179,10 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    status = main()
+    # Skip the interpreter's teardown: with libcosim executions and pythonfmu instances kept
+    # alive (above), tearing them down at exit aborted the process now and then ("corrupted
+    # double-linked list", seen in CI after the table was printed). Nothing is left to write.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
