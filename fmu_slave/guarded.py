@@ -19,6 +19,7 @@ does that), which clears a fault.
 """
 from __future__ import annotations
 
+import functools
 import math
 import traceback
 import weakref
@@ -95,6 +96,15 @@ class GuardedSlave(Fmi2Slave):
     def refresh(self) -> None:
         """Rebuild what depends on variables that changed after initialisation (a tunable
         parameter set in step mode, or an FMU state restored)."""
+
+    def interrupted(self) -> None:
+        """Ctrl-C arrived inside an FMI call (the error is reported after this returns)."""
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        for name in ENTRY_POINTS:  # a subclass's own FMI calls are guarded the same way
+            if name in cls.__dict__:
+                setattr(cls, name, _interruptible(name, cls.__dict__[name]))
 
     # --- reporting ----------------------------------------------------------------------
     def report_error(self, message: str) -> None:
@@ -288,3 +298,32 @@ class GuardedSlave(Fmi2Slave):
                         str(index[d]) for d in sorted(self.INITIAL_DEPENDENCIES[var.name], key=index.get))
                 SubElement(init_node, "Unknown", attrib)
         return root
+
+
+ENTRY_POINTS = ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode",
+                "do_step", "terminate", "get_real", "get_integer", "get_boolean", "get_string",
+                "set_real", "set_integer", "set_boolean", "set_string")
+"""The FMI calls pythonfmu makes into a slave."""
+_INTERRUPTED_VALUES = {"get_real": math.nan, "get_integer": 0, "get_boolean": False,
+                       "get_string": ""}
+
+
+def _interruptible(name: str, method):
+    """``method`` that turns a KeyboardInterrupt into an FMI error instead of letting it
+    into pythonfmu: Ctrl-C lands in whatever Python code runs, often an FMU's, and a
+    KeyboardInterrupt raised back into pythonfmu crashed the host (SIGSEGV, measured)."""
+    @functools.wraps(method)
+    def guarded(self, *args):
+        try:
+            return method(self, *args)
+        except KeyboardInterrupt:
+            self.interrupted()
+            self.report_error(f"{name}: interrupted (Ctrl-C)")
+            if name in _INTERRUPTED_VALUES:
+                return [_INTERRUPTED_VALUES[name]] * len(args[0])
+            return False if name == "do_step" else None
+    return guarded
+
+
+for _entry in ENTRY_POINTS:
+    setattr(GuardedSlave, _entry, _interruptible(_entry, getattr(GuardedSlave, _entry)))

@@ -203,6 +203,9 @@ class Aero2HIL(GuardedSlave):
     def shutdown(self) -> None:
         self._stop_device()
 
+    def interrupted(self) -> None:
+        self._stop_device()
+
     def __del__(self) -> None:
         # pythonfmu's reset drops this instance for a new one: release the device with it.
         if getattr(self, "_device", None) is not None:

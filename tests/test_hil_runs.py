@@ -217,6 +217,7 @@ def test_ctrl_c_zeroes_the_motors_then_writes_results(fmu_dir, tmp_path, signum)
         status = query_status(emulator.address)
     assert master.returncode != 0
     assert status["applied_V"] == [0.0, 0.0] and status["watchdog_trips"] == 0
+    assert (out / "results.csv").is_file(), (master.returncode, err)
     columns, state = read_result_csv(out / "results.csv")
     assert state.startswith("incomplete") and 0 < len(columns["time"]) < 10000
     if not err:

@@ -152,16 +152,20 @@ def test_rejected_input_stops_the_motors(emulator):
 
 def test_interrupt_inside_any_fmi_call_stops_the_motors(emulator, monkeypatch):
     """Ctrl-C can land in any call into the FMU's Python code (here getReal): the device is
-    stopped before the interrupt reaches the host."""
+    stopped, the call ends as an FMI error instead of raising into pythonfmu (which crashed
+    the host, SIGSEGV), and the next doStep is refused."""
     slave, vr = hil(emulator.address)
     assert all(steps(slave, vr, 10, Vp=4.0))
 
     def interrupted(*_args):
         raise KeyboardInterrupt
     monkeypatch.setattr(GuardedSlave, "_get", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        slave.get_real([vr["theta"]])
+    values = slave.get_real([vr["theta"], vr["psi"]])
+    assert len(values) == 2 and all(math.isnan(v) for v in values)
+    assert any("get_real: interrupted (Ctrl-C)" in m for m in errors(slave))
     assert_motors_off(emulator.address)
+    monkeypatch.undo()
+    assert not slave.do_step(10 * H, H)
 
 
 def test_a_second_run_can_start_right_after_a_clean_stop(emulator):
