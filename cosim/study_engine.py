@@ -88,13 +88,21 @@ class LocalPool(Engine):
         # and results stream back in about id order.
         queue = iter(tasks)
         pending: dict = {}
+        held: list[RunTask] = []  # not yet submitted: the pool had died under the submit
         try:
             while True:
                 while len(pending) < 2 * self.workers:
-                    task = next(queue, None)
+                    task = held.pop() if held else next(queue, None)
                     if task is None:
                         break
-                    pending[self.pool.submit(run_pool_task, task)] = task
+                    try:
+                        pending[self.pool.submit(run_pool_task, task)] = task
+                    except BrokenProcessPool:
+                        held.append(task)
+                        if not pending:  # nothing in flight to find the culprit among
+                            self._restart()
+                            continue
+                        break
                 if not pending:
                     return
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
