@@ -1,5 +1,5 @@
-"""Speed of one scenario: FMU co-simulation vs direct in-process simulation of the same
-``fmu_src`` code, and the median cost of each FMU's doStep.
+"""Speed of one scenario: FMU co-simulation (native and Python step loops) vs direct
+in-process simulation of the same ``fmu_src`` code, and the median cost of each FMU's calls.
 
     python benchmarks/cosim_speed.py [--scenario undisturbed] [--repeat 5]
 
@@ -57,8 +57,8 @@ def per_step_costs(scenario, fmu_dir: Path) -> dict[str, float]:
         s.initialize(0.0, scenario.duration)
     timed = {n: TimedSlave(s) for n, s in slaves.items()}
     system = System(spec, timed, list(SIGNALS))
-    GaussSeidel().run(system, 0.0, scenario.step, scenario.steps,
-                      scenario.signals(None).tolist(), lambda k, t: None)
+    GaussSeidel("python").run(system, 0.0, scenario.step, scenario.steps,
+                      scenario.signals(None), lambda k, t: None)
     for s in slaves.values():
         s.terminate()
     for s in slaves.values():
@@ -79,30 +79,32 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         fmu_dir = Path(tmp)
         build_all(fmu_dir)
-        cosim_times, direct_times = [], []
-        for _ in range(args.repeat):
-            result = run_scenario(scenario, fmu_dir=fmu_dir, progress=False)
-            cosim_times.append(result.wall_time)
+        times = {"native": [], "python": [], "direct": []}
+        for _ in range(args.repeat):  # interleaved: every variant sees the same machine
+            for loop in ("native", "python"):
+                result = run_scenario(scenario, fmu_dir=fmu_dir, progress=False, loop=loop)
+                times[loop].append(result.wall_time)
             case = scenario.closed_loop_case()
             start = time.perf_counter()
             simulate_closed_loop(case)
-            direct_times.append(time.perf_counter() - start)
+            times["direct"].append(time.perf_counter() - start)
         costs = per_step_costs(scenario, fmu_dir)
-    cosim, direct = statistics.median(cosim_times), statistics.median(direct_times)
+    wall = {name: statistics.median(runs) for name, runs in times.items()}
     steps = scenario.steps
+    direct = wall["direct"]
     print(f"scenario {scenario.name}: {scenario.duration:g} s at h = {scenario.step * 1e3:g} ms "
-          f"({steps} steps), median of {args.repeat}")
-    print(f"  FMU co-simulation (cosim master) : {cosim:.3f} s  ({cosim / steps * 1e6:.1f} us/step)")
-    print(f"  direct in-process (fmu_src)      : {direct:.3f} s  ({direct / steps * 1e6:.1f} us/step)")
-    print(f"  ratio co-simulation / direct     : {cosim / direct:.2f}")
-    print(f"  real-time factor (co-simulation) : {scenario.duration / cosim:.0f}x")
-    print("  per-step medians over one run (us):")
+          f"({steps} steps), stepping only, median of {args.repeat}")
+    for name, label in (("native", "co-simulation, native loop"), ("python", "co-simulation, Python loop"),
+                        ("direct", "direct in-process (fmu_src)")):
+        print(f"  {label:28s}: {wall[name]:.3f} s  ({wall[name] / steps * 1e6:5.1f} us/step, "
+              f"{wall[name] / direct:4.2f}x direct, {scenario.duration / wall[name]:4.0f}x real time)")
+    print("  per-step medians over one Python-loop run (us):")
     for name, value in costs.items():
         print(f"    {name:32s} {value:6.1f}")
     fmu_work = sum(v for k, v in costs.items() if k.endswith("set+doStep+get"))
-    print(f"  master overhead per step         : {max(cosim / steps * 1e6 - fmu_work, 0):.1f} us "
-          f"(co-simulation per step minus the FMU calls)")
-
+    for loop in ("native", "python"):
+        print(f"  {loop} loop overhead per step : {max(wall[loop] / steps * 1e6 - fmu_work, 0):.1f} us "
+              f"(co-simulation per step minus the FMU calls)")
 
 if __name__ == "__main__":
     main()

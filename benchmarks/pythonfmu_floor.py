@@ -18,6 +18,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 EMPTY = '''
 from pythonfmu import Fmi2Causality, Fmi2Slave, Real
 
@@ -49,8 +51,9 @@ def build(folder: Path, name: str, inputs: int, outputs: int) -> Path:
     return Path(path)
 
 
-def loop_time(plant: Path, controller: Path, steps: int) -> float:
-    """Wall time of ``steps`` Gauss-Seidel steps of the two empty FMUs through the master."""
+def loop_time(plant: Path, controller: Path, steps: int, loop: str) -> float:
+    """Wall time of ``steps`` Gauss-Seidel steps of the two empty FMUs through the master's
+    ``loop`` (native or python)."""
     from cosim.algorithms import GaussSeidel
     from cosim.slave import FMUSlave
     from cosim.system import Connection, System, SystemSpec
@@ -66,9 +69,9 @@ def loop_time(plant: Path, controller: Path, steps: int) -> float:
         system = System(spec, slaves, ["s"])
         for slave in slaves.values():
             slave.initialize(0.0, None)
-        signals = [[0.0]] * steps
+        signals = np.zeros((steps, 1))
         start = time.perf_counter()
-        GaussSeidel().run(system, 0.0, 0.002, steps, signals, lambda k, t: None)
+        GaussSeidel(loop).run(system, 0.0, 0.002, steps, signals, lambda k, t: None)
         return time.perf_counter() - start
     finally:
         for slave in slaves.values():
@@ -115,12 +118,16 @@ def main(argv: list[str] | None = None) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         plant = build(Path(tmp), "FloorPlant", 4, 4)
         controller = build(Path(tmp), "FloorController", 10, 6)
-        times = [loop_time(plant, controller, args.steps) for _ in range(args.repeat)]
-    wall = statistics.median(times)
-    per_step = wall / args.steps * 1e6
-    print(f"two empty pythonfmu FMUs, {args.steps} steps, median of {args.repeat}: "
-          f"{wall:.3f} s, {per_step:.1f} us/step, real-time factor at 2 ms: "
-          f"{0.002e6 / per_step:.0f}x")
+        times = {loop: [] for loop in ("native", "python")}
+        for _ in range(args.repeat):  # interleaved: both loops see the same machine
+            for loop, runs in times.items():
+                runs.append(loop_time(plant, controller, args.steps, loop))
+    print(f"two empty pythonfmu FMUs, {args.steps} steps, median of {args.repeat}:")
+    for loop, runs in times.items():
+        wall = statistics.median(runs)
+        per_step = wall / args.steps * 1e6
+        print(f"  {loop:6s} loop: {wall:.3f} s, {per_step:.1f} us/step, real-time factor at "
+              f"2 ms: {0.002e6 / per_step:.0f}x")
     print("the project's slaves called in-process (no FMI), us per call:")
     for label, cost in in_process(args.steps).items():
         print(f"  {label:18s} {cost:.2f}")

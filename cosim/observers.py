@@ -1,7 +1,8 @@
 """Observers: they watch a run and record it; they never change it.
 
-:class:`Recorder` copies the slaves' value buffers into one preallocated array per step
-(one row copy of the system's value frame, no per-variable work); :class:`Progress` drives a progress bar.
+:class:`Recorder` names the columns of the array the step loop fills (one row copy of the
+system's value frame per step, no per-variable work) and counts the steps recorded;
+:class:`Progress` drives a progress bar.
 """
 from __future__ import annotations
 
@@ -21,6 +22,9 @@ class Recorder:
     every output that is not connected to anything (read after the slave's step k).
     Connected outputs are not repeated: their value is the input they feed. A column is
     named after its variable, or ``Component.variable`` where two slaves share the name.
+
+    Pass :attr:`raw` as the algorithm's ``record`` and the recorder as (part of) its
+    observer: the loop fills the rows, the observer counts them.
     """
 
     def __init__(self, system: System, steps: int, t0: float, h: float) -> None:
@@ -37,7 +41,6 @@ class Recorder:
             entries += [(port.name, n, variables[n].unit, len(port.input_names) + i)
                         for i, n in enumerate(port.output_names) if (port.name, n) not in connected]
         # The frame holds every port's buffers in this order: one row copy records a step.
-        self._frame = np.frombuffer(system.frame, dtype=np.float64, count=system.frame_size)
         self.raw = np.zeros((steps, system.frame_size))
         counts: dict[str, int] = {}
         for _, name, _, _ in entries:
@@ -51,7 +54,6 @@ class Recorder:
         self.steps_done = 0
 
     def __call__(self, k: int, t: float) -> None:
-        self.raw[k] = self._frame
         self.steps_done = k + 1
 
     def result(self) -> dict[str, np.ndarray]:
@@ -102,8 +104,9 @@ class Progress:
             self.bar = tqdm(total=steps, desc=label, unit="step", leave=False, mininterval=0.2)
 
     def __call__(self, k: int, t: float) -> None:
-        if self.bar is not None and (k + 1) % self.every == 0:
-            self.bar.update(self.every)
+        # Called after every step (Python loop) or after every chunk (native loop).
+        if self.bar is not None and k + 1 - self.bar.n >= self.every:
+            self.bar.update(k + 1 - self.bar.n)
 
     def close(self) -> None:
         """Remove the bar."""

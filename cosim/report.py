@@ -45,6 +45,7 @@ def summarize(result: RunResult) -> dict[str, Any]:
         "V_max": result.v_max if math.isfinite(result.v_max) else "inf",
         "disturbance_std_V": list(result.disturbance_std) if result.disturbance_std else None,
         "wall_time_s": result.wall_time,
+        "step_loop": result.loop,
         "real_time_factor": (s.step * len(t) / result.wall_time) if result.wall_time > 0 else None,
         "settling_band_rad": s.metrics.settling_band,
         "steady_state_from_s": s.metrics.steady_state_from,

@@ -9,6 +9,7 @@ from pathlib import Path
 from .build import DEFAULT_FMU_DIR, FMUS
 from .exceptions import ConfigError
 from .hil import HILOptions, format_hil_report
+from .native_loop import LOOPS
 from .presets import PRESETS, preset_variants
 from .report import comparison_table, write_run
 from .runner import model_identifier, run_scenario
@@ -42,6 +43,9 @@ def add_common_options(parser: argparse.ArgumentParser) -> None:
                              "e.g. the best_gains.toml of 'python -m cosim tune'")
     parser.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"),
                         help="master algorithm (default: the scenario's)")
+    parser.add_argument("--loop", choices=LOOPS, default="auto",
+                        help="step loop: native (C, compiled on first use), python, or auto "
+                             "(native where a C compiler is found; same results bit for bit)")
     hil = parser.add_argument_group("hardware in the loop (with --plant hil)")
     d = HILOptions()
     hil.add_argument("--hil-backend", choices=("emulator", "quanser"), default=d.backend,
@@ -103,7 +107,7 @@ def run_cases(names: list[str], args) -> int:
             if warning:
                 print(f"WARNING: {warning}", file=sys.stderr)
             result = run_scenario(variant, spec, args.fmu_dir, progress=not args.no_progress,
-                                  algorithm=args.algorithm, hil=hil)
+                                  algorithm=args.algorithm, hil=hil, loop=args.loop)
             if warning:
                 result.notes.append(warning)
             out_dir = args.out / label if len(names) > 1 or len(variants) > 1 else args.out
@@ -111,7 +115,7 @@ def run_cases(names: list[str], args) -> int:
             summaries[label if len(variants) > 1 else variant.name] = summary
             rtf = summary["real_time_factor"]
             print(f"{label}: {result.status}, {summary['steps_recorded']} steps in "
-                  f"{result.wall_time:.2f} s ({rtf:.0f}x real time) -> {out_dir}"
+                  f"{result.wall_time:.2f} s ({rtf:.0f}x real time, {result.loop} loop) -> {out_dir}"
                   if rtf else f"{label}: {result.status} -> {out_dir}")
             if result.hil is not None:
                 print(format_hil_report(result.hil))

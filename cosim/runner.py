@@ -38,6 +38,8 @@ class RunResult:
     notes: list[str] = field(default_factory=list)
     hil: dict[str, Any] | None = None
     """The HIL report (:mod:`cosim.hil`) when the plant is a device in the loop."""
+    loop: str = ""
+    """The step loop that ran: ``native`` or ``python`` (:mod:`cosim.algorithms`)."""
 
     @property
     def status(self) -> str:
@@ -105,8 +107,12 @@ def disturbance_std(scenario: Scenario, spec: SystemSpec, fmu_dir: Path) -> tupl
 
 def run_scenario(scenario: Scenario, spec: SystemSpec | None = None,
                  fmu_dir: Path | str = DEFAULT_FMU_DIR, progress: bool = True,
-                 algorithm: str | None = None, hil: HILOptions | None = None) -> RunResult:
+                 algorithm: str | None = None, hil: HILOptions | None = None,
+                 loop: str = "auto") -> RunResult:
     """Co-simulate ``scenario`` on the system ``spec`` (default: the paper's closed loop).
+
+    ``loop`` picks the step loop (:data:`cosim.native_loop.LOOPS`); a device in the loop is
+    always stepped by the Python loop, which records its timing after every step.
 
     When the plant is a device in the loop (``Aero2HIL``), ``hil`` says how to reach it
     (default :class:`HILOptions`); with the emulator backend and no address, an emulator
@@ -129,7 +135,7 @@ def run_scenario(scenario: Scenario, spec: SystemSpec | None = None,
     std = disturbance_std(scenario, spec, fmu_dir)
     hil = hil or HILOptions()
     if not declares_device(paths[spec.plant]):
-        return _run_loaded(scenario, spec, paths, std, algorithm_name, progress, None)
+        return _run_loaded(scenario, spec, paths, std, algorithm_name, progress, None, loop)
     check_hil_options(hil)
     if hil.backend == "emulator" and not hil.address:
         # The emulator ticks at the loop's rate and at the slave's pace.
@@ -137,20 +143,20 @@ def run_scenario(scenario: Scenario, spec: SystemSpec | None = None,
                 "--speed", repr(float(scenario.plant_values.get("real_time_factor", 1.0))))
         with EmulatorProcess(hil.emulator_preset, hil.watchdog_timeout, pace) as emulator:
             return _run_loaded(scenario, spec, paths, std, algorithm_name, progress,
-                               hil.plant_values(emulator.address))
+                               hil.plant_values(emulator.address), loop)
     return _run_loaded(scenario, spec, paths, std, algorithm_name, progress,
-                       hil.plant_values(hil.address))
+                       hil.plant_values(hil.address), loop)
 
 
 def _run_loaded(scenario: Scenario, spec: SystemSpec, paths: dict[str, Path],
                 std: tuple[float, float] | None, algorithm_name: str, progress: bool,
-                device_values: dict[str, Any] | None) -> RunResult:
+                device_values: dict[str, Any] | None, loop: str) -> RunResult:
     slaves: dict[str, Slave] = {}
     try:
         for name, path in paths.items():
             slaves[name] = FMUSlave(path, name)
         system = System(spec, slaves, list(SIGNALS))
-        return simulate(scenario, system, std, algorithm_name, progress, device_values)
+        return simulate(scenario, system, std, algorithm_name, progress, device_values, loop)
     finally:
         terminate_all(slaves, spec.plant)
         for slave in slaves.values():
@@ -168,7 +174,7 @@ def terminate_all(slaves: dict[str, Slave], plant: str) -> None:
 
 def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None,
              algorithm_name: str, progress: bool = False,
-             device_values: dict[str, Any] | None = None) -> RunResult:
+             device_values: dict[str, Any] | None = None, loop: str = "auto") -> RunResult:
     """One run on instantiated (or reset) slaves: set the scenario's values, initialise,
     step, terminate. The slaves are left terminated, not freed: a study worker resets and
     reuses them for its next run.
@@ -179,7 +185,7 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
         Before the first step, as :func:`run_scenario`.
     """
     spec, slaves = system.spec, system.slaves
-    signals = scenario.signals(std).tolist()
+    signals = scenario.signals(std)
     plant = slaves[spec.plant]
     bar = None
     try:
@@ -192,6 +198,12 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
             slave.initialize(0.0, scenario.duration)
         recorder = Recorder(system, scenario.steps, 0.0, scenario.step)
         timing = TimingRecorder(plant, scenario.steps) if is_device(plant) else None
+        if timing is not None:
+            if loop == "native":
+                raise ConfigError("--loop native: a device in the loop is stepped by the Python "
+                                  "loop (its timing is recorded after every step)")
+            loop = "python"
+        algorithm = ALGORITHMS[algorithm_name](loop)
         bar = Progress(scenario.steps, scenario.name, enabled=progress)
 
         def observe(k: int, t: float) -> None:
@@ -203,8 +215,8 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
         start = time.perf_counter()
         error = None
         try:
-            ALGORITHMS[algorithm_name]().run(system, 0.0, scenario.step, scenario.steps,
-                                             signals, observe)
+            algorithm.run(system, 0.0, scenario.step, scenario.steps, signals, observe,
+                          recorder.raw)
         except FMUError as exc:
             error = str(exc)
         except KeyboardInterrupt:
@@ -216,7 +228,8 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
         return RunResult(scenario, recorder.result(), {"time": "s", **recorder.units},
                          complete=error is None, error=error, wall_time=wall,
                          disturbance_std=std, v_max=scenario.plant_parameters().V_max,
-                         hil=timing.report(scenario.step) if timing is not None else None)
+                         hil=timing.report(scenario.step) if timing is not None else None,
+                         loop=algorithm.used_loop)
     finally:
         if bar is not None:
             bar.close()

@@ -7,6 +7,7 @@ Call sequence (the master follows it; a slave may rely on it)::
     slave.set_start_values({...})      # parameters and start values, by name
     slave.initialize(t0, t_stop)       # setupExperiment, enter/exitInitializationMode
     loop k: slave.set_reals(vrs, values); slave.do_step(t0 + k*h, h); slave.get_reals(vrs, out)
+            (or the same three FMI calls from C, through slave.fmi_functions())
     slave.terminate()                  # always, also after a failure
     slave.free()                       # after every slave of the process is terminated
 
@@ -26,6 +27,11 @@ from typing import Any
 from .exceptions import FMUError
 
 STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+
+
+def status_label(status: int) -> str:
+    """An fmi2Status as a word."""
+    return STATUS[status] if 0 <= status < len(STATUS) else f"illegal status {status}"
 
 # FMPy's native logger proxy keeps one Python logger per process (the last one installed),
 # so every FMU shares one callback struct and messages are routed by instance name.
@@ -110,6 +116,16 @@ class Slave(ABC):
 
     def free(self) -> None:
         """Release the slave's resources (never raises)."""
+
+    def fmi_functions(self) -> tuple[int, int, int, int] | None:
+        """(component, fmi2SetReal, fmi2DoStep, fmi2GetReal) as addresses, for the native
+        step loop (:mod:`cosim.native_loop`); None: step this slave from Python."""
+        return None
+
+    def step_failed(self, call: str, status: int, t: float) -> Exception:
+        """The error to raise when ``call`` returned ``status`` (> fmi2Warning) in the step
+        at ``t`` outside the slave's own methods (the native loop)."""
+        return FMUError(f"{self.name}: {call} at t = {t:.6g} s returned {status_label(status)}")
 
 
 _SIZES = tuple(ctypes.c_size_t(n) for n in range(256))
@@ -210,13 +226,17 @@ class FMUSlave(Slave):
         return f": {self.messages[-1][2]}" if self.messages else ""
 
     def _fail(self, call: str, status: int) -> FMUError:
-        label = STATUS[status] if 0 <= status < 6 else f"illegal status {status}"
         return FMUError(f"{self.name} ({self.path.name}): {call} at t = {self._time:.6g} s "
-                        f"returned {label}{self._last_message()}")
+                        f"returned {status_label(status)}{self._last_message()}")
 
-    def _check(self, call: str, status: int) -> None:
-        if status > 1:
-            raise self._fail(call, status)
+    def step_failed(self, call: str, status: int, t: float) -> FMUError:
+        self._time = t
+        return self._fail(call, status)
+
+    def fmi_functions(self) -> tuple[int, int, int, int]:
+        dll = self._fmu.dll
+        return (self._component, *(ctypes.cast(getattr(dll, name), ctypes.c_void_p).value
+                                   for name in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")))
 
     # --- interface --------------------------------------------------------------------
     def set_start_values(self, values: dict[str, Any]) -> None:

@@ -1,6 +1,7 @@
 """Shared fixtures: the shipped parameter sets and the FMUs, built once per test session."""
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -11,6 +12,13 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from fmu_helpers import BuiltFMU  # noqa: E402
 from fmu_src.parameters import load_parameter_set  # noqa: E402
+
+
+@pytest.fixture(scope="session", autouse=True)
+def native_loop_cache(tmp_path_factory):
+    """The compiled step loop goes to a session folder, not the user's ~/.cache (the
+    subprocesses of the tests inherit it)."""
+    os.environ["COSIM_CACHE_DIR"] = str(tmp_path_factory.mktemp("native_loop_cache"))
 
 
 @pytest.fixture(scope="session")

@@ -1,0 +1,135 @@
+"""The native (C) step loop: the same results as the Python loop, bit for bit, through the
+real FMUs; its faults, its fallback without a compiler, and its cache."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim import native_loop
+from cosim.observers import Progress
+from cosim.runner import run_scenario
+from cosim.scenario import load_scenario
+from fmu_helpers import build_stub_controller
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def disturbed():
+    # Noise on both inputs, 2 s: every signal column and both FMUs' paths are exercised.
+    return load_scenario("disturbed").with_changes(duration=2.0)
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_native_loop_is_bit_identical_to_python_loop(fmu_dir, disturbed, algorithm):
+    runs = {loop: run_scenario(disturbed, fmu_dir=fmu_dir, progress=False, algorithm=algorithm,
+                               loop=loop) for loop in ("native", "python")}
+    assert runs["native"].loop == "native" and runs["python"].loop == "python"
+    native, python = runs["native"].columns, runs["python"].columns
+    assert list(native) == list(python)
+    assert len(native["time"]) == disturbed.steps
+    for name in python:
+        assert np.array_equal(native[name], python[name]), name
+    assert np.ptp(native["dVp"]) > 0 and np.ptp(native["Vp"]) > 0  # a run that did something
+
+
+def test_auto_takes_the_native_loop_here(fmu_dir, disturbed):
+    """This machine has a C compiler: the default run is native (else the suite would never
+    see the loop that users get)."""
+    assert native_loop.load_library() is not None, native_loop.unavailable_reason()
+    assert run_scenario(disturbed, fmu_dir=fmu_dir, progress=False).loop == "native"
+
+
+@pytest.mark.parametrize("loop", ["native", "python"])
+def test_fault_inside_a_chunk_keeps_the_steps_before(fmu_dir, tmp_path, loop):
+    """A discard at step 62 (t = 0.124 s, inside the first chunk of 250): both loops stop
+    there with the FMU's message and record exactly the 62 steps before it."""
+    fmu = build_stub_controller(
+        tmp_path, f"Faulty{loop.capitalize()}", "discards from doStep at t >= 0.123 s",
+        "        if current_time >= 0.123:\n"
+        "            self.log(\"fault injected by the test\", Fmi2Status.error)\n"
+        "            return False", volts=1.0)
+    from cosim.system import load_system
+
+    spec = load_system()
+    spec.replace_fmu("controller", str(fmu))
+    plain = tmp_path / "plain.toml"  # no [controller] gains: the stub has none
+    plain.write_text("duration = 1.0\n[reference.theta]\namplitude = 0.1\n")
+    scenario = load_scenario(str(plain))
+    result = run_scenario(scenario, spec, fmu_dir, progress=False, loop=loop)
+    assert result.loop == loop
+    assert not result.complete
+    assert "fmi2DoStep at t = 0.124 s returned discard" in result.error
+    assert "fault injected by the test" in result.error
+    assert len(result.columns["time"]) == 62
+    assert np.all(result.columns["Vp"] == 1.0)
+
+
+def test_progress_bar_counts_every_step_of_chunks():
+    """Observers see the last step of each chunk: the bar still ends at the step count."""
+    bar = Progress(1000, "test", enabled=True, every=250)
+    for k in (249, 499, 749, 999):
+        bar(k, 0.0)
+    assert bar.bar.n == 1000
+    bar.close()
+
+
+def _python(code: str, **env: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, cwd=ROOT, env={**os.environ, **env})
+
+
+def test_without_a_compiler_auto_falls_back_and_native_is_a_clear_error(fmu_dir, tmp_path):
+    env = {"CC": "no-such-compiler-here", "COSIM_CACHE_DIR": str(tmp_path / "empty_cache")}
+    proc = _python(
+        "from cosim.runner import run_scenario\n"
+        "from cosim.scenario import load_scenario\n"
+        "s = load_scenario('undisturbed').with_changes(duration=0.1)\n"
+        f"print(run_scenario(s, fmu_dir={str(fmu_dir)!r}, progress=False).loop)\n", **env)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "python"
+    proc = subprocess.run([sys.executable, "-m", "cosim", "run", "--scenario", "undisturbed",
+                           "--loop", "native", "--fmu-dir", str(fmu_dir), "--out",
+                           str(tmp_path / "out"), "--no-plots", "--no-progress"],
+                          capture_output=True, text=True, timeout=120, cwd=ROOT,
+                          env={**os.environ, **env})
+    assert proc.returncode != 0
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:"), proc.stderr
+    assert "--loop native" in lines[0] and "no C compiler" in lines[0] and "--loop python" in lines[0]
+
+
+def test_compiled_once_then_loaded_from_the_cache(tmp_path):
+    """The first process compiles into the cache; the next one finds it there (and needs no
+    compiler)."""
+    code = ("from cosim import native_loop\n"
+            "print(native_loop.load_library() is not None, native_loop.unavailable_reason())\n")
+    cache = tmp_path / "cache"
+    first = _python(code, COSIM_CACHE_DIR=str(cache))
+    assert first.stdout.split()[0] == "True", first.stdout + first.stderr
+    built = list(cache.glob("step_loop-*.so"))
+    assert len(built) == 1
+    stamp = built[0].stat().st_mtime_ns
+    second = _python(code, COSIM_CACHE_DIR=str(cache), CC="no-such-compiler-here")
+    assert second.stdout.split()[0] == "True", second.stdout + second.stderr
+    assert built[0].stat().st_mtime_ns == stamp
+
+
+def test_a_compile_error_is_reported_not_raised(tmp_path, monkeypatch):
+    """A compiler that fails (here: one that rejects every file) leaves the loop unavailable
+    with the reason, and nothing half-written in the cache."""
+    failing = tmp_path / "failing-cc"
+    failing.write_text("#!/bin/sh\necho 'step_loop.c:1: error: injected by the test' >&2\nexit 1\n")
+    failing.chmod(0o755)
+    monkeypatch.setenv("CC", str(failing))
+    monkeypatch.setenv("COSIM_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(native_loop, "_library", None)
+    monkeypatch.setattr(native_loop, "_unavailable", None)
+    assert native_loop.load_library() is None
+    assert "injected by the test" in native_loop.unavailable_reason()
+    assert not list((tmp_path / "cache").glob("*.so"))
