@@ -2,7 +2,8 @@
 
     python benchmarks/peers.py [--scenario undisturbed] [--repeat 3] [--duration S] [--fmu-dir DIR]
 
-On the same FMUs and scenario: the project's master (:func:`cosim.runner.run_scenario`),
+On the same FMUs and scenario: the project's master (:func:`cosim.runner.run_scenario`, with
+its native and its Python step loop),
 the direct in-process simulation of the same ``fmu_src`` code
 (:func:`fmu_src.simulation.simulate_closed_loop`), libcosim (libcosimpy) on the exported
 ``.ssp``, ``fmpy.ssp.simulate_ssp`` on it, and a container FMU of the two FMUs
@@ -37,10 +38,13 @@ _KEEP_ALIVE: list = []
 pythonfmu instances live (shared/notes/fmi-toolchain.md); they go with the process."""
 
 
-def time_master(scenario: Scenario, fmu_dir: Path) -> Timing:
-    """``python -m cosim``'s master, Gauss-Seidel."""
+def time_master(scenario: Scenario, fmu_dir: Path, loop: str, algorithm: str) -> Timing:
+    """``python -m cosim``'s master with its ``loop`` (native or python) and ``algorithm``."""
     start = time.perf_counter()
-    result = run_scenario(scenario, fmu_dir=fmu_dir, progress=False)
+    result = run_scenario(scenario, fmu_dir=fmu_dir, progress=False, algorithm=algorithm,
+                          loop=loop)
+    if result.loop != loop:
+        raise RuntimeError(f"asked for the {loop} loop, ran the {result.loop} loop")
     whole = time.perf_counter() - start
     if not result.complete:
         raise RuntimeError(f"master run failed: {result.error}")
@@ -160,8 +164,12 @@ def main(argv: list[str] | None = None) -> int:
         ssp = export_ssp(scenario, spec, fmu_dir, work / "system.ssp")
         container = export_container(scenario, spec, fmu_dir, work / "Aero2Loop.fmu")
         runners: dict[str, tuple[str, Callable[[], Timing]]] = {
-            "cosim master (python -m cosim)":
-                ("Gauss-Seidel", lambda: time_master(scenario, fmu_dir)),
+            "cosim master, native loop (python -m cosim)":
+                ("Gauss-Seidel", lambda: time_master(scenario, fmu_dir, "native", "gauss-seidel")),
+            "cosim master, native loop, --algorithm jacobi":
+                ("Jacobi", lambda: time_master(scenario, fmu_dir, "native", "jacobi")),
+            "cosim master, Python loop (--loop python)":
+                ("Gauss-Seidel", lambda: time_master(scenario, fmu_dir, "python", "gauss-seidel")),
             "direct in-process (fmu_src)": ("Gauss-Seidel", lambda: time_direct(scenario)),
             "fmpy.ssp.simulate_ssp (.ssp)": ("Jacobi", lambda: time_fmpy_ssp(scenario, ssp)),
             "container FMU under FMPy (fmu-manipulation-toolbox)":

@@ -138,12 +138,12 @@ class ControllerSlave(GuardedSlave):
                 (self.psi_ref, self.psi_ref_dot, self.psi_ref_ddot))
 
     def _store_state(self, state: tuple[float, ...]) -> None:
-        for name, value in zip(self.STATE, state):
-            setattr(self, name, value)
+        self.__dict__.update(zip(self.STATE, state))
 
     def _evaluate(self, t: float, h: float = 0.0) -> None:
         ref_theta, ref_psi = self._references(t)
-        state = tuple(getattr(self, name) for name in self.STATE)
+        attributes = self.__dict__  # the state locals are instance attributes (GuardedSlave)
+        state = tuple([attributes[name] for name in self.STATE])
         out, state = self._controller.step(self._measured(), ref_theta, ref_psi, state, h)
         self.Vp, self.Vy, self.e_theta, self.e_psi = out.Vp, out.Vy, out.e_theta, out.e_psi
         self.s_theta, self.s_psi = out.s_theta, out.s_psi

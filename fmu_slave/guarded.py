@@ -30,7 +30,9 @@ from xml.etree.ElementTree import Element, SubElement
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
-from .variables import UNIT_BASE, Var
+from .variables import FINITE, UNIT_BASE, Var
+
+_isfinite = math.isfinite
 
 TIME_TOLERANCE = 1e-9
 """Relative tolerance of the doStep time check (masters compute t0 + k*h or accumulate)."""
@@ -80,6 +82,10 @@ class GuardedSlave(Fmi2Slave):
             self._names_by_kind[var.kind][vr] = var.name
         self._settable = {vr: var for vr, var in self._by_vr.items()
                           if var.causality in ("input", "parameter")}
+        # Inputs whose only check is finiteness: what the master sets at every step.
+        self._plain_real_inputs = {vr: var.name for vr, var in self._settable.items()
+                                   if var.kind == "Real" and var.causality == "input"
+                                   and var.check is FINITE}
 
     # --- hooks for subclasses -----------------------------------------------------------
     def configure(self) -> str | None:
@@ -174,8 +180,9 @@ class GuardedSlave(Fmi2Slave):
     # --- getters and setters: one dict lookup per value, no lambdas -------------------
     def _get(self, kind: str, vrs: list[int], default: Any) -> list[Any]:
         names = self._names_by_kind[kind]
+        attributes = self.__dict__  # every variable is an instance attribute (__init__)
         try:
-            return [getattr(self, names[vr]) for vr in vrs]
+            return [attributes[names[vr]] for vr in vrs]
         except KeyError:
             values = []
             for vr in vrs:
@@ -230,7 +237,17 @@ class GuardedSlave(Fmi2Slave):
         return self._get("String", vrs, "")
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
-        self._set("Real", vrs, values)
+        # The step loop's call: finite values for plain inputs, stored directly. Anything
+        # else goes through _set, which checks and reports value by value (storing a plain
+        # input again first does no harm: a non-finite value is never stored here).
+        names, attributes = self._plain_real_inputs, self.__dict__
+        try:
+            for vr, value in zip(vrs, values):
+                if not _isfinite(value):
+                    raise ValueError
+                attributes[names[vr]] = value
+        except (KeyError, TypeError, ValueError):
+            self._set("Real", vrs, values)
 
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
         self._set("Integer", vrs, values)

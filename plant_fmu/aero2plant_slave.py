@@ -5,6 +5,8 @@ The module and the libraries it imports are bundled under names unique to this F
 """
 from __future__ import annotations
 
+import math
+
 from fmu_slave.guarded import GuardedSlave
 from fmu_slave.plant_interface import (PLANT_INPUTS, PLANT_OUTPUTS, model_parameters,
                                        plant_parameters_of)
@@ -66,7 +68,7 @@ class Aero2Plant(GuardedSlave):
             self.theta = quantize(self.theta_0, self.counts_pitch)
             self.psi = quantize(self.psi_0, self.counts_yaw)
             self.theta_dot, self.psi_dot = self.theta_dot_0, self.psi_dot_0
-        return super().get_real(vrs)
+        return self._get("Real", vrs, math.nan)  # not super(): one guarded frame per call
 
     def refresh(self) -> None:
         # A restored FMU state carries its own parameter values: rebuild the model from them.

@@ -128,6 +128,28 @@ def test_nan_input_rejected():
     assert any("doStep refused" in m and "Vp" in m for m in errors(slave))
 
 
+def test_one_call_mixing_good_and_bad_values():
+    """set_real takes the inputs of one call directly when all are finite; a call with a bad
+    value anywhere (here the last) still stores every good value and rejects only the bad
+    one, and a call that also sets a tunable parameter rebuilds the model as on its own."""
+    slave, vr = initialized(IPBSMC, "c")
+    inputs = ["theta", "psi", "theta_dot", "psi_dot"]
+    slave.set_real([vr[n] for n in inputs], [0.1, 0.2, 0.3, 0.4])
+    assert [getattr(slave, n) for n in inputs] == [0.1, 0.2, 0.3, 0.4] and not errors(slave)
+    slave.set_real([vr[n] for n in inputs], [1.0, 2.0, 3.0, math.inf])
+    assert [getattr(slave, n) for n in inputs] == [1.0, 2.0, 3.0, 0.4]
+    assert len(errors(slave)) == 1 and "psi_dot = inf rejected" in errors(slave)[0]
+
+    slave, vr = initialized(IPBSMC, "c")
+    law_before = slave._controller.law
+    slave.set_real([vr["theta"], vr["gamma_theta"]], [0.5, 7.0])
+    assert slave.theta == 0.5 and slave.gamma_theta == 7.0
+    assert slave._controller.law is not law_before and slave._controller.law.gains.gamma_theta == 7.0
+    slave.set_real([vr["theta"], vr["gamma_theta"]], ["x", -1.0])
+    assert slave.theta == 0.5 and slave.gamma_theta == 7.0
+    assert len(errors(slave)) == 2, errors(slave)
+
+
 def test_zero_inertia_rejected():
     """Jp = 0 is refused (inertia must be > 0), naming Jp, and the slave will not step."""
     slave = Aero2Plant(instance_name="p")
