@@ -102,9 +102,8 @@ def main() -> None:
     for name, value in costs.items():
         print(f"    {name:32s} {value:6.1f}")
     fmu_work = sum(v for k, v in costs.items() if k.endswith("set+doStep+get"))
-    for loop in ("native", "python"):
-        print(f"  {loop} loop overhead per step : {max(wall[loop] / steps * 1e6 - fmu_work, 0):.1f} us "
-              f"(co-simulation per step minus the FMU calls)")
+    print(f"  Python loop's own work per step : {max(wall['python'] / steps * 1e6 - fmu_work, 0):.1f} us "
+          f"(its time per step minus the FMU calls it timed)")
 
 if __name__ == "__main__":
     main()

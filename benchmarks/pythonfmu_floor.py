@@ -1,6 +1,7 @@
 """What a pythonfmu FMU costs before it computes anything: two FMUs with the project's
 interfaces (4 inputs/4 outputs like Aero2Plant, 10 inputs/6 outputs like IPBSMC) whose
-doStep does nothing, closed in a loop by the cosim master exactly as the real ones are.
+doStep, set_real and get_real do nothing, closed in a loop by the cosim master exactly as
+the real ones are, through its native and its Python step loop.
 
     python benchmarks/pythonfmu_floor.py [--steps 15000] [--repeat 5]
 
@@ -35,6 +36,14 @@ class {name}(Fmi2Slave):
         for i in range({outputs}):
             setattr(self, f"y{{i}}", 0.0)
             self.register_variable(Real(f"y{{i}}", causality=Fmi2Causality.output))
+
+    # No per-value Python work either (pythonfmu's own set_real/get_real loop over the
+    # variables with isinstance checks): what is left is the wrapper and the call itself.
+    def set_real(self, vrs, values):
+        pass
+
+    def get_real(self, vrs):
+        return [0.0] * len(vrs)
 
     def do_step(self, current_time, step_size):
         return True
@@ -80,6 +89,18 @@ def loop_time(plant: Path, controller: Path, steps: int, loop: str) -> float:
             slave.free()
 
 
+def direct_time(steps: int) -> float:
+    """Wall time of the direct simulation of ``steps`` steps of the undisturbed scenario."""
+    from cosim.scenario import load_scenario
+    from fmu_src.simulation import simulate_closed_loop
+
+    scenario = load_scenario("undisturbed")
+    case = scenario.with_changes(duration=steps * scenario.step).closed_loop_case()
+    start = time.perf_counter()
+    simulate_closed_loop(case)
+    return time.perf_counter() - start
+
+
 def in_process(steps: int) -> dict[str, float]:
     """µs per call of the real slaves' set/doStep/get, called as Python (no FMI)."""
     from controller_fmu.ipbsmc_slave import IPBSMC
@@ -122,12 +143,18 @@ def main(argv: list[str] | None = None) -> None:
         for _ in range(args.repeat):  # interleaved: both loops see the same machine
             for loop, runs in times.items():
                 runs.append(loop_time(plant, controller, args.steps, loop))
+        for _ in range(args.repeat):
+            times.setdefault("direct", []).append(direct_time(args.steps))
+    per_step = {name: statistics.median(runs) / args.steps * 1e6 for name, runs in times.items()}
+    direct = per_step.pop("direct")
     print(f"two empty pythonfmu FMUs, {args.steps} steps, median of {args.repeat}:")
-    for loop, runs in times.items():
-        wall = statistics.median(runs)
-        per_step = wall / args.steps * 1e6
-        print(f"  {loop:6s} loop: {wall:.3f} s, {per_step:.1f} us/step, real-time factor at "
-              f"2 ms: {0.002e6 / per_step:.0f}x")
+    for loop, cost in per_step.items():
+        print(f"  {loop:6s} loop: {cost:.1f} us/step, real-time factor at 2 ms: "
+              f"{0.002e6 / cost:.0f}x")
+    print(f"direct in-process simulation (fmu_src, no FMI): {direct:.1f} us/step")
+    print(f"so no co-simulation of these FMUs can take less than (floor + direct) / direct = "
+          f"{(per_step['native'] + direct) / direct:.2f} times the direct simulation "
+          f"(native loop)")
     print("the project's slaves called in-process (no FMI), us per call:")
     for label, cost in in_process(args.steps).items():
         print(f"  {label:18s} {cost:.2f}")

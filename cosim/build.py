@@ -8,12 +8,16 @@ rewritten to the new names (the way vendoring tools rename packages).
 """
 from __future__ import annotations
 
+import functools
+import hashlib
 import re
 import shutil
 import subprocess
 import sys
 import tempfile
+import zipfile
 from dataclasses import dataclass
+from importlib.metadata import version
 from pathlib import Path
 
 from .exceptions import BuildError
@@ -21,6 +25,8 @@ from .exceptions import BuildError
 LIBRARIES = ("fmu_src", "fmu_slave")
 DEFAULT_FMU_DIR = Path("fmus")
 """Where ``python -m cosim build`` writes the FMUs, relative to the working directory."""
+FINGERPRINT = "source_fingerprint.txt"
+"""In an FMU's resources: the :func:`source_fingerprint` it was built from."""
 
 _IMPORT = re.compile(r"^(\s*)(from|import)\s+(" + "|".join(LIBRARIES) + r")\b", re.MULTILINE)
 
@@ -98,6 +104,34 @@ def _stage(spec: FMUSpec, stage: Path) -> tuple[Path, list[Path]]:
     return script, libraries
 
 
+@functools.cache
+def source_fingerprint(name: str) -> str:
+    """A hash of what FMU ``name`` is built from: its slave module, the libraries it
+    bundles, its options and pythonfmu's version (the sources do not change while a
+    process runs)."""
+    spec = FMUS[name]
+    digest = hashlib.sha256(f"{spec}|pythonfmu {version('pythonfmu')}".encode())
+    files = [(f"{spec.module}.py", _package_dir(spec.package) / f"{spec.module}.py")]
+    for library in LIBRARIES:
+        root = _package_dir(library)
+        files += sorted((f"{library}/{p.relative_to(root).as_posix()}", p) for p in root.rglob("*")
+                        if p.is_file() and "__pycache__" not in p.parts)
+    for label, path in files:
+        digest.update(label.encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
+def is_current(path: Path, name: str) -> bool:
+    """Whether the FMU at ``path`` was built from the sources of FMU ``name`` as they are
+    now (an FMU of an older checkout, or of no checkout, is not)."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            built_from = archive.read(f"resources/{FINGERPRINT}").decode("ascii").strip()
+    except (OSError, KeyError, UnicodeDecodeError, zipfile.BadZipFile):
+        return False
+    return built_from == source_fingerprint(name)
+
+
 def _forget_modules(prefixes: tuple[str, ...]) -> None:
     # The builder imports the staged modules; drop them so that an FMU loaded later in this
     # process imports its own bundled copy, not the deleted staging one.
@@ -147,8 +181,10 @@ def build_fmu(name: str, out_dir: Path | str = DEFAULT_FMU_DIR) -> Path:
     saved_path = list(sys.path)
     with tempfile.TemporaryDirectory(prefix=f"{spec.prefix}_stage_") as tmp:
         script, libraries = _stage(spec, Path(tmp))
+        fingerprint = Path(tmp) / FINGERPRINT
+        fingerprint.write_text(source_fingerprint(name) + "\n", encoding="ascii")
         try:
-            built = FmuBuilder.build_FMU(script, dest=target, project_files=libraries,
+            built = FmuBuilder.build_FMU(script, dest=target, project_files=[*libraries, fingerprint],
                                          **dict(spec.options))
         except Exception as exc:  # pythonfmu raises bare exceptions of many kinds
             raise BuildError(f"building {spec.name}.fmu failed: {type(exc).__name__}: {exc}") from exc

@@ -108,7 +108,11 @@ def load_library() -> ctypes.PyDLL | None:
     try:
         if not target.exists():
             _compile(target)
-        library = ctypes.PyDLL(str(target))
+        try:
+            library = ctypes.PyDLL(str(target))
+        except OSError:  # a damaged cache entry (a full disk, say): build it once more
+            _compile(target)
+            library = ctypes.PyDLL(str(target))
     except OSError as exc:
         _unavailable = str(exc)
         return None
@@ -186,6 +190,9 @@ class NativeLoop:
         chunk with its last step. A failing FMI call raises the slave's FMUError after the
         steps before it were recorded and observed."""
         signals = np.ascontiguousarray(signals, dtype=np.float64)
+        if signals.ndim != 2 or len(signals) < steps:
+            raise ValueError(f"signals must have one row per step ({steps}), got shape "
+                             f"{signals.shape}")
         system = self._system
         if record is not None and (record.dtype != np.float64 or not record.flags.c_contiguous
                                    or record.shape[1] != system.frame_size or len(record) < steps):
@@ -194,7 +201,7 @@ class NativeLoop:
         fault = _Fault()
         record_address = record.ctypes.data if record is not None else None
         frame = ctypes.addressof(system.frame)
-        columns = signals.shape[1] if signals.ndim == 2 else 0
+        columns = signals.shape[1]
         for begin in range(0, steps, CHUNK):
             end = min(begin + CHUNK, steps)
             done = self._library.run_steps(ctypes.addressof(self._table), len(self._table),

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from .algorithms import ALGORITHMS
-from .build import DEFAULT_FMU_DIR, FMUS, build_fmu
+from .build import DEFAULT_FMU_DIR, FMUS, build_fmu, is_current
 from .exceptions import ConfigError, FMUError
 from .hil import (EmulatorProcess, HILOptions, TimingRecorder, check_hil_options,
                   declares_device, is_device)
@@ -48,10 +48,11 @@ class RunResult:
 
 
 def resolve_fmu(reference: str, fmu_dir: Path) -> Path:
-    """Path of a component's FMU: a project FMU name (built on demand) or a file path."""
+    """Path of a component's FMU: a project FMU name (built on demand, and built again when
+    the one in ``fmu_dir`` is not from the current sources) or a file path."""
     if reference in FMUS:
         path = fmu_dir / f"{reference}.fmu"
-        if not path.is_file():
+        if not path.is_file() or not is_current(path, reference):
             build_fmu(reference, fmu_dir)
         return path
     path = Path(reference)

@@ -136,10 +136,9 @@ class Scenario:
         n = self.steps
         times = np.arange(n) * self.step
         out = np.zeros((n, len(SIGNALS)))
-        for k, t in enumerate(times):
-            r_t = self.reference_theta.evaluate(float(t))
-            r_p = self.reference_psi.evaluate(float(t))
-            out[k, :6] = (r_t[0], r_p[0], r_t[1], r_p[1], r_t[2], r_p[2])
+        # Columns theta_ref, psi_ref, theta_ref_dot, ...: pitch in the even ones, yaw in the odd.
+        for first, reference in ((0, self.reference_theta), (1, self.reference_psi)):
+            out[:, first:6:2] = np.array(reference.evaluate_many(times.tolist())).T
         if disturbance_std is not None:
             noise = BandLimitedWhiteNoise(disturbance_std, self.disturbance.sample_time,
                                           self.disturbance.seed, self.duration)

@@ -7,8 +7,8 @@ G = [m_h g l_cm cos theta + K_sp sin theta, 0], f_c = [0, Fc_yaw tanh(psi'/omega
 w the voltage that reaches the rotors: w = sat(V) + d, or its first-order lag
 w' = (sat(V) + d - w) / tau_rotor when ``tau_rotor`` > 0.
 
-Everything here is scalar ``math``: a numpy version of the same 2x2 algebra was measured 15
-times slower (docs/performance.md).
+Everything here is scalar ``math``: for 2x2 algebra numpy's per-call overhead costs more
+than the arithmetic (docs/performance.md has what a step costs).
 """
 from __future__ import annotations
 

@@ -268,3 +268,33 @@ def test_build_after_fmus_ran_in_this_process(fmu_dir, tmp_path):
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert "binaries/linux64/SMC.so" in proc.stdout
+
+
+def test_fmu_of_other_sources_is_built_again(fmu_dir, tmp_path):
+    """An FMU in --fmu-dir built from other sources (an older checkout: here its fingerprint
+    is rewritten; or one from before fingerprints: none) is rebuilt before a run, not run."""
+    import shutil
+    import zipfile
+
+    from cosim.build import FINGERPRINT, is_current, source_fingerprint
+    from cosim.runner import resolve_fmu
+
+    fresh = fmu_dir / "Aero2Plant.fmu"
+    assert is_current(fresh, "Aero2Plant")
+    assert not is_current(fmu_dir / "IPBSMC.fmu", "Aero2Plant")  # another FMU's sources
+    for case, fingerprint in (("older", "0" * 64), ("unmarked", None)):
+        folder = tmp_path / case
+        folder.mkdir()
+        stale = folder / "Aero2Plant.fmu"
+        with zipfile.ZipFile(fresh) as src, zipfile.ZipFile(stale, "w") as dst:
+            for item in src.infolist():
+                if item.filename != f"resources/{FINGERPRINT}":
+                    dst.writestr(item, src.read(item))
+            if fingerprint is not None:
+                dst.writestr(f"resources/{FINGERPRINT}", fingerprint)
+        assert not is_current(stale, "Aero2Plant")
+        assert resolve_fmu("Aero2Plant", folder) == stale
+        assert is_current(stale, "Aero2Plant"), case
+        with zipfile.ZipFile(stale) as archive:
+            assert archive.read(f"resources/{FINGERPRINT}").decode().strip() == source_fingerprint("Aero2Plant")
+        shutil.rmtree(folder)
