@@ -106,6 +106,10 @@ class GuardedSlave(Fmi2Slave):
     def interrupted(self) -> None:
         """Ctrl-C arrived inside an FMI call (the error is reported after this returns)."""
 
+    def initial_outputs(self) -> None:
+        """Set the outputs from the parameters while in initialisation mode (called before
+        each getReal there: importers such as libcosim read the InitialUnknowns then)."""
+
     def __init_subclass__(cls, **kwargs) -> None:
         super().__init_subclass__(**kwargs)
         for name in ENTRY_POINTS:  # a subclass's own FMI calls are guarded the same way
@@ -119,6 +123,12 @@ class GuardedSlave(Fmi2Slave):
         self.log(full, Fmi2Status.error)
         if self._fault is None:
             self._fault = full
+
+    def _interrupted(self, call: str, answer: Any) -> Any:
+        # Ctrl-C inside FMI call ``call``: stop what must stop, report it, return ``answer``.
+        self.interrupted()
+        self.report_error(f"{call}: interrupted (Ctrl-C)")
+        return answer
 
     def _report_exception(self, where: str, exc: BaseException) -> None:
         frame = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
@@ -146,29 +156,34 @@ class GuardedSlave(Fmi2Slave):
             self.report_error(problem)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self._fault is not None:
-            self.log(f"doStep refused: {self._fault}", Fmi2Status.error)
-            return False
-        if self._phase != "step":
-            self.report_error("doStep called before exitInitializationMode")
-            return False
-        if not (step_size > 0.0 and math.isfinite(step_size)):
-            self.report_error(f"doStep: step size {step_size!r} s must be positive and finite")
-            return False
-        if abs(current_time - self._time) > TIME_TOLERANCE * max(1.0, abs(self._time)):
-            self.report_error(f"doStep at t = {current_time!r} s, but the FMU is at "
-                              f"t = {self._time!r} s (steps must be contiguous)")
-            return False
+        # The step loop's three calls guard themselves (see _interruptible): one Python
+        # frame fewer on each of them, which is a tenth of a step.
         try:
-            problem = self.advance(current_time, step_size)
-        except Exception as exc:  # noqa: BLE001 - never raise into the host
-            self._report_exception(f"doStep at t = {current_time:.6g} s", exc)
-            return False
-        if problem:
-            self.report_error(f"doStep at t = {current_time:.6g} s: {problem}")
-            return False
-        self._time = current_time + step_size
-        return True
+            if self._fault is not None:
+                self.log(f"doStep refused: {self._fault}", Fmi2Status.error)
+                return False
+            if self._phase != "step":
+                self.report_error("doStep called before exitInitializationMode")
+                return False
+            if not (step_size > 0.0 and math.isfinite(step_size)):
+                self.report_error(f"doStep: step size {step_size!r} s must be positive and finite")
+                return False
+            if abs(current_time - self._time) > TIME_TOLERANCE * max(1.0, abs(self._time)):
+                self.report_error(f"doStep at t = {current_time!r} s, but the FMU is at "
+                                  f"t = {self._time!r} s (steps must be contiguous)")
+                return False
+            try:
+                problem = self.advance(current_time, step_size)
+            except Exception as exc:  # noqa: BLE001 - never raise into the host
+                self._report_exception(f"doStep at t = {current_time:.6g} s", exc)
+                return False
+            if problem:
+                self.report_error(f"doStep at t = {current_time:.6g} s: {problem}")
+                return False
+            self._time = current_time + step_size
+            return True
+        except KeyboardInterrupt:
+            return self._interrupted("do_step", False)
 
     def terminate(self) -> None:
         try:
@@ -225,7 +240,12 @@ class GuardedSlave(Fmi2Slave):
         return f"{var.name} is {'an' if var.causality[0] in 'aeiou' else 'a'} {var.causality} and cannot be set"
 
     def get_real(self, vrs: list[int]) -> list[float]:
-        return self._get("Real", vrs, math.nan)
+        try:
+            if self._phase == "initialization":
+                self.initial_outputs()
+            return self._get("Real", vrs, math.nan)
+        except KeyboardInterrupt:
+            return self._interrupted("get_real", [math.nan] * len(vrs))
 
     def get_integer(self, vrs: list[int]) -> list[int]:
         return self._get("Integer", vrs, 0)
@@ -242,12 +262,15 @@ class GuardedSlave(Fmi2Slave):
         # input again first does no harm: a non-finite value is never stored here).
         names, attributes = self._plain_real_inputs, self.__dict__
         try:
-            for vr, value in zip(vrs, values):
-                if not _isfinite(value):
-                    raise ValueError
-                attributes[names[vr]] = value
-        except (KeyError, TypeError, ValueError):
-            self._set("Real", vrs, values)
+            try:
+                for vr, value in zip(vrs, values):
+                    if not _isfinite(value):
+                        raise ValueError
+                    attributes[names[vr]] = value
+            except (KeyError, TypeError, ValueError):
+                self._set("Real", vrs, values)
+        except KeyboardInterrupt:
+            self._interrupted("set_real", None)
 
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
         self._set("Integer", vrs, values)
@@ -325,6 +348,10 @@ _INTERRUPTED_VALUES = {"get_real": math.nan, "get_integer": 0, "get_boolean": Fa
                        "get_string": ""}
 
 
+SELF_GUARDED = ("do_step", "get_real", "set_real")
+"""GuardedSlave's own versions of these catch the KeyboardInterrupt in their body."""
+
+
 def _interruptible(name: str, method):
     """``method`` that turns a KeyboardInterrupt into an FMI error instead of letting it
     into pythonfmu: Ctrl-C lands in whatever Python code runs, often an FMU's, and a
@@ -334,13 +361,12 @@ def _interruptible(name: str, method):
         try:
             return method(self, *args)
         except KeyboardInterrupt:
-            self.interrupted()
-            self.report_error(f"{name}: interrupted (Ctrl-C)")
             if name in _INTERRUPTED_VALUES:
-                return [_INTERRUPTED_VALUES[name]] * len(args[0])
-            return False if name == "do_step" else None
+                return self._interrupted(name, [_INTERRUPTED_VALUES[name]] * len(args[0]))
+            return self._interrupted(name, False if name == "do_step" else None)
     return guarded
 
 
 for _entry in ENTRY_POINTS:
-    setattr(GuardedSlave, _entry, _interruptible(_entry, getattr(GuardedSlave, _entry)))
+    if _entry not in SELF_GUARDED:
+        setattr(GuardedSlave, _entry, _interruptible(_entry, getattr(GuardedSlave, _entry)))

@@ -5,8 +5,6 @@ The module and the libraries it imports are bundled under names unique to this F
 """
 from __future__ import annotations
 
-import math
-
 from fmu_slave.guarded import GuardedSlave
 from fmu_slave.plant_interface import (PLANT_INPUTS, PLANT_OUTPUTS, model_parameters,
                                        plant_parameters_of)
@@ -61,14 +59,12 @@ class Aero2Plant(GuardedSlave):
         self._store(state)
         return None
 
-    def get_real(self, vrs):
-        if self._phase == "initialization":
-            # The outputs are InitialUnknowns (theta of theta_0, ...): importers such as
-            # libcosim read them in initialisation mode to seed the connected inputs.
-            self.theta = quantize(self.theta_0, self.counts_pitch)
-            self.psi = quantize(self.psi_0, self.counts_yaw)
-            self.theta_dot, self.psi_dot = self.theta_dot_0, self.psi_dot_0
-        return self._get("Real", vrs, math.nan)  # not super(): one guarded frame per call
+    def initial_outputs(self) -> None:
+        # The outputs are InitialUnknowns (theta of theta_0, ...): importers such as
+        # libcosim read them in initialisation mode to seed the connected inputs.
+        self.theta = quantize(self.theta_0, self.counts_pitch)
+        self.psi = quantize(self.psi_0, self.counts_yaw)
+        self.theta_dot, self.psi_dot = self.theta_dot_0, self.psi_dot_0
 
     def refresh(self) -> None:
         # A restored FMU state carries its own parameter values: rebuild the model from them.

@@ -244,6 +244,36 @@ def test_exception_in_model_is_reported_not_raised(monkeypatch):
     assert any("RuntimeError: boom" in m for m in errors(slave)), errors(slave)
 
 
+def test_ctrl_c_inside_any_fmi_call_is_an_fmi_error(monkeypatch):
+    """A KeyboardInterrupt raised inside an FMI call (Ctrl-C lands in the FMU's Python code)
+    never leaves the call: the three step-loop calls, which guard themselves, and a call
+    guarded by the wrapper answer as FMI errors, log the interruption and call the
+    ``interrupted`` hook."""
+    def ctrl_c(*_args, **_kwargs):
+        raise KeyboardInterrupt
+
+    calls = {
+        "do_step": (lambda s, vr: s.do_step(0.0, 0.002), "advance", False),
+        "get_real": (lambda s, vr: s.get_real([vr["theta"], vr["psi"]]), "_get", "nan"),
+        "set_real": (lambda s, vr: s.set_real([vr["Vp"]], [1.0]), "_set", None),
+        "terminate": (lambda s, vr: s.terminate(), "shutdown", None),
+    }
+    for call, (make_call, inner, answer) in calls.items():
+        slave, vr = initialized(Aero2Plant, "p")
+        hooked = []
+        monkeypatch.setattr(slave, "interrupted", lambda hooked=hooked: hooked.append(True))
+        monkeypatch.setattr(slave, inner, ctrl_c)
+        if call == "set_real":  # make the direct path fall through to the checked one
+            monkeypatch.setattr(slave, "_plain_real_inputs", {})
+        result = make_call(slave, vr)
+        if answer == "nan":
+            assert len(result) == 2 and all(math.isnan(v) for v in result), call
+        else:
+            assert result == answer, call
+        assert hooked == [True], call
+        assert any(f"{call}: interrupted (Ctrl-C)" in m for m in errors(slave)), (call, errors(slave))
+
+
 def test_fmu_state_roundtrip_inprocess():
     """_get_fmu_state / _set_fmu_state (what get/set/serialize FMU state use) restore the
     plant's integrator state and time, and the controller's integral, exactly."""
