@@ -139,12 +139,11 @@ def main(argv: list[str] | None = None) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         plant = build(Path(tmp), "FloorPlant", 4, 4)
         controller = build(Path(tmp), "FloorController", 10, 6)
-        times = {loop: [] for loop in ("native", "python")}
-        for _ in range(args.repeat):  # interleaved: both loops see the same machine
-            for loop, runs in times.items():
-                runs.append(loop_time(plant, controller, args.steps, loop))
-        for _ in range(args.repeat):
-            times.setdefault("direct", []).append(direct_time(args.steps))
+        times = {"native": [], "python": [], "direct": []}
+        for _ in range(args.repeat):  # interleaved: every variant sees the same machine
+            for loop in ("native", "python"):
+                times[loop].append(loop_time(plant, controller, args.steps, loop))
+            times["direct"].append(direct_time(args.steps))
     per_step = {name: statistics.median(runs) / args.steps * 1e6 for name, runs in times.items()}
     direct = per_step.pop("direct")
     print(f"two empty pythonfmu FMUs, {args.steps} steps, median of {args.repeat}:")

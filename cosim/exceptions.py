@@ -24,4 +24,14 @@ class StudyInterrupted(RuntimeError):
     finished runs are on disk and ``--resume`` runs the rest."""
 
 
-__all__ = ["BuildError", "ConfigError", "FMUError", "ParameterError", "StudyInterrupted"]
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM stopped a run; the slaves were terminated first. ``result`` holds
+    the steps recorded until then (marked incomplete), for the caller to write."""
+
+    def __init__(self, result) -> None:
+        super().__init__(result.error)
+        self.result = result
+
+
+__all__ = ["BuildError", "ConfigError", "FMUError", "ParameterError", "RunInterrupted",
+           "StudyInterrupted"]

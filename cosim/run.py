@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from .build import DEFAULT_FMU_DIR, FMUS
-from .exceptions import ConfigError
+from .exceptions import ConfigError, RunInterrupted
 from .hil import HILOptions, format_hil_report
 from .native_loop import LOOPS
 from .presets import PRESETS, preset_variants
@@ -106,12 +106,16 @@ def run_cases(names: list[str], args) -> int:
         for label, variant, warning in variants:
             if warning:
                 print(f"WARNING: {warning}", file=sys.stderr)
-            result = run_scenario(variant, spec, args.fmu_dir, progress=not args.no_progress,
-                                  algorithm=args.algorithm, hil=hil, loop=args.loop)
+            out_dir = args.out / label if len(names) > 1 or len(variants) > 1 else args.out
+            interrupted = False
+            try:
+                result = run_scenario(variant, spec, args.fmu_dir, progress=not args.no_progress,
+                                      algorithm=args.algorithm, hil=hil, loop=args.loop)
+            except RunInterrupted as stop:  # Ctrl-C: write this run's steps, then no more runs
+                result, interrupted = stop.result, True
             if warning:
                 result.notes.append(warning)
-            out_dir = args.out / label if len(names) > 1 or len(variants) > 1 else args.out
-            summary = write_run(result, out_dir, plots=not args.no_plots)
+            summary = write_run(result, out_dir, plots=not (args.no_plots or interrupted))
             summaries[label if len(variants) > 1 else variant.name] = summary
             rtf = summary["real_time_factor"]
             print(f"{label}: {result.status}, {summary['steps_recorded']} steps in "
@@ -123,6 +127,8 @@ def run_cases(names: list[str], args) -> int:
                 print(f"error: run {label} stopped: {result.error}; the steps before it are in "
                       f"{out_dir / 'results.csv'} (marked incomplete)", file=sys.stderr)
                 failed = True
+            if interrupted:
+                return 130
     print()
     print(comparison_table(summaries))
     return 1 if failed else 0

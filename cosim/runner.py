@@ -13,9 +13,10 @@ import numpy as np
 
 from .algorithms import ALGORITHMS
 from .build import DEFAULT_FMU_DIR, FMUS, build_fmu, is_current
-from .exceptions import ConfigError, FMUError
+from .exceptions import ConfigError, FMUError, RunInterrupted
 from .hil import (EmulatorProcess, HILOptions, TimingRecorder, check_hil_options,
                   declares_device, is_device)
+from .interrupts import DeferredInterrupts
 from .metrics import rms
 from .observers import Progress, Recorder
 from .scenario import SIGNALS, Scenario
@@ -184,54 +185,64 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
     ------
     ConfigError, FMUError
         Before the first step, as :func:`run_scenario`.
+    RunInterrupted
+        After Ctrl-C or SIGTERM (:mod:`cosim.interrupts`): the slaves are terminated, and
+        the exception carries the steps recorded until then.
     """
     spec, slaves = system.spec, system.slaves
     signals = scenario.signals(std)
     plant = slaves[spec.plant]
     bar = None
-    try:
-        _apply_values(plant, scenario.plant_start_values(), scenario.plant_values, scenario, "plant")
-        if device_values is not None:
-            plant.set_start_values(device_values)
-        _apply_values(slaves[spec.controller], scenario.controller_start_values(),
-                      scenario.controller_values, scenario, "controller")
-        for slave in slaves.values():
-            slave.initialize(0.0, scenario.duration)
-        recorder = Recorder(system, scenario.steps, 0.0, scenario.step)
-        timing = TimingRecorder(plant, scenario.steps) if is_device(plant) else None
-        if timing is not None:
-            if loop == "native":
-                raise ConfigError("--loop native: a device in the loop is stepped by the Python "
-                                  "loop (its timing is recorded after every step)")
-            loop = "python"
-        algorithm = ALGORITHMS[algorithm_name](loop)
-        bar = Progress(scenario.steps, scenario.name, enabled=progress)
-
-        def observe(k: int, t: float) -> None:
-            recorder(k, t)
-            if timing is not None:
-                timing(k, t)
-            bar(k, t)
-
-        start = time.perf_counter()
-        error = None
+    interrupted = False
+    with DeferredInterrupts() as interrupts:
         try:
-            algorithm.run(system, 0.0, scenario.step, scenario.steps, signals, observe,
-                          recorder.raw)
-        except FMUError as exc:
-            error = str(exc)
-        except KeyboardInterrupt:
-            error = f"interrupted by the user at t = {recorder.steps_done * scenario.step:.6g} s"
-        wall = time.perf_counter() - start
-        # Terminate before anything else: a device in the loop gets 0 V now, not after the
-        # results are assembled (FMI 2.0 lets the final values be read after terminate).
-        terminate_all(slaves, spec.plant)
-        return RunResult(scenario, recorder.result(), {"time": "s", **recorder.units},
-                         complete=error is None, error=error, wall_time=wall,
-                         disturbance_std=std, v_max=scenario.plant_parameters().V_max,
-                         hil=timing.report(scenario.step) if timing is not None else None,
-                         loop=algorithm.used_loop)
-    finally:
-        if bar is not None:
-            bar.close()
-        terminate_all(slaves, spec.plant)
+            _apply_values(plant, scenario.plant_start_values(), scenario.plant_values, scenario, "plant")
+            if device_values is not None:
+                plant.set_start_values(device_values)
+            _apply_values(slaves[spec.controller], scenario.controller_start_values(),
+                          scenario.controller_values, scenario, "controller")
+            for slave in slaves.values():
+                slave.initialize(0.0, scenario.duration)
+            recorder = Recorder(system, scenario.steps, 0.0, scenario.step)
+            timing = TimingRecorder(plant, scenario.steps) if is_device(plant) else None
+            if timing is not None:
+                if loop == "native":
+                    raise ConfigError("--loop native: a device in the loop is stepped by the "
+                                      "Python loop (its timing is recorded after every step)")
+                loop = "python"
+            algorithm = ALGORITHMS[algorithm_name](loop)
+            bar = Progress(scenario.steps, scenario.name, enabled=progress)
+
+            def observe(k: int, t: float) -> None:
+                recorder(k, t)
+                if timing is not None:
+                    timing(k, t)
+                bar(k, t)
+                interrupts.check()  # here, in the master's code, not inside an FMU
+
+            start = time.perf_counter()
+            error = None
+            try:
+                algorithm.run(system, 0.0, scenario.step, scenario.steps, signals, observe,
+                              recorder.raw)
+            except FMUError as exc:
+                error = str(exc)
+            except KeyboardInterrupt:
+                interrupted = True
+                error = f"interrupted by the user at t = {recorder.steps_done * scenario.step:.6g} s"
+            wall = time.perf_counter() - start
+            # Terminate before anything else: a device in the loop gets 0 V now, not after the
+            # results are assembled (FMI 2.0 lets the final values be read after terminate).
+            terminate_all(slaves, spec.plant)
+            result = RunResult(scenario, recorder.result(), {"time": "s", **recorder.units},
+                               complete=error is None, error=error, wall_time=wall,
+                               disturbance_std=std, v_max=scenario.plant_parameters().V_max,
+                               hil=timing.report(scenario.step) if timing is not None else None,
+                               loop=algorithm.used_loop)
+        finally:
+            if bar is not None:
+                bar.close()
+            terminate_all(slaves, spec.plant)
+    if interrupted or interrupts.requested is not None:
+        raise RunInterrupted(result)
+    return result

@@ -150,15 +150,10 @@ class Aero2HIL(GuardedSlave):
 
     # --- stepping ---------------------------------------------------------------------
     def advance(self, t: float, h: float) -> str | None:
-        try:
-            return self._advance(h)
-        except BaseException as exc:  # Ctrl-C lands here while waiting: stop the motors first
-            self._stop_device()
-            if isinstance(exc, KeyboardInterrupt):
-                return "interrupted: motors stopped"
-            raise
-
-    def _advance(self, h: float) -> str | None:
+        # An exception here (Ctrl-C lands here while waiting) stops the device before it is
+        # reported: GuardedSlave.do_step reports an Exception (report_error stops the
+        # device) and a KeyboardInterrupt (interrupted() stops it), and anything else that
+        # escapes meets _stopping_on_escape.
         device = self._device
         if device is None:
             return "the device is closed"
