@@ -8,8 +8,10 @@ rewritten to the new names (the way vendoring tools rename packages).
 """
 from __future__ import annotations
 
+import fnmatch
 import functools
 import hashlib
+import os
 import re
 import shutil
 import subprocess
@@ -29,6 +31,8 @@ FINGERPRINT = "source_fingerprint.txt"
 """In an FMU's resources: the :func:`source_fingerprint` it was built from."""
 
 _IMPORT = re.compile(r"^(\s*)(from|import)\s+(" + "|".join(LIBRARIES) + r")\b", re.MULTILINE)
+_NOT_BUNDLED = ("__pycache__", "*.pyc")
+"""What staging leaves out of the libraries (and the fingerprint, which hashes what is in)."""
 
 
 @dataclass(frozen=True)
@@ -92,7 +96,7 @@ def _stage(spec: FMUSpec, stage: Path) -> tuple[Path, list[Path]]:
     for library in LIBRARIES:
         target = stage / f"{spec.prefix}_{library}"
         shutil.copytree(_package_dir(library), target,
-                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+                        ignore=shutil.ignore_patterns(*_NOT_BUNDLED))
         for path in target.rglob("*.py"):
             path.write_text(_rename_imports(path.read_text(encoding="utf-8"), spec.prefix),
                             encoding="utf-8")
@@ -106,19 +110,24 @@ def _stage(spec: FMUSpec, stage: Path) -> tuple[Path, list[Path]]:
 
 @functools.cache
 def source_fingerprint(name: str) -> str:
-    """A hash of what FMU ``name`` is built from: its slave module, the libraries it
-    bundles, its options and pythonfmu's version (the sources do not change while a
-    process runs)."""
+    """A hash of what FMU ``name`` is built from: its slave module, the files of the
+    libraries it bundles, this module (which stages them), its options and pythonfmu's
+    version (the sources do not change while a process runs)."""
     spec = FMUS[name]
     digest = hashlib.sha256(f"{spec}|pythonfmu {version('pythonfmu')}".encode())
-    files = [(f"{spec.module}.py", _package_dir(spec.package) / f"{spec.module}.py")]
+    files = [(f"{spec.module}.py", _package_dir(spec.package) / f"{spec.module}.py"),
+             ("cosim/build.py", Path(__file__))]
     for library in LIBRARIES:
         root = _package_dir(library)
         files += sorted((f"{library}/{p.relative_to(root).as_posix()}", p) for p in root.rglob("*")
-                        if p.is_file() and "__pycache__" not in p.parts)
+                        if p.is_file() and not _left_out(p.relative_to(root)))
     for label, path in files:
         digest.update(label.encode() + b"\0" + path.read_bytes() + b"\0")
     return digest.hexdigest()
+
+
+def _left_out(relative: Path) -> bool:
+    return any(fnmatch.fnmatch(part, pattern) for part in relative.parts for pattern in _NOT_BUNDLED)
 
 
 def is_current(path: Path, name: str) -> bool:
@@ -178,20 +187,24 @@ def build_fmu(name: str, out_dir: Path | str = DEFAULT_FMU_DIR) -> Path:
     from pythonfmu.builder import FmuBuilder
 
     target = out_dir / f"{spec.name}.fmu"
+    # Written under a private name, then renamed: two runs that both find the FMU stale
+    # must not write one zip at once (pythonfmu writes its destination in place).
+    private = out_dir / f".{spec.name}-{os.getpid()}.fmu"
     saved_path = list(sys.path)
     with tempfile.TemporaryDirectory(prefix=f"{spec.prefix}_stage_") as tmp:
         script, libraries = _stage(spec, Path(tmp))
         fingerprint = Path(tmp) / FINGERPRINT
         fingerprint.write_text(source_fingerprint(name) + "\n", encoding="ascii")
         try:
-            built = FmuBuilder.build_FMU(script, dest=target, project_files=[*libraries, fingerprint],
+            built = FmuBuilder.build_FMU(script, dest=private, project_files=[*libraries, fingerprint],
                                          **dict(spec.options))
         except Exception as exc:  # pythonfmu raises bare exceptions of many kinds
             raise BuildError(f"building {spec.name}.fmu failed: {type(exc).__name__}: {exc}") from exc
         finally:
             sys.path[:] = saved_path
             _forget_modules((spec.module, f"{spec.prefix}_"))
-    return Path(built)
+    os.replace(built, target)
+    return target
 
 
 def build_all(out_dir: Path | str = DEFAULT_FMU_DIR, names: tuple[str, ...] | None = None) -> dict[str, Path]:

@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import argparse
+import atexit
+import os
 import signal
 import sys
 import traceback
@@ -51,6 +53,26 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+def console_main() -> None:
+    """The process entry point (``python -m cosim``, the ``cosim`` script): :func:`main`,
+    then exit without the interpreter's teardown.
+
+    A pythonfmu FMU's library tears its own interpreter state down when the process exits,
+    and in a Python host that races CPython's finalisation: the process aborted now and
+    then at exit ("corrupted double-linked list", SIGABRT) after everything was written,
+    in studies and in the test suite. So the exit hooks registered with :mod:`atexit` run
+    (the HIL slave's device stop among them), and the process then leaves with
+    ``os._exit``, skipping the finalisation and the libraries' destructors.
+    """
+    status = main()
+    try:
+        atexit._run_exitfuncs()
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
 
 
 def _terminate_as_interrupt(signum, frame) -> None:

@@ -3,7 +3,14 @@
 The command line prints any of them as one line (``error: ...``) and exits non-zero; with
 ``--debug`` it shows the traceback too.
 """
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 from fmu_src.exceptions import ParameterError
+
+if TYPE_CHECKING:
+    from .runner import RunResult
 
 
 class ConfigError(ValueError):
@@ -26,11 +33,15 @@ class StudyInterrupted(RuntimeError):
 
 class RunInterrupted(KeyboardInterrupt):
     """Ctrl-C or SIGTERM stopped a run; the slaves were terminated first. ``result`` holds
-    the steps recorded until then (marked incomplete), for the caller to write."""
+    the steps recorded until then (marked incomplete when the stepping was cut short), for
+    the caller to write."""
 
-    def __init__(self, result) -> None:
-        super().__init__(result.error)
+    def __init__(self, result: RunResult) -> None:
+        super().__init__(result.error or "interrupted by the user after the run")
         self.result = result
+
+    def __reduce__(self):
+        return (type(self), (self.result,))
 
 
 __all__ = ["BuildError", "ConfigError", "FMUError", "ParameterError", "RunInterrupted",

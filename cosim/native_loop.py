@@ -4,8 +4,8 @@ conversion between two FMI calls.
 
 The library has no Python headers and no build step at install time: it is compiled on
 first use with the machine's C compiler (``$CC``, else ``cc``, ``gcc`` or ``clang``) into a
-cache folder (``$COSIM_CACHE_DIR``, else ``~/.cache/ipbsmc-aero2``), under a name that
-hashes the source and the flags. Without a compiler the master uses the Python loop; only
+cache folder (``$COSIM_CACHE_DIR``, else ``$XDG_CACHE_HOME/ipbsmc-aero2``, else
+``~/.cache/ipbsmc-aero2``), under a name that hashes the source and the flags. Without a compiler the master uses the Python loop; only
 ``--loop native`` makes that an error.
 
 It is loaded with :class:`ctypes.PyDLL`, so the GIL stays held across the loop: a pythonfmu
@@ -18,6 +18,7 @@ import ctypes
 import hashlib
 import os
 import platform
+import shlex
 import shutil
 import subprocess
 import tempfile
@@ -27,6 +28,8 @@ from typing import Callable
 import numpy as np
 
 from .exceptions import ConfigError
+from .hil import is_device
+from .slave import STEP_CALLS
 from .system import System
 
 SOURCE = Path(__file__).parent / "native" / "step_loop.c"
@@ -36,8 +39,6 @@ CHUNK = 250
 """Steps per call into C: between two chunks the observers run (progress, Ctrl-C)."""
 LOOPS = ("auto", "native", "python")
 """``auto``: native when a C compiler is there and every slave exposes its FMI functions."""
-
-_CALLS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
 
 
 class _Port(ctypes.Structure):
@@ -73,26 +74,34 @@ def cache_dir() -> Path:
     return Path(base) / "ipbsmc-aero2"
 
 
-def _compiler() -> str | None:
-    configured = os.environ.get("CC")
+def _compiler() -> list[str]:
+    """The compiler command: ``$CC`` (which may carry words, ``ccache gcc``), else the first
+    of cc, gcc and clang on the PATH."""
+    configured = shlex.split(os.environ.get("CC", ""))
     if configured:
-        return shutil.which(configured)
-    return next((found for name in ("cc", "gcc", "clang") if (found := shutil.which(name))), None)
+        found = shutil.which(configured[0])
+        if found is None:
+            raise OSError(f"$CC names {configured[0]!r}, which is not on the PATH")
+        return [found, *configured[1:]]
+    for name in ("cc", "gcc", "clang"):
+        found = shutil.which(name)
+        if found is not None:
+            return [found]
+    raise OSError("no C compiler found (cc, gcc or clang on the PATH, or $CC)")
 
 
 def _compile(target: Path) -> None:
     compiler = _compiler()
-    if compiler is None:
-        raise OSError("no C compiler found (set CC)")
     target.parent.mkdir(parents=True, exist_ok=True)
     # Compile to a private name, then rename: parallel study workers may all get here.
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         built = Path(tmp) / target.name
-        done = subprocess.run([compiler, *FLAGS, "-o", str(built), str(SOURCE)],
+        done = subprocess.run([*compiler, *FLAGS, "-o", str(built), str(SOURCE)],
                               capture_output=True, text=True)
         if done.returncode != 0:
             said = (done.stderr or done.stdout).strip().splitlines()
-            raise OSError(f"{compiler} failed ({said[-1] if said else f'exit {done.returncode}'})")
+            raise OSError(f"{' '.join(compiler)} failed "
+                          f"({said[-1] if said else f'exit {done.returncode}'})")
         os.replace(built, target)
 
 
@@ -102,10 +111,10 @@ def load_library() -> ctypes.PyDLL | None:
     global _library, _unavailable
     if _library is not None or _unavailable is not None:
         return _library
-    key = hashlib.sha256(SOURCE.read_bytes() + " ".join(FLAGS).encode()
-                         + platform.machine().encode()).hexdigest()[:16]
-    target = cache_dir() / f"step_loop-{key}.so"
     try:
+        key = hashlib.sha256(SOURCE.read_bytes() + " ".join(FLAGS).encode()
+                             + platform.machine().encode()).hexdigest()[:16]
+        target = cache_dir() / f"step_loop-{key}.so"  # Path.home() may raise RuntimeError
         if not target.exists():
             _compile(target)
         try:
@@ -113,7 +122,7 @@ def load_library() -> ctypes.PyDLL | None:
         except OSError:  # a damaged cache entry (a full disk, say): build it once more
             _compile(target)
             library = ctypes.PyDLL(str(target))
-    except OSError as exc:
+    except (OSError, RuntimeError) as exc:
         _unavailable = str(exc)
         return None
     library.run_steps.restype = ctypes.c_long
@@ -131,7 +140,7 @@ def unavailable_reason() -> str | None:
     return _unavailable
 
 
-def _array(ctype, values: list) -> ctypes.Array:
+def _array(ctype: type, values: list) -> ctypes.Array:
     return (ctype * max(len(values), 1))(*values)
 
 
@@ -169,14 +178,19 @@ class NativeLoop:
 
     @classmethod
     def for_system(cls, system: System, required: bool = False) -> NativeLoop | None:
-        """The loop for ``system``, or None when it cannot run it (no compiler, or a slave
-        without FMI function pointers); with ``required``, that is a ConfigError instead."""
+        """The loop for ``system``, or None when it cannot run it (no compiler, a slave
+        without FMI function pointers, or a device in the loop, whose timing is read after
+        every step); with ``required``, that is a ConfigError instead."""
         library = load_library()
         problem = None if library is not None else f"it cannot be built: {unavailable_reason()}"
+        ports = system.ordered_ports()
         if problem is None:
-            lacking = [p.name for p in system.ordered_ports() if p.slave.fmi_functions() is None]
+            lacking = [p.name for p in ports if p.slave.fmi_functions() is None]
+            devices = [p.name for p in ports if is_device(p.slave)]
             if lacking:
                 problem = f"{', '.join(lacking)} exposes no FMI functions"
+            elif devices:
+                problem = f"{', '.join(devices)} is a device in the loop (stepped by the Python loop)"
         if problem is None:
             return cls(library, system)
         if required:
@@ -186,18 +200,37 @@ class NativeLoop:
 
     def run(self, jacobi: bool, t0: float, h: float, steps: int, signals: np.ndarray,
             observe: Callable[[int, float], None], record: np.ndarray | None) -> None:
-        """Steps 0 .. steps-1 in chunks of :data:`CHUNK`; ``observe(k, t_k)`` after each
-        chunk with its last step. A failing FMI call raises the slave's FMUError after the
-        steps before it were recorded and observed."""
+        """Steps 0 .. steps-1 in chunks of :data:`CHUNK`.
+
+        Parameters
+        ----------
+        jacobi : bool
+            Jacobi (True) or Gauss-Seidel (False), as in :mod:`cosim.algorithms`.
+        t0, h : float
+            Start time and communication step, s: step k runs at t0 + k*h.
+        steps : int
+        signals : ndarray
+            One row per step, one column per signal of the system.
+        observe : callable
+            ``observe(k, t_k)`` after each chunk, with its last step.
+        record : ndarray or None
+            steps x frame size, C-contiguous float64, writable: row k gets the frame.
+
+        Raises
+        ------
+        FMUError
+            The failing slave's, after the steps before it were recorded and observed.
+        """
         signals = np.ascontiguousarray(signals, dtype=np.float64)
-        if signals.ndim != 2 or len(signals) < steps:
-            raise ValueError(f"signals must have one row per step ({steps}), got shape "
-                             f"{signals.shape}")
         system = self._system
-        if record is not None and (record.dtype != np.float64 or not record.flags.c_contiguous
+        if signals.ndim != 2 or len(signals) < steps or signals.shape[1] < len(system.signal_names):
+            raise ValueError(f"signals must have {steps} rows and {len(system.signal_names)} "
+                             f"columns, got shape {signals.shape}")
+        if record is not None and (record.ndim != 2 or record.dtype != np.float64
+                                   or not record.flags.c_contiguous or not record.flags.writeable
                                    or record.shape[1] != system.frame_size or len(record) < steps):
-            raise ValueError(f"record must be a C-contiguous float64 array of at least "
-                             f"{steps} x {system.frame_size}")
+            raise ValueError(f"record must be a writable C-contiguous float64 array of at "
+                             f"least {steps} x {system.frame_size}")
         fault = _Fault()
         record_address = record.ctypes.data if record is not None else None
         frame = ctypes.addressof(system.frame)
@@ -212,4 +245,4 @@ class NativeLoop:
                 observe(done - 1, t0 + (done - 1) * h)
             if done < end:
                 slave = self._ports[fault.port].slave
-                raise slave.step_failed(_CALLS[fault.call], fault.status, t0 + fault.step * h)
+                raise slave.step_failed(STEP_CALLS[fault.call], fault.status, t0 + fault.step * h)

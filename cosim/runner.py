@@ -18,6 +18,7 @@ from .hil import (EmulatorProcess, HILOptions, TimingRecorder, check_hil_options
                   declares_device, is_device)
 from .interrupts import DeferredInterrupts
 from .metrics import rms
+from .native_loop import load_library, unavailable_reason
 from .observers import Progress, Recorder
 from .scenario import SIGNALS, Scenario
 from .slave import FMUSlave, Slave
@@ -101,7 +102,10 @@ def disturbance_std(scenario: Scenario, spec: SystemSpec, fmu_dir: Path) -> tupl
     calm = scenario.with_changes(disturbance=type(d)(enabled=False))
     if declares_device(resolve_fmu(spec.components[spec.plant], fmu_dir)):
         spec = replace(spec, components={**spec.components, spec.plant: "Aero2Plant"})
-    base = run_scenario(calm, spec, fmu_dir, progress=False)
+    try:
+        base = run_scenario(calm, spec, fmu_dir, progress=False)
+    except RunInterrupted:  # its steps are the calibration's, not the run the user asked for
+        raise KeyboardInterrupt("interrupted during the disturbance calibration") from None
     if not base.complete:
         raise FMUError(f"calibration run for the disturbance failed: {base.error}")
     return d.scale * rms(base.columns["Vp"]), d.scale * rms(base.columns["Vy"])
@@ -114,7 +118,8 @@ def run_scenario(scenario: Scenario, spec: SystemSpec | None = None,
     """Co-simulate ``scenario`` on the system ``spec`` (default: the paper's closed loop).
 
     ``loop`` picks the step loop (:data:`cosim.native_loop.LOOPS`); a device in the loop is
-    always stepped by the Python loop, which records its timing after every step.
+    always stepped by the Python loop, which records its timing after every step
+    (``auto`` takes it; ``native`` is a ConfigError).
 
     When the plant is a device in the loop (``Aero2HIL``), ``hil`` says how to reach it
     (default :class:`HILOptions`); with the emulator backend and no address, an emulator
@@ -127,6 +132,10 @@ def run_scenario(scenario: Scenario, spec: SystemSpec | None = None,
     FMUError
         If an FMU cannot be loaded or initialised. A failure *during* the run does not
         raise: the result comes back with ``complete = False`` and the error.
+    RunInterrupted
+        After Ctrl-C or SIGTERM, with the steps recorded until then (see :func:`simulate`).
+    KeyboardInterrupt
+        After Ctrl-C or SIGTERM during the disturbance calibration (nothing to write).
     """
     spec = spec or load_system(DEFAULT_SYSTEM)
     fmu_dir = Path(fmu_dir)
@@ -134,6 +143,13 @@ def run_scenario(scenario: Scenario, spec: SystemSpec | None = None,
     if algorithm_name not in ALGORITHMS:
         raise ConfigError(f"algorithm {algorithm_name!r}: choose from {', '.join(ALGORITHMS)}")
     paths = {name: resolve_fmu(ref, fmu_dir) for name, ref in spec.components.items()}
+    if loop == "native":  # said before anything runs, a device opens or a calibration steps
+        if declares_device(paths[spec.plant]):
+            raise ConfigError("--loop native: a device in the loop is stepped by the Python "
+                              "loop (its timing is recorded after every step)")
+        if load_library() is None:
+            raise ConfigError(f"--loop native: the native step loop is unavailable: "
+                              f"{unavailable_reason()} (use --loop python)")
     std = disturbance_std(scenario, spec, fmu_dir)
     hil = hil or HILOptions()
     if not declares_device(paths[spec.plant]):
@@ -154,15 +170,22 @@ def _run_loaded(scenario: Scenario, spec: SystemSpec, paths: dict[str, Path],
                 std: tuple[float, float] | None, algorithm_name: str, progress: bool,
                 device_values: dict[str, Any] | None, loop: str) -> RunResult:
     slaves: dict[str, Slave] = {}
-    try:
-        for name, path in paths.items():
-            slaves[name] = FMUSlave(path, name)
-        system = System(spec, slaves, list(SIGNALS))
-        return simulate(scenario, system, std, algorithm_name, progress, device_values, loop)
-    finally:
-        terminate_all(slaves, spec.plant)
-        for slave in slaves.values():
-            slave.free()
+    # Loading (pythonfmu imports the slave's code) and freeing run Python inside FMU calls
+    # too: the signals wait for the master's code from the first load to the last free.
+    with DeferredInterrupts() as interrupts:
+        try:
+            for name, path in paths.items():
+                slaves[name] = FMUSlave(path, name)
+            system = System(spec, slaves, list(SIGNALS))
+            result = simulate(scenario, system, std, algorithm_name, progress, device_values,
+                              loop, interrupts)
+        finally:
+            terminate_all(slaves, spec.plant)
+            for slave in slaves.values():
+                slave.free()
+    if interrupts.requested is not None:  # arrived after the steps: the run is whole, stop now
+        raise RunInterrupted(result)
+    return result
 
 
 def terminate_all(slaves: dict[str, Slave], plant: str) -> None:
@@ -176,10 +199,14 @@ def terminate_all(slaves: dict[str, Slave], plant: str) -> None:
 
 def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None,
              algorithm_name: str, progress: bool = False,
-             device_values: dict[str, Any] | None = None, loop: str = "auto") -> RunResult:
+             device_values: dict[str, Any] | None = None, loop: str = "auto",
+             interrupts: DeferredInterrupts | None = None) -> RunResult:
     """One run on instantiated (or reset) slaves: set the scenario's values, initialise,
     step, terminate. The slaves are left terminated, not freed: a study worker resets and
     reuses them for its next run.
+
+    ``interrupts`` is the caller's :class:`~cosim.interrupts.DeferredInterrupts` if it holds
+    one over a wider span (loading and freeing the slaves); else the run holds its own.
 
     Raises
     ------
@@ -187,62 +214,67 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
         Before the first step, as :func:`run_scenario`.
     RunInterrupted
         After Ctrl-C or SIGTERM (:mod:`cosim.interrupts`): the slaves are terminated, and
-        the exception carries the steps recorded until then.
+        the exception carries the steps recorded until then, marked incomplete when the
+        stepping was cut short.
     """
+    if interrupts is None:
+        with DeferredInterrupts() as own:
+            result = simulate(scenario, system, std, algorithm_name, progress, device_values,
+                              loop, own)
+        if own.requested is not None:
+            raise RunInterrupted(result)
+        return result
     spec, slaves = system.spec, system.slaves
     signals = scenario.signals(std)
     plant = slaves[spec.plant]
     bar = None
     interrupted = False
-    with DeferredInterrupts() as interrupts:
-        try:
-            _apply_values(plant, scenario.plant_start_values(), scenario.plant_values, scenario, "plant")
-            if device_values is not None:
-                plant.set_start_values(device_values)
-            _apply_values(slaves[spec.controller], scenario.controller_start_values(),
-                          scenario.controller_values, scenario, "controller")
-            for slave in slaves.values():
-                slave.initialize(0.0, scenario.duration)
-            recorder = Recorder(system, scenario.steps, 0.0, scenario.step)
-            timing = TimingRecorder(plant, scenario.steps) if is_device(plant) else None
+    try:
+        _apply_values(plant, scenario.plant_start_values(), scenario.plant_values, scenario, "plant")
+        if device_values is not None:
+            plant.set_start_values(device_values)
+        _apply_values(slaves[spec.controller], scenario.controller_start_values(),
+                      scenario.controller_values, scenario, "controller")
+        for slave in slaves.values():
+            slave.initialize(0.0, scenario.duration)
+        recorder = Recorder(system, scenario.steps, 0.0, scenario.step)
+        timing = TimingRecorder(plant, scenario.steps) if is_device(plant) else None
+        algorithm = ALGORITHMS[algorithm_name](loop)
+        if loop != "python":
+            load_library()  # a first compile is not part of the run's time
+        bar = Progress(scenario.steps, scenario.name, enabled=progress)
+
+        def observe(k: int, t: float) -> None:
+            recorder(k, t)
             if timing is not None:
-                if loop == "native":
-                    raise ConfigError("--loop native: a device in the loop is stepped by the "
-                                      "Python loop (its timing is recorded after every step)")
-                loop = "python"
-            algorithm = ALGORITHMS[algorithm_name](loop)
-            bar = Progress(scenario.steps, scenario.name, enabled=progress)
+                timing(k, t)
+            bar(k, t)
+            interrupts.check()  # here, in the master's code, not inside an FMU
 
-            def observe(k: int, t: float) -> None:
-                recorder(k, t)
-                if timing is not None:
-                    timing(k, t)
-                bar(k, t)
-                interrupts.check()  # here, in the master's code, not inside an FMU
-
-            start = time.perf_counter()
-            error = None
-            try:
-                algorithm.run(system, 0.0, scenario.step, scenario.steps, signals, observe,
-                              recorder.raw)
-            except FMUError as exc:
-                error = str(exc)
-            except KeyboardInterrupt:
-                interrupted = True
-                error = f"interrupted by the user at t = {recorder.steps_done * scenario.step:.6g} s"
-            wall = time.perf_counter() - start
-            # Terminate before anything else: a device in the loop gets 0 V now, not after the
-            # results are assembled (FMI 2.0 lets the final values be read after terminate).
-            terminate_all(slaves, spec.plant)
-            result = RunResult(scenario, recorder.result(), {"time": "s", **recorder.units},
-                               complete=error is None, error=error, wall_time=wall,
-                               disturbance_std=std, v_max=scenario.plant_parameters().V_max,
-                               hil=timing.report(scenario.step) if timing is not None else None,
-                               loop=algorithm.used_loop)
-        finally:
-            if bar is not None:
-                bar.close()
-            terminate_all(slaves, spec.plant)
-    if interrupted or interrupts.requested is not None:
+        start = time.perf_counter()
+        error = None
+        try:
+            interrupts.check()  # a Ctrl-C during set-up: no step at all (a device stays at 0 V)
+            algorithm.run(system, 0.0, scenario.step, scenario.steps, signals, observe,
+                          recorder.raw)
+        except FMUError as exc:
+            error = str(exc)
+        except KeyboardInterrupt:
+            interrupted = True
+            error = f"interrupted by the user at t = {recorder.steps_done * scenario.step:.6g} s"
+        wall = time.perf_counter() - start
+        # Terminate before anything else: a device in the loop gets 0 V now, not after the
+        # results are assembled (FMI 2.0 lets the final values be read after terminate).
+        terminate_all(slaves, spec.plant)
+        result = RunResult(scenario, recorder.result(), {"time": "s", **recorder.units},
+                           complete=error is None, error=error, wall_time=wall,
+                           disturbance_std=std, v_max=scenario.plant_parameters().V_max,
+                           hil=timing.report(scenario.step) if timing is not None else None,
+                           loop=algorithm.used_loop)
+    finally:
+        if bar is not None:
+            bar.close()
+        terminate_all(slaves, spec.plant)
+    if interrupted:
         raise RunInterrupted(result)
     return result

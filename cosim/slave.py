@@ -33,6 +33,11 @@ def status_label(status: int) -> str:
     """An fmi2Status as a word."""
     return STATUS[status] if 0 <= status < len(STATUS) else f"illegal status {status}"
 
+
+STEP_CALLS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
+"""The FMI functions of a step, in the order :meth:`Slave.fmi_functions` gives them."""
+
+
 # FMPy's native logger proxy keeps one Python logger per process (the last one installed),
 # so every FMU shares one callback struct and messages are routed by instance name.
 _LOG_SINKS: dict[str, list[tuple[str, str, str]]] = {}
@@ -236,7 +241,7 @@ class FMUSlave(Slave):
     def fmi_functions(self) -> tuple[int, int, int, int]:
         dll = self._fmu.dll
         return (self._component, *(ctypes.cast(getattr(dll, name), ctypes.c_void_p).value
-                                   for name in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")))
+                                   for name in STEP_CALLS))
 
     # --- interface --------------------------------------------------------------------
     def set_start_values(self, values: dict[str, Any]) -> None:

@@ -32,7 +32,7 @@ from pythonfmu.enums import Fmi2Status
 
 from .variables import FINITE, UNIT_BASE, Var
 
-_isfinite = math.isfinite
+_isfinite = math.isfinite  # a module global: set_real looks it up once per value
 
 TIME_TOLERANCE = 1e-9
 """Relative tolerance of the doStep time check (masters compute t0 + k*h or accumulate)."""
@@ -156,8 +156,8 @@ class GuardedSlave(Fmi2Slave):
             self.report_error(problem)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        # The step loop's three calls guard themselves (see _interruptible): one Python
-        # frame fewer on each of them, which is a tenth of a step.
+        # The step loop's three calls guard themselves (SELF_GUARDED) rather than through
+        # _interruptible: one Python frame fewer on each call of every step.
         try:
             if self._fault is not None:
                 self.log(f"doStep refused: {self._fault}", Fmi2Status.error)

@@ -89,3 +89,25 @@ def hw(monkeypatch):
     yield hardware
     hardware.reset()
     _forget_quanser()
+
+
+_EXIT_STATUS = {}
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _EXIT_STATUS["status"] = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    """Leave without the interpreter's teardown once pytest has reported, as
+    ``cosim.cli.console_main`` does: the pythonfmu libraries loaded by the tests tear their
+    interpreter state down at exit, racing CPython's finalisation, and the process aborted
+    now and then after the summary ("corrupted double-linked list"), failing a green run."""
+    if "status" in _EXIT_STATUS:
+        import atexit
+
+        atexit._run_exitfuncs()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(_EXIT_STATUS["status"])

@@ -10,6 +10,7 @@ import time
 import pytest
 
 from cosim.exceptions import RunInterrupted
+from cosim import interrupts as interrupts_module
 from cosim.interrupts import DeferredInterrupts
 from cosim.native_loop import CHUNK
 from cosim.runner import run_scenario
@@ -26,12 +27,30 @@ def test_a_signal_is_recorded_then_raised_by_check():
     assert signal.getsignal(signal.SIGINT) is before
 
 
-def test_a_second_signal_raises_at_once():
+def test_a_quick_double_press_is_one_and_a_later_second_raises_at_once(monkeypatch):
     with DeferredInterrupts() as interrupts:
         os.kill(os.getpid(), signal.SIGINT)
+        os.kill(os.getpid(), signal.SIGINT)  # within FORCE_AFTER: the same request
+        assert interrupts.requested == signal.SIGINT
+        monkeypatch.setattr(interrupts_module, "FORCE_AFTER", 0.0)
         with pytest.raises(KeyboardInterrupt):
             os.kill(os.getpid(), signal.SIGINT)
-        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_check_runs_the_handler_the_signal_had_before():
+    """A caller's own SIGTERM handler (one that does not raise) is what check() runs."""
+    seen = []
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: seen.append(signum))
+    try:
+        with DeferredInterrupts() as interrupts:
+            os.kill(os.getpid(), signal.SIGTERM)
+            assert seen == [] and interrupts.requested == signal.SIGTERM
+            interrupts.check()
+            assert seen == [signal.SIGTERM] and interrupts.requested is None
+            interrupts.check()  # acted on once
+            assert seen == [signal.SIGTERM]
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def test_an_ignored_signal_stays_ignored():
@@ -73,3 +92,14 @@ def test_ctrl_c_mid_run_stops_between_steps_with_the_steps_so_far(fmu_dir, loop)
     if loop == "native":
         assert steps % CHUNK == 0  # it stopped at the end of a chunk, in the master's code
     assert result.loop == loop
+
+
+def test_run_interrupted_survives_pickling(fmu_dir):
+    """It may cross a process boundary (a study worker's run): it keeps its result."""
+    import pickle
+
+    result = run_scenario(load_scenario("undisturbed").with_changes(duration=0.1),
+                          fmu_dir=fmu_dir, progress=False)
+    copy = pickle.loads(pickle.dumps(RunInterrupted(result)))
+    assert isinstance(copy, KeyboardInterrupt)
+    assert len(copy.result.columns["time"]) == len(result.columns["time"])

@@ -45,12 +45,14 @@ def test_auto_takes_the_native_loop_here(fmu_dir, disturbed):
     assert run_scenario(disturbed, fmu_dir=fmu_dir, progress=False).loop == "native"
 
 
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 @pytest.mark.parametrize("loop", ["native", "python"])
-def test_fault_inside_a_chunk_keeps_the_steps_before(fmu_dir, tmp_path, loop):
+def test_fault_inside_a_chunk_keeps_the_steps_before(fmu_dir, tmp_path, loop, algorithm):
     """A discard at step 62 (t = 0.124 s, inside the first chunk of 250): both loops stop
     there with the FMU's message and record exactly the 62 steps before it."""
     fmu = build_stub_controller(
-        tmp_path, f"Faulty{loop.capitalize()}", "discards from doStep at t >= 0.123 s",
+        tmp_path, f"Faulty{loop.capitalize()}{algorithm[0].upper()}",
+        "discards from doStep at t >= 0.123 s",
         "        if current_time >= 0.123:\n"
         "            self.log(\"fault injected by the test\", Fmi2Status.error)\n"
         "            return False", volts=1.0)
@@ -61,7 +63,8 @@ def test_fault_inside_a_chunk_keeps_the_steps_before(fmu_dir, tmp_path, loop):
     plain = tmp_path / "plain.toml"  # no [controller] gains: the stub has none
     plain.write_text("duration = 1.0\n[reference.theta]\namplitude = 0.1\n")
     scenario = load_scenario(str(plain))
-    result = run_scenario(scenario, spec, fmu_dir, progress=False, loop=loop)
+    result = run_scenario(scenario, spec, fmu_dir, progress=False, loop=loop,
+                          algorithm=algorithm)
     assert result.loop == loop
     assert not result.complete
     assert "fmi2DoStep at t = 0.124 s returned discard" in result.error
@@ -101,7 +104,19 @@ def test_without_a_compiler_auto_falls_back_and_native_is_a_clear_error(fmu_dir,
     assert proc.returncode != 0
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error:"), proc.stderr
-    assert "--loop native" in lines[0] and "no C compiler" in lines[0] and "--loop python" in lines[0]
+    assert "--loop native" in lines[0] and "--loop python" in lines[0]
+    assert "$CC names 'no-such-compiler-here', which is not on the PATH" in lines[0]
+
+
+def test_no_compiler_on_the_path_is_said(tmp_path):
+    empty = tmp_path / "bin"
+    empty.mkdir()
+    env = {k: v for k, v in os.environ.items() if k != "CC"}
+    env.update(PATH=str(empty), COSIM_CACHE_DIR=str(tmp_path / "cache"))
+    proc = subprocess.run([sys.executable, "-c", "from cosim import native_loop\n"
+                           "print(native_loop.load_library(), native_loop.unavailable_reason())"],
+                          capture_output=True, text=True, timeout=120, cwd=ROOT, env=env)
+    assert proc.stdout.startswith("None no C compiler found"), proc.stdout + proc.stderr
 
 
 def test_compiled_once_then_loaded_from_the_cache(tmp_path):
