@@ -94,8 +94,9 @@ def main() -> None:
     direct = wall["direct"]
     print(f"scenario {scenario.name}: {scenario.duration:g} s at h = {scenario.step * 1e3:g} ms "
           f"({steps} steps), stepping only, median of {args.repeat}")
-    for name, label in (("native", "co-simulation, native loop"), ("python", "co-simulation, Python loop"),
-                        ("direct", "direct in-process (fmu_src)")):
+    labels = {"native": "co-simulation, native loop", "python": "co-simulation, Python loop",
+              "direct": "direct in-process (fmu_src)"}
+    for name, label in labels.items():
         print(f"  {label:28s}: {wall[name]:.3f} s  ({wall[name] / steps * 1e6:5.1f} us/step, "
               f"{wall[name] / direct:4.2f}x direct, {scenario.duration / wall[name]:4.0f}x real time)")
     print("  per-step medians over one Python-loop run (us):")
@@ -104,6 +105,7 @@ def main() -> None:
     fmu_work = sum(v for k, v in costs.items() if k.endswith("set+doStep+get"))
     print(f"  Python loop's own work per step : {max(wall['python'] / steps * 1e6 - fmu_work, 0):.1f} us "
           f"(its time per step minus the FMU calls it timed)")
+
 
 if __name__ == "__main__":
     main()

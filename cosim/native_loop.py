@@ -5,8 +5,8 @@ conversion between two FMI calls.
 The library has no Python headers and no build step at install time: it is compiled on
 first use with the machine's C compiler (``$CC``, else ``cc``, ``gcc`` or ``clang``) into a
 cache folder (``$COSIM_CACHE_DIR``, else ``$XDG_CACHE_HOME/ipbsmc-aero2``, else
-``~/.cache/ipbsmc-aero2``), under a name that hashes the source and the flags. Without a compiler the master uses the Python loop; only
-``--loop native`` makes that an error.
+``~/.cache/ipbsmc-aero2``), under a name that hashes the source and the flags. Without a
+compiler the master uses the Python loop; only ``--loop native`` makes that an error.
 
 It is loaded with :class:`ctypes.PyDLL`, so the GIL stays held across the loop: a pythonfmu
 FMU's ``PyGILState_Ensure`` then finds it held instead of taking it back from a released

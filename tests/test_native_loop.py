@@ -148,3 +148,21 @@ def test_a_compile_error_is_reported_not_raised(tmp_path, monkeypatch):
     assert native_loop.load_library() is None
     assert "injected by the test" in native_loop.unavailable_reason()
     assert not list((tmp_path / "cache").glob("*.so"))
+
+
+@pytest.mark.parametrize("script, args, expected", [
+    ("pythonfmu_floor.py", ["--steps", "500", "--repeat", "1"],
+     ("native loop:", "python loop:", "direct in-process", "times the direct simulation")),
+    ("cosim_speed.py", ["--repeat", "1"],
+     ("co-simulation, native loop", "co-simulation, Python loop", "direct in-process")),
+])
+def test_speed_benchmarks_run(script, args, expected):
+    """The speed scripts run and print their figures (which no test checks: they are the
+    benchmark's)."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)}
+    run = subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), *args], env=env,
+                         capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert run.returncode == 0, f"exit {run.returncode}\n{run.stdout}\n{run.stderr[-3000:]}"
+    for text in expected:
+        assert text in run.stdout, (text, run.stdout)
