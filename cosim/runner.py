@@ -18,7 +18,7 @@ from .hil import (EmulatorProcess, HILOptions, TimingRecorder, check_hil_options
                   declares_device, is_device)
 from .interrupts import DeferredInterrupts
 from .metrics import rms
-from .native_loop import load_library, unavailable_reason
+from .native_build import load_library, unavailable_reason
 from .observers import Progress, Recorder
 from .scenario import SIGNALS, Scenario
 from .slave import FMUSlave, Slave

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import native_loop
+from cosim import native_build
 from cosim.observers import Progress
 from cosim.runner import run_scenario
 from cosim.scenario import load_scenario
@@ -41,7 +41,7 @@ def test_native_loop_is_bit_identical_to_python_loop(fmu_dir, disturbed, algorit
 def test_auto_takes_the_native_loop_here(fmu_dir, disturbed):
     """This machine has a C compiler: the default run is native (else the suite would never
     see the loop that users get)."""
-    assert native_loop.load_library() is not None, native_loop.unavailable_reason()
+    assert native_build.load_library() is not None, native_build.unavailable_reason()
     assert run_scenario(disturbed, fmu_dir=fmu_dir, progress=False).loop == "native"
 
 
@@ -113,8 +113,8 @@ def test_no_compiler_on_the_path_is_said(tmp_path):
     empty.mkdir()
     env = {k: v for k, v in os.environ.items() if k != "CC"}
     env.update(PATH=str(empty), COSIM_CACHE_DIR=str(tmp_path / "cache"))
-    proc = subprocess.run([sys.executable, "-c", "from cosim import native_loop\n"
-                           "print(native_loop.load_library(), native_loop.unavailable_reason())"],
+    proc = subprocess.run([sys.executable, "-c", "from cosim import native_build\n"
+                           "print(native_build.load_library(), native_build.unavailable_reason())"],
                           capture_output=True, text=True, timeout=120, cwd=ROOT, env=env)
     assert proc.stdout.startswith("None no C compiler found"), proc.stdout + proc.stderr
 
@@ -122,8 +122,8 @@ def test_no_compiler_on_the_path_is_said(tmp_path):
 def test_compiled_once_then_loaded_from_the_cache(tmp_path):
     """The first process compiles into the cache; the next one finds it there (and needs no
     compiler)."""
-    code = ("from cosim import native_loop\n"
-            "print(native_loop.load_library() is not None, native_loop.unavailable_reason())\n")
+    code = ("from cosim import native_build\n"
+            "print(native_build.load_library() is not None, native_build.unavailable_reason())\n")
     cache = tmp_path / "cache"
     first = _python(code, COSIM_CACHE_DIR=str(cache))
     assert first.stdout.split()[0] == "True", first.stdout + first.stderr
@@ -143,10 +143,10 @@ def test_a_compile_error_is_reported_not_raised(tmp_path, monkeypatch):
     failing.chmod(0o755)
     monkeypatch.setenv("CC", str(failing))
     monkeypatch.setenv("COSIM_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setattr(native_loop, "_library", None)
-    monkeypatch.setattr(native_loop, "_unavailable", None)
-    assert native_loop.load_library() is None
-    assert "injected by the test" in native_loop.unavailable_reason()
+    monkeypatch.setattr(native_build, "_library", None)
+    monkeypatch.setattr(native_build, "_unavailable", None)
+    assert native_build.load_library() is None
+    assert "injected by the test" in native_build.unavailable_reason()
     assert not list((tmp_path / "cache").glob("*.so"))
 
 
