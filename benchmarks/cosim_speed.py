@@ -13,12 +13,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from cosim.algorithms import GaussSeidel
-from cosim.build import build_all
-from cosim.runner import run_scenario
-from cosim.scenario import SIGNALS, load_scenario
-from cosim.slave import FMUSlave
-from cosim.system import DEFAULT_SYSTEM, System, load_system
+from cosim.fmus.build import build_all
+from cosim.master.algorithms import GaussSeidel
+from cosim.master.runner import run_scenario
+from cosim.master.slave import FMUSlave
+from cosim.master.system import DEFAULT_SYSTEM, System, load_system
+from cosim.scenarios.scenario import SIGNALS, load_scenario
 from fmu_src.simulation import simulate_closed_loop
 
 

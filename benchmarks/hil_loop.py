@@ -13,11 +13,12 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from cosim.build import build_all
-from cosim.hil import EmulatorProcess, HILOptions
-from cosim.runner import run_scenario
-from cosim.scenario import load_scenario
-from cosim.system import load_system
+from cosim.fmus.build import build_all
+from cosim.hil.options import HILOptions
+from cosim.hil.process import EmulatorProcess
+from cosim.master.runner import run_scenario
+from cosim.master.system import load_system
+from cosim.scenarios.scenario import load_scenario
 
 
 def measure(rate: float, seconds: float, fmu_dir: Path) -> dict:

@@ -2,7 +2,7 @@
 
     python benchmarks/peers.py [--scenario undisturbed] [--repeat 3] [--duration S] [--fmu-dir DIR]
 
-On the same FMUs and scenario: the project's master (:func:`cosim.runner.run_scenario`, with
+On the same FMUs and scenario: the project's master (:func:`cosim.master.runner.run_scenario`, with
 its native and its Python step loop),
 the direct in-process simulation of the same ``fmu_src`` code
 (:func:`fmu_src.simulation.simulate_closed_loop`), libcosim (libcosimpy) on the exported
@@ -25,10 +25,11 @@ from collections.abc import Callable
 from pathlib import Path
 
 from cosim.exceptions import ConfigError
-from cosim.runner import run_scenario
-from cosim.scenario import Scenario, load_scenario
-from cosim.ssp import export_container, export_ssp, exportable
-from cosim.system import load_system
+from cosim.master.runner import run_scenario
+from cosim.master.system import load_system
+from cosim.scenarios.scenario import Scenario, load_scenario
+from cosim.ssp.container import export_container
+from cosim.ssp.export import export_ssp, exportable
 from fmu_src.simulation import simulate_closed_loop
 
 Timing = tuple[float, float | None]
@@ -91,7 +92,7 @@ def time_fmpy_ssp(scenario: Scenario, ssp: Path) -> Timing:
     """``fmpy.ssp.simulate_ssp`` with the SSD's bindings passed as its ``parameter_set``."""
     from fmpy.ssp.simulation import simulate_ssp
 
-    from cosim.ssp import fmpy_parameter_set
+    from cosim.ssp.export import fmpy_parameter_set
 
     start = time.perf_counter()
     simulate_ssp(str(ssp), stop_time=scenario.duration, step_size=scenario.step,

@@ -63,9 +63,9 @@ def build(folder: Path, name: str, inputs: int, outputs: int) -> Path:
 def loop_time(plant: Path, controller: Path, steps: int, loop: str) -> float:
     """Wall time of ``steps`` Gauss-Seidel steps of the two empty FMUs through the master's
     ``loop`` (native or python)."""
-    from cosim.algorithms import GaussSeidel
-    from cosim.slave import FMUSlave
-    from cosim.system import Connection, System, SystemSpec
+    from cosim.master.algorithms import GaussSeidel
+    from cosim.master.slave import FMUSlave
+    from cosim.master.system import Connection, System, SystemSpec
 
     connections = [Connection("P", f"y{i}", "C", f"u{i}") for i in range(4)]
     connections += [Connection("C", f"y{i}", "P", f"u{i}") for i in range(2)]
@@ -91,7 +91,7 @@ def loop_time(plant: Path, controller: Path, steps: int, loop: str) -> float:
 
 def direct_time(steps: int) -> float:
     """Wall time of the direct simulation of ``steps`` steps of the undisturbed scenario."""
-    from cosim.scenario import load_scenario
+    from cosim.scenarios.scenario import load_scenario
     from fmu_src.simulation import simulate_closed_loop
 
     scenario = load_scenario("undisturbed")

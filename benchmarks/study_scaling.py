@@ -16,11 +16,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from cosim.build import build_all
-from cosim.scenario import load_scenario
-from cosim.study import execute, prepare
-from cosim.study_engine import make_engine
-from cosim.system import DEFAULT_SYSTEM
+from cosim.fmus.build import build_all
+from cosim.master.system import DEFAULT_SYSTEM
+from cosim.scenarios.scenario import load_scenario
+from cosim.studies.engine import make_engine
+from cosim.studies.study import execute, prepare
 
 
 def measure(prepared, tasks, workers: int, dask: str | None) -> dict:

@@ -1,16 +1,14 @@
 """Exceptions of the co-simulation master. Each subclasses a built-in exception.
 
 The command line prints any of them as one line (``error: ...``) and exits non-zero; with
-``--debug`` it shows the traceback too.
+``--debug`` it shows the traceback too. This module imports nothing of the package, so
+that every module can import it.
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any
 
 from fmu_src.exceptions import ParameterError
-
-if TYPE_CHECKING:
-    from .runner import RunResult
 
 
 class ConfigError(ValueError):
@@ -32,11 +30,11 @@ class StudyInterrupted(RuntimeError):
 
 
 class RunInterrupted(KeyboardInterrupt):
-    """Ctrl-C or SIGTERM stopped a run; the slaves were terminated first. ``result`` holds
-    the steps recorded until then (marked incomplete when the stepping was cut short), for
-    the caller to write."""
+    """Ctrl-C or SIGTERM stopped a run; the slaves were terminated first. ``result`` (a
+    :class:`cosim.master.runner.RunResult`) holds the steps recorded until then (marked
+    incomplete when the stepping was cut short), for the caller to write."""
 
-    def __init__(self, result: RunResult) -> None:
+    def __init__(self, result: Any) -> None:
         super().__init__(result.error or "interrupted by the user after the run")
         self.result = result
 

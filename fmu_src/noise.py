@@ -24,6 +24,12 @@ def noise_power(std: float, sample_time: float) -> float:
     return std * std * sample_time
 
 
+def rms(values: np.ndarray) -> float:
+    """Root mean square of a signal: what a disturbance given as a scale is a fraction of
+    (``scale`` times the RMS of the undisturbed voltage)."""
+    return float(np.sqrt(np.mean(np.asarray(values) ** 2)))
+
+
 class BandLimitedWhiteNoise:
     """Seeded, held Gaussian noise on several channels.
 

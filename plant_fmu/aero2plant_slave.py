@@ -1,7 +1,7 @@
 """pythonfmu slave of the Aero2Plant FMU: FMI variables and doStep around ``fmu_src.plant``.
 
 The module and the libraries it imports are bundled under names unique to this FMU by
-``cosim build`` (see cosim/build.py), so that it can share a process with other FMUs.
+``cosim build`` (see cosim/fmus/build.py), so that it can share a process with other FMUs.
 """
 from __future__ import annotations
 

@@ -41,9 +41,9 @@ def aero2_hifi():
 
 @pytest.fixture(scope="session")
 def built_fmus(tmp_path_factory) -> dict[str, BuiltFMU]:
-    """Aero2Plant.fmu and IPBSMC.fmu built by :func:`cosim.build.build_all` into a temporary
+    """Aero2Plant.fmu and IPBSMC.fmu built by :func:`cosim.fmus.build.build_all` into a temporary
     directory, each extracted once (all FMPy instances share the extraction)."""
-    from cosim.build import build_all
+    from cosim.fmus.build import build_all
 
     out = tmp_path_factory.mktemp("fmus")
     paths = build_all(out)

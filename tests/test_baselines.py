@@ -12,10 +12,9 @@ import pytest
 from fmpy.validation import validate_fmu
 
 from cosim.cli import main
-from cosim.observers import read_result_csv
-from cosim.slave import FMUSlave
-from fmu_src.baselines import (LQRWeights, PIDController, PIDGains, SMCController, SMCGains,
-                               lqr_gain)
+from cosim.master.observers import read_result_csv
+from cosim.master.slave import FMUSlave
+from fmu_src.baselines import LQRWeights, PIDController, PIDGains, SMCController, SMCGains, lqr_gain
 from fmu_src.exceptions import ParameterError
 
 BASELINES = ("PID", "LQR", "SMC")
@@ -208,8 +207,8 @@ def test_compare_gives_every_controller_the_same_runs(fmu_dir):
     IPBSMC), the same seeds and the same plant draws."""
     import argparse
 
-    from cosim.compare import plan_case
-    from cosim.system import DEFAULT_SYSTEM
+    from cosim.compare.comparison import plan_case
+    from cosim.master.system import DEFAULT_SYSTEM
     args = argparse.Namespace(duration=1.0, gains="tuned", system=DEFAULT_SYSTEM,
                               fmu_dir=fmu_dir, seeds=3)
     for case in ("disturbed", "mismatch"):

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from cosim.cli import main
-from cosim.observers import read_result_csv
-from cosim.scenario import SCENARIO_DIR
-from cosim.system import DEFAULT_SYSTEM
+from cosim.master.observers import read_result_csv
+from cosim.scenarios.scenario import SCENARIO_DIR
+from cosim.master.system import DEFAULT_SYSTEM
 from fmu_helpers import build_stub_controller
 
 REQUIRED_COLUMNS = ("time", "theta", "psi", "theta_ref", "psi_ref", "Vp", "Vy", "e_theta",
@@ -65,7 +65,7 @@ def test_undisturbed_tracks_within_bound(paper_study):
 def test_master_agrees_with_direct_simulation(paper_study, case):
     """The cosim master's co-simulation of the FMUs equals the direct in-process simulation
     of the same fmu_src code with the same step scheme, to round-off (measured: 0)."""
-    from cosim.scenario import load_scenario
+    from cosim.scenarios.scenario import load_scenario
     from fmu_src.simulation import simulate_closed_loop
 
     columns, _ = read_result_csv(paper_study / case / "results.csv")
@@ -243,7 +243,7 @@ def test_debug_shows_traceback(fmu_dir, tmp_path):
 
 def test_build_command_writes_every_fmu(tmp_path, capsys):
     """``python -m cosim build --out DIR``: every project FMU, each line naming its file."""
-    from cosim.build import FMUS
+    from cosim.fmus.build import FMUS
     assert main(["build", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
     for name in FMUS:
@@ -257,10 +257,10 @@ def test_build_after_fmus_ran_in_this_process(fmu_dir, tmp_path):
     script = (
         "import sys, zipfile\n"
         "from pathlib import Path\n"
-        "from cosim.build import build_fmu\n"
-        "from cosim.runner import run_scenario\n"
-        "from cosim.scenario import load_scenario\n"
-        "from cosim.system import load_system\n"
+        "from cosim.fmus.build import build_fmu\n"
+        "from cosim.master.runner import run_scenario\n"
+        "from cosim.scenarios.scenario import load_scenario\n"
+        "from cosim.master.system import load_system\n"
         f"run_scenario(load_scenario('undisturbed').with_changes(duration=0.1), load_system(), "
         f"Path({str(fmu_dir)!r}), progress=False)\n"
         "assert 'pythonfmu' in sys.modules\n"
@@ -276,8 +276,8 @@ def test_fmu_of_other_sources_is_built_again(fmu_dir, tmp_path):
     import shutil
     import zipfile
 
-    from cosim.build import FINGERPRINT, is_current, source_fingerprint
-    from cosim.runner import resolve_fmu
+    from cosim.fmus.build import FINGERPRINT, is_current, source_fingerprint
+    from cosim.fmus.lookup import resolve_fmu
 
     fresh = fmu_dir / "Aero2Plant.fmu"
     assert is_current(fresh, "Aero2Plant")

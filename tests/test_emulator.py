@@ -8,11 +8,11 @@ import time
 
 import pytest
 
-from cosim.hil import EmulatorProcess
+from cosim.hil.process import EmulatorProcess
 from fmu_src.device import protocol
 from fmu_src.device.udp import parse_address, query_status
-from fmu_helpers import SCHEDULING_SLACK, WATCHDOG
 
+from fmu_helpers import SCHEDULING_SLACK, WATCHDOG
 
 
 @pytest.fixture

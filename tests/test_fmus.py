@@ -1,6 +1,6 @@
 """The built FMUs through FMPy (PythonFMU's "level 2" tests).
 
-Both FMUs are built once per session by :func:`cosim.build.build_all` (fixture in
+Both FMUs are built once per session by :func:`cosim.fmus.build.build_all` (fixture in
 conftest.py) and driven by the small Gauss-Seidel master of :mod:`fmu_helpers`.
 """
 from __future__ import annotations
@@ -13,12 +13,13 @@ import pytest
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
-from fmu_helpers import (CONTROLLER_OUTPUTS, PLANT_OUTPUTS, FMUInstance, free_loop,
-                         make_loop, max_abs_diff, status_of)
 from fmu_src.control import IPBSMCGains
 from fmu_src.noise import BandLimitedWhiteNoise
 from fmu_src.reference import Sinusoid
 from fmu_src.simulation import ClosedLoopCase, simulate_closed_loop
+
+from fmu_helpers import (CONTROLLER_OUTPUTS, PLANT_OUTPUTS, FMUInstance, free_loop, make_loop,
+                         max_abs_diff, status_of)
 
 H = 0.002
 REF_THETA = Sinusoid(amplitude=0.3, frequency=0.05)

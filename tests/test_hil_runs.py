@@ -17,10 +17,11 @@ import numpy as np
 import pytest
 
 from cosim.cli import main
-from cosim.hil import EmulatorProcess
-from cosim.observers import read_result_csv
-from cosim.scenario import SCENARIO_DIR
+from cosim.hil.process import EmulatorProcess
+from cosim.master.observers import read_result_csv
+from cosim.scenarios.scenario import SCENARIO_DIR
 from fmu_src.device.udp import parse_address, query_status
+
 from fmu_helpers import SCHEDULING_SLACK, WATCHDOG
 
 TRACKING_BOUND = 0.05

@@ -13,14 +13,15 @@ import zipfile
 
 import pytest
 from fmpy.validation import validate_fmu
-
-from cosim.hil import EmulatorProcess
-from cosim.slave import FMUSlave, real_array, vr_array
-from fmu_src.device.udp import query_status
-from fmu_slave.guarded import GuardedSlave
-from hil_fmu.aero2hil_slave import Aero2HIL
-from fmu_helpers import SCHEDULING_SLACK, WATCHDOG
+from plant_fmu.aero2hil_slave import Aero2HIL
 from test_slaves_inprocess import errors, vrs
+
+from cosim.hil.process import EmulatorProcess
+from cosim.master.slave import FMUSlave, real_array, vr_array
+from fmu_slave.guarded import GuardedSlave
+from fmu_src.device.udp import query_status
+
+from fmu_helpers import SCHEDULING_SLACK, WATCHDOG
 
 H = 0.002
 

@@ -5,16 +5,17 @@ from __future__ import annotations
 import os
 import signal
 import threading
-import time
 
 import pytest
 
 from cosim.exceptions import RunInterrupted
-from cosim import interrupts as interrupts_module
-from cosim.interrupts import DeferredInterrupts
-from cosim.native_loop import CHUNK
-from cosim.runner import run_scenario
-from cosim.scenario import load_scenario
+from cosim.master import interrupts as interrupts_module
+from cosim.master.interrupts import DeferredInterrupts
+from cosim.master import runner as runner_module
+from cosim.master.native.loop import CHUNK
+from cosim.master.observers import Progress
+from cosim.master.runner import run_scenario
+from cosim.scenarios.scenario import load_scenario
 
 
 def test_a_signal_is_recorded_then_raised_by_check():
@@ -66,18 +67,30 @@ def test_an_ignored_signal_stays_ignored():
 
 
 @pytest.mark.parametrize("loop", ["native", "python"])
-def test_ctrl_c_mid_run_stops_between_steps_with_the_steps_so_far(fmu_dir, loop):
+def test_ctrl_c_mid_run_stops_between_steps_with_the_steps_so_far(fmu_dir, loop, monkeypatch):
     scenario = load_scenario("undisturbed").with_changes(duration=120.0)  # about 2 s of stepping
-    done = threading.Event()
+    stepping, done = threading.Event(), threading.Event()
 
-    def ctrl_c_once_the_run_started():
-        while signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-            if done.wait(0.001):
+    class SignalledProgress(Progress):
+        """The run's progress observer, which tells the test that steps were taken (after
+        the first step, or the first chunk of the native loop)."""
+
+        def __call__(self, k: int, t: float) -> None:
+            stepping.set()
+            super().__call__(k, t)
+
+    # Wait for the stepping itself, not for a time: loading and initialising the FMUs can
+    # take longer than any fixed delay on a loaded machine (then the signal came before the
+    # first step, and the run stopped with 0 steps).
+    monkeypatch.setattr(runner_module, "Progress", SignalledProgress)
+
+    def ctrl_c_once_the_run_steps():
+        while not stepping.wait(0.01):
+            if done.is_set():
                 return
-        time.sleep(0.1)
         os.kill(os.getpid(), signal.SIGINT)
 
-    sender = threading.Thread(target=ctrl_c_once_the_run_started)
+    sender = threading.Thread(target=ctrl_c_once_the_run_steps)
     sender.start()
     try:
         with pytest.raises(RunInterrupted) as stopped:

@@ -21,12 +21,13 @@ from libcosimpy.CosimLogging import CosimLogLevel, log_output_level  # noqa: E40
 from libcosimpy.CosimObserver import CosimObserver  # noqa: E402
 from libcosimpy.CosimSlave import CosimLocalSlave  # noqa: E402
 
-from fmu_helpers import (CONTROLLER_OUTPUTS, PLANT_OUTPUTS, free_loop, make_loop,  # noqa: E402
-                         max_abs_diff)
 from fmu_src.control import IPBSMCController, IPBSMCGains, IPBSMCLaw  # noqa: E402
 from fmu_src.plant import Aero2Plant, initial_state  # noqa: E402
 from fmu_src.reference import Sinusoid  # noqa: E402
 from fmu_src.simulation import ClosedLoopCase, simulate_closed_loop  # noqa: E402
+
+from fmu_helpers import (CONTROLLER_OUTPUTS, PLANT_OUTPUTS, free_loop, make_loop,  # noqa: E402
+                         max_abs_diff)
 
 REF_THETA = Sinusoid(amplitude=0.3, frequency=0.05)
 REF_PSI = Sinusoid(amplitude=1.0, frequency=0.05)

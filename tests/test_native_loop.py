@@ -10,10 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import native_build
-from cosim.observers import Progress
-from cosim.runner import run_scenario
-from cosim.scenario import load_scenario
+from cosim.master.native import build as native_build
+from cosim.master.observers import Progress
+from cosim.master.runner import run_scenario
+from cosim.scenarios.scenario import load_scenario
+
 from fmu_helpers import build_stub_controller
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -56,7 +57,7 @@ def test_fault_inside_a_chunk_keeps_the_steps_before(fmu_dir, tmp_path, loop, al
         "        if current_time >= 0.123:\n"
         "            self.log(\"fault injected by the test\", Fmi2Status.error)\n"
         "            return False", volts=1.0)
-    from cosim.system import load_system
+    from cosim.master.system import load_system
 
     spec = load_system()
     spec.replace_fmu("controller", str(fmu))
@@ -90,8 +91,8 @@ def _python(code: str, **env: str) -> subprocess.CompletedProcess:
 def test_without_a_compiler_auto_falls_back_and_native_is_a_clear_error(fmu_dir, tmp_path):
     env = {"CC": "no-such-compiler-here", "COSIM_CACHE_DIR": str(tmp_path / "empty_cache")}
     proc = _python(
-        "from cosim.runner import run_scenario\n"
-        "from cosim.scenario import load_scenario\n"
+        "from cosim.master.runner import run_scenario\n"
+        "from cosim.scenarios.scenario import load_scenario\n"
         "s = load_scenario('undisturbed').with_changes(duration=0.1)\n"
         f"print(run_scenario(s, fmu_dir={str(fmu_dir)!r}, progress=False).loop)\n", **env)
     assert proc.returncode == 0, proc.stderr
@@ -113,7 +114,7 @@ def test_no_compiler_on_the_path_is_said(tmp_path):
     empty.mkdir()
     env = {k: v for k, v in os.environ.items() if k != "CC"}
     env.update(PATH=str(empty), COSIM_CACHE_DIR=str(tmp_path / "cache"))
-    proc = subprocess.run([sys.executable, "-c", "from cosim import native_build\n"
+    proc = subprocess.run([sys.executable, "-c", "from cosim.master.native import build as native_build\n"
                            "print(native_build.load_library(), native_build.unavailable_reason())"],
                           capture_output=True, text=True, timeout=120, cwd=ROOT, env=env)
     assert proc.stdout.startswith("None no C compiler found"), proc.stdout + proc.stderr
@@ -122,7 +123,7 @@ def test_no_compiler_on_the_path_is_said(tmp_path):
 def test_compiled_once_then_loaded_from_the_cache(tmp_path):
     """The first process compiles into the cache; the next one finds it there (and needs no
     compiler)."""
-    code = ("from cosim import native_build\n"
+    code = ("from cosim.master.native import build as native_build\n"
             "print(native_build.load_library() is not None, native_build.unavailable_reason())\n")
     cache = tmp_path / "cache"
     first = _python(code, COSIM_CACHE_DIR=str(cache))

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim.scenario import SIGNALS, load_scenario
+from cosim.scenarios.scenario import SIGNALS, load_scenario
 from fmu_src.reference import Sinusoid
 
 WAVE = Sinusoid(amplitude=0.3, frequency=0.05, phase=0.7, offset=-0.1)

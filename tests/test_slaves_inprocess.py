@@ -15,8 +15,7 @@ from pythonfmu.enums import Fmi2Status
 from controller_fmu.ipbsmc_slave import IPBSMC
 from fmu_src.control import IPBSMCController, IPBSMCGains, IPBSMCLaw
 from fmu_src.parameters import PlantParameters
-from fmu_src.plant import Aero2Plant as PlantModel
-from fmu_src.plant import initial_state
+from fmu_src.plant import Aero2Plant as PlantModel, initial_state
 from plant_fmu.aero2plant_slave import Aero2Plant
 
 

@@ -1,10 +1,10 @@
 """The system exported for other FMI tools, run there, against ``python -m cosim``.
 
-``cosim.ssp.export_ssp`` writes the undisturbed scenario (shortened to 4 s) as an SSP 1.0
+``cosim.ssp.export.export_ssp`` writes the undisturbed scenario (shortened to 4 s) as an SSP 1.0
 package; libcosim (libcosimpy) and FMPy's ``fmpy.ssp.simulate_ssp`` run it, and FMPy's
 ``simulate_fmu`` runs a container FMU of the same two FMUs built with
 fmu-manipulation-toolbox. Each is compared with the project's master
-(:func:`cosim.runner.run_scenario`) run with the *same algorithm* and the *same start of the
+(:func:`cosim.master.runner.run_scenario`) run with the *same algorithm* and the *same start of the
 loop*, because both decide the answer well above round-off:
 
 * Jacobi (libcosim, ``fmpy.ssp``, the container's parallel mode) holds, over [t_k, t_k + h],
@@ -43,14 +43,14 @@ import numpy as np
 import pytest
 from lxml import etree
 
-from cosim import ssp as ssp_module
 from cosim.cli import main as cli_main
 from cosim.exceptions import ConfigError
-from cosim.runner import run_scenario
-from cosim.scenario import load_scenario
-from cosim.ssp import (NS, export_container, export_ssp, fmpy_parameter_set,
-                        internal_reference_values)
-from cosim.system import Connection, load_system
+from cosim.master.runner import run_scenario
+from cosim.master.system import Connection, load_system
+from cosim.scenarios.scenario import load_scenario
+from cosim.ssp import export as ssp_module
+from cosim.ssp.container import export_container
+from cosim.ssp.export import NS, export_ssp, fmpy_parameter_set, internal_reference_values
 
 DURATION = 4.0
 ANGLE_ATOL = 1e-11   # rad, rad/s (see the module docstring)

@@ -16,10 +16,11 @@ import numpy as np
 import pytest
 
 from cosim.cli import main
-from cosim.study_results import read_table
-from cosim import study_worker
-from cosim.study_worker import FMUBlob, RunTask, run_task
-from cosim.system import load_system
+from cosim.master.system import load_system
+from cosim.studies import worker as study_worker
+from cosim.studies.results import read_table
+from cosim.studies.worker import FMUBlob, RunTask, run_task
+
 from fmu_helpers import build_stub_controller
 
 SMALL = """
@@ -133,7 +134,7 @@ seed = 2
 def test_workers_reuse_their_instances(fmu_dir):
     """In one worker the FMUs are extracted and instantiated once; a reset instance gives
     exactly what a fresh one gives."""
-    from cosim.scenario import load_scenario
+    from cosim.scenarios.scenario import load_scenario
     spec = load_system()
     blobs = tuple(FMUBlob.read(name, fmu_dir / f"{name}.fmu") for name in spec.components)
     scenario = load_scenario("undisturbed").with_changes(duration=0.3)
@@ -289,7 +290,7 @@ def test_a_run_that_kills_its_worker_is_recorded_failed(fmu_dir, tmp_path):
 def test_summary_percentiles_by_hand(tmp_path):
     """Five complete runs with theta.iae = 1..5 and one failed: p50 = 3, p25 = 2, p5 = 1.2,
     mean 3, counted 5 complete and 1 failed."""
-    from cosim.study_results import columns_of, summarize_table
+    from cosim.studies.results import columns_of, summarize_table
     header = columns_of(["x"])
     path = tmp_path / "runs.csv"
     with path.open("w", newline="") as handle:

@@ -22,7 +22,7 @@ Payloads:
   (V), flags (bit 0: motors enabled, bit 1: the watchdog zeroed the motors since this
   client's previous command).
 - status request: empty. It is answered, and it does not feed the watchdog.
-- status: UTF-8 JSON object of the device's counters (see ``cosim/emulator.py``).
+- status: UTF-8 JSON object of the device's counters (see ``cosim/hil/emulator.py``).
 
 A datagram longer than :data:`MAX_PACKET`, with another magic, version, length or checksum,
 or of an unknown type is rejected by :func:`decode` with a :class:`ProtocolError` whose

@@ -1,0 +1,85 @@
+"""Command line: ``python -m cosim [COMMAND]``.
+
+One module per command in this package (``run``, ``study``, ``tune``, ``compare``,
+``emulator``, ``export_ssp``, ``build``), each with a ``register(subparsers)`` that adds its
+parser and sets its handler; :data:`COMMANDS` lists them in the order ``--help`` shows.
+"""
+from __future__ import annotations
+
+import argparse
+import atexit
+import os
+import signal
+import sys
+import traceback
+
+from cosim.exceptions import BuildError, ConfigError, FMUError, ParameterError
+
+from . import build, compare, emulator, export_ssp, run, study, tune
+
+COMMANDS = (build, run, study, tune, compare, emulator, export_ssp)
+USER_ERRORS = (BuildError, ConfigError, FMUError, ParameterError, OSError)
+
+
+def make_parser() -> argparse.ArgumentParser:
+    """The argument parser with every command."""
+    parser = argparse.ArgumentParser(
+        prog="python -m cosim",
+        description="IPBSMC of the Quanser Aero 2 as FMI co-simulation. Without a command: "
+                    "build the FMUs if needed and reproduce the paper's simulation study "
+                    "(undisturbed and disturbed cases).")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    run.add_common_options(parser)
+    parser.set_defaults(handler=run.default_command)
+    subparsers = parser.add_subparsers(title="commands", metavar="COMMAND")
+    for module in COMMANDS:
+        module.register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; return the exit status."""
+    parser = make_parser()
+    args = parser.parse_args(argv)
+    # SIGTERM (a scheduler, `kill`) stops like Ctrl-C: devices zeroed, results written.
+    try:
+        previous = signal.signal(signal.SIGTERM, _terminate_as_interrupt)
+    except ValueError:  # not the main thread: leave signals to the caller
+        previous = None
+    try:
+        return args.handler(args)
+    except USER_ERRORS as exc:
+        if args.debug:
+            traceback.print_exc()
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def console_main() -> None:
+    """The process entry point (``python -m cosim``, the ``cosim`` script): :func:`main`,
+    then exit without the interpreter's teardown.
+
+    A pythonfmu FMU's library tears its own interpreter state down when the process exits,
+    and in a Python host that races CPython's finalisation: the process aborted now and
+    then at exit ("corrupted double-linked list", SIGABRT) after everything was written,
+    in studies and in the test suite. So the exit hooks registered with :mod:`atexit` run
+    (the HIL slave's device stop among them), and the process then leaves with
+    ``os._exit``, skipping the finalisation and the libraries' destructors.
+    """
+    status = main()
+    try:
+        atexit._run_exitfuncs()
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+
+
+def _terminate_as_interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")

@@ -1,0 +1,42 @@
+"""The ``compare`` command."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from cosim.compare.comparison import (CONTROLLERS, DEFAULT_COMPARE_OUT, EXTRA_SCENARIOS, SCENARIOS,
+                                      compare)
+from cosim.exceptions import ConfigError
+
+from .study import add_engine_options, check_workers
+
+
+def register(subparsers) -> None:
+    """Add the ``compare`` command."""
+    parser = subparsers.add_parser(
+        "compare", help="compare IPBSMC with PID, LQR and SMC on identical conditions",
+        description="Run every controller on the same scenarios, noise seeds and plant "
+                    "perturbations; write a table and overlay plots.")
+    parser.add_argument("--scenarios", nargs="+", choices=SCENARIOS + EXTRA_SCENARIOS,
+                        default=list(SCENARIOS),
+                        help="cases (default: %(default)s; 'realistic' is the tuning scenario)")
+    parser.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS))
+    parser.add_argument("--seeds", type=int, default=10,
+                        help="noise seeds (and plant draws of 'mismatch') per case (default 10)")
+    parser.add_argument("--gains", choices=("default", "tuned"), default="tuned",
+                        help="each controller's defaults, or the shipped tuned gains (default)")
+    parser.add_argument("--duration", type=float, help="shorten every scenario to this many s")
+    parser.add_argument("--out", type=Path, default=DEFAULT_COMPARE_OUT,
+                        help=f"output folder (default ./{DEFAULT_COMPARE_OUT})")
+    add_engine_options(parser)
+    parser.set_defaults(handler=compare_command)
+
+
+def compare_command(args: argparse.Namespace) -> int:
+    """``python -m cosim compare``."""
+    check_workers(args)
+    if args.seeds < 1:
+        raise ConfigError(f"--seeds {args.seeds}: must be >= 1")
+    if args.duration is not None and not args.duration > 0:
+        raise ConfigError(f"--duration {args.duration}: must be > 0")
+    return compare(args)

@@ -1,0 +1,58 @@
+"""The ``emulator`` command: the real-time Aero 2 emulator on UDP."""
+from __future__ import annotations
+
+import math
+import signal
+import sys
+
+from cosim.hil.emulator import Emulator, EmulatorConfig
+
+
+def register(subparsers) -> None:
+    """Add the ``emulator`` command."""
+    d = EmulatorConfig()
+    p = subparsers.add_parser(
+        "emulator", help="run the real-time Aero 2 emulator (UDP)",
+        description="A virtual Aero 2 that runs the plant model in real time and answers the "
+                    "HIL protocol over UDP (see fmu_src/device/protocol.py).")
+    p.add_argument("--host", default=d.host, help=f"address to bind (default {d.host}, loopback)")
+    p.add_argument("--port", type=int, default=d.port, help=f"UDP port (default {d.port}; 0: any free)")
+    p.add_argument("--preset", default=d.preset, help=f"parameter set name or .toml (default {d.preset})")
+    p.add_argument("--rate", type=float, default=d.rate, help=f"model and sensor rate, Hz (default {d.rate:g})")
+    p.add_argument("--watchdog", type=float, default=d.watchdog,
+                   help=f"s without a command before the motors are zeroed (default {d.watchdog:g})")
+    p.add_argument("--speed", type=float, default=d.speed, help="model s per wall s (default 1)")
+    p.add_argument("--rate-noise", type=float, default=0.0, help="rate channel noise std, counts/s")
+    p.add_argument("--drop", type=float, default=0.0, help="fault: fraction of commands dropped")
+    p.add_argument("--delay-probability", type=float, default=0.0,
+                   help="fault: fraction of replies delayed by --delay")
+    p.add_argument("--delay", type=float, default=0.0, help="fault: delay of those replies, s")
+    p.add_argument("--silent-after", type=float, default=math.inf,
+                   help="fault: stop answering after this many s")
+    p.add_argument("--duration", type=float, default=math.inf, help="exit after this many s")
+    p.add_argument("--seed", type=int, default=0, help="seed of the noise and fault draws")
+    p.add_argument("--parent-pid", type=int, default=0,
+                   help="exit when the process of this id is no longer the parent")
+    p.set_defaults(handler=emulator_command)
+
+
+def emulator_command(args) -> int:
+    """``python -m cosim emulator``."""
+    config = EmulatorConfig(args.host, args.port, args.preset, args.rate, args.watchdog,
+                            args.speed, args.rate_noise, args.drop, args.delay_probability,
+                            args.delay, args.silent_after, args.duration, args.seed,
+                            args.parent_pid)
+    emulator = Emulator(config)
+    host, port = emulator.address
+    if host not in ("127.0.0.1", "::1", "localhost"):
+        print(f"WARNING: the emulator listens on {host}, not loopback", file=sys.stderr)
+    signal.signal(signal.SIGTERM, emulator.stop)
+    signal.signal(signal.SIGINT, emulator.stop)
+    print(f"emulator listening on {host}:{port} (preset {config.preset}, {config.rate:g} Hz, "
+          f"watchdog {config.watchdog:g} s)", flush=True)
+    emulator.serve()
+    st = emulator.stats
+    dropped = sum(st.dropped.values())
+    print(f"emulator stopped: {st.accepted} commands, {dropped} dropped, "
+          f"{st.watchdog_trips} watchdog trips", flush=True)
+    return 0

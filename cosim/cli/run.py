@@ -1,0 +1,146 @@
+"""The ``run`` command, and the default job (``python -m cosim`` with no command): the
+paper's two simulation cases as co-simulations of the FMUs, with files and a table."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from cosim.exceptions import ConfigError, RunInterrupted
+from cosim.fmus.build import DEFAULT_FMU_DIR, FMUS
+from cosim.fmus.lookup import model_identifier
+from cosim.hil.options import HILOptions
+from cosim.hil.report import format_hil_report
+from cosim.master.native.loop import LOOPS
+from cosim.master.runner import run_scenario
+from cosim.master.system import DEFAULT_SYSTEM, load_system
+from cosim.report.summary import comparison_table, write_run
+from cosim.scenarios.presets import PRESETS, preset_variants
+from cosim.scenarios.scenario import apply_gains, load_scenario
+
+DEFAULT_OUT = Path("results")
+"""Where results go, relative to the working directory."""
+PAPER_CASES = ("undisturbed", "disturbed")
+
+
+def add_common_options(parser: argparse.ArgumentParser) -> None:
+    """Options shared by ``run`` and the default job."""
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                        help=f"output folder (default: ./{DEFAULT_OUT})")
+    parser.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR,
+                        help=f"where the project's FMUs are built and found (default: ./{DEFAULT_FMU_DIR})")
+    parser.add_argument("--system", type=Path, default=DEFAULT_SYSTEM,
+                        help="system file: components and connections (default: the paper's loop)")
+    parser.add_argument("--plant", help="plant FMU to use instead of the system's: a .fmu path, "
+                                        "or 'hil' for the Aero2HIL device in the loop")
+    parser.add_argument("--controller",
+                        help="controller to use instead of the system's: IPBSMC, PID, LQR, SMC "
+                             "or a .fmu path (the scenario's [controller] gains apply only to "
+                             "the controller they are for; see --gains)")
+    parser.add_argument("--preset", choices=PRESETS, default="aero2",
+                        help="'paper' runs Table 1 as printed, with and without the 24 V limit")
+    parser.add_argument("--step", type=float, help="communication step, s (default: the scenario's)")
+    parser.add_argument("--gains", type=Path,
+                        help="gains file ([controller] and [plant] values over the scenario's), "
+                             "e.g. the best_gains.toml of 'python -m cosim tune'")
+    parser.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"),
+                        help="master algorithm (default: the scenario's)")
+    parser.add_argument("--loop", choices=LOOPS, default="auto",
+                        help="step loop: native (C, compiled on first use), python, or auto "
+                             "(native where a C compiler is found; same results bit for bit)")
+    hil = parser.add_argument_group("hardware in the loop (with --plant hil)")
+    d = HILOptions()
+    hil.add_argument("--hil-backend", choices=("emulator", "quanser"), default=d.backend,
+                     help="device to drive (default: emulator)")
+    hil.add_argument("--hil-address", default=d.address,
+                     help="emulator host:port, or Quanser board id; with the emulator and no "
+                          "address an emulator process is started for the run")
+    hil.add_argument("--hil-watchdog", type=float, default=d.watchdog_timeout,
+                     help=f"s without contact before the device is lost (default {d.watchdog_timeout:g})")
+    hil.add_argument("--hil-deadline", choices=("soft", "hard"), default=d.deadline_policy,
+                     help="missed deadline: count and go on (soft), or stop (hard)")
+    hil.add_argument("--emulator-preset", default=d.emulator_preset,
+                     help=f"parameter set of a started emulator (default {d.emulator_preset})")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def register(subparsers) -> None:
+    """Add the ``run`` command."""
+    parser = subparsers.add_parser("run", help="run one scenario",
+                                   description="Co-simulate one scenario and write its files.")
+    parser.add_argument("--scenario", required=True,
+                        help="a shipped scenario name (undisturbed, disturbed) or a .toml file")
+    add_common_options(parser)
+    parser.set_defaults(handler=run_command)
+
+
+def _system(args):
+    spec = load_system(args.system)
+    for role in ("plant", "controller"):
+        fmu = getattr(args, role)
+        if role == "plant" and fmu == "hil":
+            spec.replace_fmu(role, "Aero2HIL")
+        elif fmu:
+            if not fmu.endswith(".fmu") and fmu not in FMUS:
+                raise ConfigError(f"--{role} {fmu!r}: expected a project FMU "
+                                  f"({', '.join(FMUS)}) or a path to a .fmu file")
+            spec.replace_fmu(role, fmu)
+    return spec
+
+
+def run_cases(names: list[str], args) -> int:
+    """Run scenarios by name or path with the command-line options; write and report."""
+    if args.step is not None and not args.step > 0:
+        raise ConfigError(f"--step {args.step}: the communication step must be > 0")
+    spec = _system(args)
+    hil = HILOptions(args.hil_backend, args.hil_address, args.hil_watchdog, args.hil_deadline,
+                     args.emulator_preset)
+    summaries, failed = {}, False
+    for name in names:
+        scenario = load_scenario(name).for_controller(
+            model_identifier(spec.components[spec.controller], args.fmu_dir))
+        if args.gains is not None:
+            scenario = apply_gains(scenario, args.gains)
+        if args.step is not None:
+            scenario = scenario.with_changes(step=args.step)
+        variants = preset_variants(scenario, args.preset)
+        for label, variant, warning in variants:
+            if warning:
+                print(f"WARNING: {warning}", file=sys.stderr)
+            out_dir = args.out / label if len(names) > 1 or len(variants) > 1 else args.out
+            interrupted = False
+            try:
+                result = run_scenario(variant, spec, args.fmu_dir, progress=not args.no_progress,
+                                      algorithm=args.algorithm, hil=hil, loop=args.loop)
+            except RunInterrupted as stop:  # Ctrl-C: write this run's steps, then no more runs
+                result, interrupted = stop.result, True
+            if warning:
+                result.notes.append(warning)
+            summary = write_run(result, out_dir, plots=not (args.no_plots or interrupted))
+            summaries[label if len(variants) > 1 else variant.name] = summary
+            rtf = summary["real_time_factor"]
+            print(f"{label}: {result.status}, {summary['steps_recorded']} steps in "
+                  f"{result.wall_time:.2f} s ({rtf:.0f}x real time, {result.loop} loop) -> {out_dir}"
+                  if rtf else f"{label}: {result.status} -> {out_dir}")
+            if result.hil is not None:
+                print(format_hil_report(result.hil))
+            if not result.complete:
+                print(f"error: run {label} stopped: {result.error}; the steps before it are in "
+                      f"{out_dir / 'results.csv'} (marked incomplete)", file=sys.stderr)
+                failed = True
+            if interrupted:
+                return 130
+    print()
+    print(comparison_table(summaries))
+    return 1 if failed else 0
+
+
+def run_command(args) -> int:
+    """``python -m cosim run``."""
+    return run_cases([args.scenario], args)
+
+
+def default_command(args) -> int:
+    """``python -m cosim``: both cases of the paper's section 4."""
+    return run_cases(list(PAPER_CASES), args)

@@ -1,0 +1,50 @@
+"""The ``study`` command, and the engine options it shares with ``tune`` and ``compare``."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from cosim.exceptions import ConfigError
+from cosim.fmus.build import DEFAULT_FMU_DIR
+from cosim.master.system import DEFAULT_SYSTEM
+from cosim.studies.file import load_study
+from cosim.studies.study import DEFAULT_STUDY_OUT, run_study
+
+
+def add_engine_options(parser: argparse.ArgumentParser) -> None:
+    """Options shared by ``study`` and ``tune``."""
+    parser.add_argument("--workers", type=int, help="processes (default: one per core)")
+    parser.add_argument("--dask", nargs="?", const=True, default=None, metavar="ADDRESS",
+                        help="run on a Dask cluster: a scheduler address, 'local' for a "
+                             "LocalCluster, or nothing for the configured scheduler")
+    parser.add_argument("--system", type=Path, default=DEFAULT_SYSTEM, help="system file")
+    parser.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR, help="FMU folder")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+
+
+def register(subparsers) -> None:
+    """Add the ``study`` command."""
+    parser = subparsers.add_parser(
+        "study", help="run a parameter study (grid, Monte Carlo)",
+        description="Run every run of a study file over the FMUs in parallel; write runs.csv "
+                    "as runs finish, summary.json/.csv and plots.")
+    parser.add_argument("file", help="study file (.toml) or shipped name: lambda_gamma_grid, "
+                                      "robustness_mc, noise_seeds")
+    parser.add_argument("--out", type=Path, help=f"output folder (default: ./{DEFAULT_STUDY_OUT}/<name>)")
+    parser.add_argument("--resume", action="store_true", help="run only the runs not yet in runs.csv")
+    add_engine_options(parser)
+    parser.set_defaults(handler=study_command)
+
+
+def check_workers(args: argparse.Namespace) -> None:
+    """A bad --workers is a user error."""
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f"--workers {args.workers}: must be >= 1")
+
+
+def study_command(args: argparse.Namespace) -> int:
+    """``python -m cosim study FILE``."""
+    check_workers(args)
+    study = load_study(args.file)
+    return run_study(study, args.out or DEFAULT_STUDY_OUT / study.name, args)

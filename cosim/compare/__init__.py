@@ -1,0 +1,2 @@
+"""The controller comparison: every controller on identical runs; the tuned gains
+ship in ``gains/``."""

@@ -1,0 +1,305 @@
+"""A virtual Aero 2 in real time over UDP: ``python -m cosim emulator``.
+
+It runs :class:`fmu_src.plant.Aero2Plant` (default set ``aero2_hifi``: rotor lag, yaw
+friction) at ``rate`` Hz on an absolute schedule and answers the protocol of
+:mod:`fmu_src.device.protocol` on 127.0.0.1 (another address only when asked). Like the
+hardware it has
+
+- a watchdog: with no valid command for ``watchdog`` s the motors go to 0 V (and disabled)
+  until commands resume;
+- its own ±24 V clamp, whatever it is sent;
+- encoders (pitch 2880, yaw 4096 counts/rev) and rate channels in counts/s, optional rate
+  noise, and one sample of I/O delay (a command is answered with the sample of the last
+  tick, and applied from the next tick on);
+- one client at a time: while a client is active (until it releases the device or the
+  watchdog trips), commands from any other address are dropped; so are stale (not
+  increasing, per address) sequence numbers, NaN voltages and every malformed datagram.
+  Each drop is counted by reason, and the counters are in the status packet.
+
+Fault injection for tests: drop a fraction of the commands, delay some replies, stop
+answering after some time.
+"""
+from __future__ import annotations
+
+import math
+import os
+import random
+import select
+import socket
+import time
+from dataclasses import dataclass, field
+
+from cosim.exceptions import ConfigError
+from fmu_src.device import protocol
+from fmu_src.device.backend import HARDWARE_V_MAX, clamp_voltage, counts_of, rate_counts_of
+from fmu_src.device.udp import DEFAULT_HOST, DEFAULT_PORT
+from fmu_src.parameters import load_parameter_set
+from fmu_src.plant import Aero2Plant, initial_state
+
+DROP_REASONS = (*protocol.REASONS, "stale", "other_client", "not_finite", "injected", "error")
+PARENT_CHECK_TICKS = 100
+"""Ticks between checks that the parent (``--parent-pid``) still lives."""
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    """Settings of the emulator (the command-line options)."""
+
+    host: str = DEFAULT_HOST
+    port: int = DEFAULT_PORT
+    preset: str = "aero2_hifi"
+    rate: float = 500.0
+    """Hz of the model and sensor update."""
+    watchdog: float = 0.1
+    """s without a valid command before the motors are zeroed."""
+    speed: float = 1.0
+    """Model seconds per wall-clock second (1: real time)."""
+    rate_noise: float = 0.0
+    """Standard deviation of the noise on the rate channels, counts/s."""
+    drop: float = 0.0
+    """Fraction of valid commands dropped unanswered (fault injection)."""
+    delay_probability: float = 0.0
+    """Fraction of replies held back by ``delay`` (fault injection)."""
+    delay: float = 0.0
+    """s a held-back reply waits."""
+    silent_after: float = math.inf
+    """s after start from which the emulator stops answering (fault injection)."""
+    duration: float = math.inf
+    """s after which it exits."""
+    seed: int = 0
+    parent_pid: int = 0
+    """Exit when this process is no longer the parent (0: never)."""
+
+    def check(self) -> None:
+        """Raise :class:`ConfigError` naming the first bad option."""
+        rules = (("rate", self.rate > 0 and math.isfinite(self.rate), "> 0"),
+                 ("watchdog", self.watchdog > 0, "> 0"),
+                 ("speed", self.speed > 0 and math.isfinite(self.speed), "> 0"),
+                 ("rate-noise", self.rate_noise >= 0, ">= 0"),
+                 ("drop", 0 <= self.drop < 1, "in [0, 1)"),
+                 ("delay-probability", 0 <= self.delay_probability <= 1, "in [0, 1]"),
+                 ("delay", self.delay >= 0, ">= 0"),
+                 ("silent-after", self.silent_after >= 0, ">= 0"),
+                 ("duration", self.duration > 0, "> 0"),
+                 ("port", 0 <= self.port < 65536, "in 0..65535"))
+        for name, ok, rule in rules:
+            if not ok:
+                raise ConfigError(f"--{name} {getattr(self, name.replace('-', '_'))}: must be {rule}")
+
+
+@dataclass
+class _Session:
+    address: tuple[str, int] | None = None
+    last_seq: int = 0
+    last_command: float = -math.inf
+    enabled: bool = False
+    applied: tuple[float, float] = (0.0, 0.0)
+
+
+@dataclass
+class EmulatorStats:
+    """Counters reported in the status packet."""
+
+    accepted: int = 0
+    dropped: dict[str, int] = field(default_factory=lambda: dict.fromkeys(DROP_REASONS, 0))
+    watchdog_trips: int = 0
+    last_trip_after: float | None = None
+    """s between the last valid command and the watchdog zeroing the motors."""
+    max_tick_lateness: float = 0.0
+    status_requests: int = 0
+
+
+class Emulator:
+    """The virtual Aero 2. :meth:`serve` runs until :meth:`stop` (or a signal)."""
+
+    def __init__(self, config: EmulatorConfig) -> None:
+        config.check()
+        self.config = config
+        try:
+            params = load_parameter_set(config.preset)
+        except ValueError as exc:
+            raise ConfigError(f"--preset {config.preset!r}: {exc}") from None
+        self.plant = Aero2Plant(params)
+        self.state = initial_state()
+        self.offsets = (0, 0)
+        self.session = _Session()
+        self.stats = EmulatorStats()
+        self.rng = random.Random(config.seed)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((config.host, config.port))
+        except OSError as exc:
+            self.sock.close()
+            raise ConfigError(f"--host/--port {config.host}:{config.port}: {exc}") from None
+        self.sock.setblocking(False)
+        self.address = self.sock.getsockname()
+        self._seq = 0
+        self._held: list[tuple[float, tuple[str, int], bytes]] = []
+        self._running = False
+        self._ticks = 0
+        self._last_seq: dict[tuple[str, int], int] = {}
+        self._tripped: set[tuple[str, int]] = set()
+        self._started = time.perf_counter()
+        self._sample = self._measure()
+
+    # --- model ------------------------------------------------------------------------
+    def _measure(self) -> tuple[int, int, float, float]:
+        theta, psi, theta_dot, psi_dot = self.state[:4]
+        pitch, yaw = counts_of(theta, psi)
+        rate_p, rate_y = rate_counts_of(theta_dot, psi_dot)
+        if self.config.rate_noise > 0:
+            rate_p += self.rng.gauss(0.0, self.config.rate_noise)
+            rate_y += self.rng.gauss(0.0, self.config.rate_noise)
+        return pitch - self.offsets[0], yaw - self.offsets[1], rate_p, rate_y
+
+    def _tick(self, now: float, dt: float) -> None:
+        s = self.session
+        if s.address is not None and now - s.last_command > self.config.watchdog:
+            if s.enabled or s.applied != (0.0, 0.0):
+                self.stats.watchdog_trips += 1
+                self.stats.last_trip_after = now - s.last_command
+                self._tripped.add(s.address)
+            self.session = _Session()
+        vp, vy = self.session.applied
+        self.state = self.plant.step(self.state, vp, vy, 0.0, 0.0, dt)
+        self._sample = self._measure()
+
+    # --- packets ----------------------------------------------------------------------
+    def _drop(self, reason: str) -> None:
+        self.stats.dropped[reason] += 1
+
+    def status(self) -> dict:
+        """The counters and the state, as sent in a status packet."""
+        s, st = self.session, self.stats
+        return {"model_time": self.model_time, "accepted": st.accepted, "dropped": st.dropped,
+                "watchdog_trips": st.watchdog_trips, "last_trip_after_s": st.last_trip_after,
+                "max_tick_lateness_s": st.max_tick_lateness, "enabled": s.enabled,
+                "applied_V": list(s.applied), "client": None if s.address is None else
+                f"{s.address[0]}:{s.address[1]}", "state": list(self.state[:4])}
+
+    def _reply(self, packet: bytes, address, now: float) -> None:
+        c = self.config
+        if now - self._started >= c.silent_after:
+            return
+        if c.delay_probability > 0 and self.rng.random() < c.delay_probability:
+            self._held.append((now + c.delay, address, packet))
+            return
+        try:
+            self.sock.sendto(packet, address)
+        except OSError:
+            pass  # the client went away: its commands stop and the watchdog acts
+
+    def _handle(self, packet: bytes, address, now: float) -> None:
+        try:
+            kind, seq, payload = protocol.decode(packet)
+        except protocol.ProtocolError as exc:
+            self._drop(exc.reason)
+            return
+        self._seq += 1
+        if kind == protocol.STATUS_REQUEST:
+            self.stats.status_requests += 1
+            self._reply(protocol.encode_status(self._seq, self.status()), address, now)
+            return
+        if kind != protocol.COMMAND:
+            self._drop("type")
+            return
+        s = self.session
+        if s.address is not None and address != s.address:
+            self._drop("other_client")
+            return
+        # Sequence numbers are remembered per address beyond the session: a command delayed
+        # past a watchdog trip must not drive the motors again.
+        if seq <= self._last_seq.get(address, 0):
+            self._drop("stale")
+            return
+        vp, vy, flags = payload
+        if not (math.isfinite(vp) and math.isfinite(vy)):
+            self._drop("not_finite")
+            return
+        if self.config.drop > 0 and self.rng.random() < self.config.drop:
+            self._drop("injected")
+            return
+        self._last_seq[address] = seq
+        release = bool(flags & protocol.FLAG_RELEASE)
+        enabled = bool(flags & protocol.FLAG_ENABLE) and not release
+        if flags & protocol.FLAG_ZERO_ENCODERS:
+            self.offsets = counts_of(*self.state[:2])
+        applied = ((clamp_voltage(vp, HARDWARE_V_MAX), clamp_voltage(vy, HARDWARE_V_MAX))
+                   if enabled else (0.0, 0.0))
+        self.session = _Session() if release else _Session(address, seq, now, enabled, applied)
+        self.stats.accepted += 1
+        tripped = address in self._tripped
+        self._tripped.discard(address)
+        pitch, yaw, rate_p, rate_y = self._sample
+        self._reply(protocol.encode_sensors(self._seq, seq, pitch, yaw, rate_p, rate_y,
+                                            self.model_time, applied[0], applied[1], enabled,
+                                            tripped), address, now)
+
+    def _serve_until(self, deadline: float) -> None:
+        sock = self.sock
+        while True:
+            now = time.perf_counter()
+            if self._held:
+                due = [h for h in self._held if h[0] <= now]
+                for item in due:
+                    self._held.remove(item)
+                    try:
+                        sock.sendto(item[2], item[1])
+                    except OSError:
+                        pass
+            wait = deadline - now
+            if wait <= 0:
+                return
+            if self._held:
+                wait = min(wait, max(0.0, min(h[0] for h in self._held) - now))
+            readable, _, _ = select.select([sock], [], [], wait)
+            if not readable:
+                continue
+            # Drain what is there, but never past the tick: a flood must not starve the
+            # model or the watchdog.
+            while time.perf_counter() < deadline:
+                try:
+                    packet, address = sock.recvfrom(protocol.MAX_PACKET + 1)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    break
+                try:
+                    self._handle(packet, address, time.perf_counter())
+                except Exception:  # noqa: BLE001 - no datagram may stop the emulator
+                    self._drop("error")
+
+    # --- main loop ----------------------------------------------------------------------
+    @property
+    def model_time(self) -> float:
+        """Model time, s."""
+        return self._ticks * self.config.speed / self.config.rate
+
+    def serve(self) -> None:
+        """Run the real-time loop until :meth:`stop`, a signal or ``duration``."""
+        c = self.config
+        period = 1.0 / c.rate
+        dt = c.speed * period
+        self._running = True
+        self._started = start = time.perf_counter()
+        k = 0
+        try:
+            while self._running and k * period < c.duration:
+                if c.parent_pid and k % PARENT_CHECK_TICKS == 0 and os.getppid() != c.parent_pid:
+                    break  # the process that started us is gone: no one will stop us
+                deadline = start + (k + 1) * period
+                self._serve_until(deadline)
+                now = time.perf_counter()
+                self.stats.max_tick_lateness = max(self.stats.max_tick_lateness, now - deadline)
+                self._tick(now, dt)
+                k += 1
+                self._ticks = k
+        finally:
+            self.session = _Session()
+            self.sock.close()
+
+    def stop(self, *_args) -> None:
+        """Ask :meth:`serve` to return (safe from a signal handler)."""
+        self._running = False
+
+

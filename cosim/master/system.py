@@ -1,0 +1,213 @@
+"""A system: slaves and the connections between them, described in a TOML file.
+
+See ``cosim/master/systems/aero2_ipbsmc.toml`` for the format. The pseudo-component ``scenario``
+stands for the signals the scenario computes (references, disturbances).
+"""
+from __future__ import annotations
+
+import ctypes
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from cosim.exceptions import ConfigError
+from cosim.tomlfile import Fields, read_toml
+
+from .slave import Slave, vr_array
+
+SYSTEM_DIR = Path(__file__).parent / "systems"
+DEFAULT_SYSTEM = SYSTEM_DIR / "aero2_ipbsmc.toml"
+SIGNAL_SOURCE = "scenario"
+
+
+@dataclass(frozen=True)
+class Connection:
+    """``source.source_var -> target.target_var``."""
+
+    source: str
+    source_var: str
+    target: str
+    target_var: str
+
+    def __str__(self) -> str:
+        return f"{self.source}.{self.source_var} -> {self.target}.{self.target_var}"
+
+
+@dataclass
+class SystemSpec:
+    """The content of a system file.
+
+    Attributes
+    ----------
+    components : dict
+        Component name -> FMU reference (a built FMU's name, or a path).
+    connections : list of Connection
+    order : list of str
+        Stepping order for Gauss-Seidel.
+    plant, controller : str
+        Components that ``--plant`` and ``--controller`` replace.
+    source : Path
+        The file it was read from (errors name it).
+    """
+
+    components: dict[str, str]
+    connections: list[Connection]
+    order: list[str]
+    plant: str
+    controller: str
+    source: Path
+    description: str = ""
+
+    def replace_fmu(self, role: str, fmu: str) -> None:
+        """Point the ``plant`` or ``controller`` component at another FMU."""
+        self.components[getattr(self, role)] = fmu
+
+
+def _parse_connection(text: str, source: Path) -> Connection:
+    try:
+        left, right = (part.strip() for part in text.split("->"))
+        src, src_var = left.split(".", 1)
+        dst, dst_var = right.split(".", 1)
+    except ValueError:
+        raise ConfigError(f"{source}: connection {text!r} must read 'A.x -> B.y'") from None
+    return Connection(src.strip(), src_var.strip(), dst.strip(), dst_var.strip())
+
+
+def load_system(path: Path | str = DEFAULT_SYSTEM) -> SystemSpec:
+    """Read and check a system file (structure only; variables are checked on connect)."""
+    path = Path(path)
+    f = Fields(read_toml(path), path)
+    description = f.get("description", str, "")
+    components_table = f.table("components", required=True)
+    components = {}
+    for name in components_table.data:
+        comp = components_table.table(name)
+        fmu = comp.get("fmu", str)
+        comp.done()
+        candidate = Path(fmu)
+        components[name] = str(path.parent / candidate) if candidate.suffix == ".fmu" and not candidate.is_absolute() else fmu
+    components_table.done()
+    if SIGNAL_SOURCE in components:
+        raise ConfigError(f"{path}: component name {SIGNAL_SOURCE!r} is reserved for scenario signals")
+    connections = [_parse_connection(c, path) for c in f.get("connections", list)]
+    order = f.get("order", list, list(components))
+    plant = f.get("plant", str)
+    controller = f.get("controller", str)
+    f.done()
+    for role, name in (("plant", plant), ("controller", controller)):
+        if name not in components:
+            raise ConfigError(f"{path}: field {role!r} names {name!r}, which is not a component")
+    if sorted(order) != sorted(components):
+        raise ConfigError(f"{path}: field 'order' must list every component once: {order}")
+    for conn in connections:
+        for comp in (conn.source, conn.target):
+            if comp not in components and comp != SIGNAL_SOURCE:
+                raise ConfigError(f"{path}: connection '{conn}' names unknown component {comp!r}")
+    return SystemSpec(components, connections, order, plant, controller, path, description)
+
+
+@dataclass
+class Port:
+    """A slave with its value-reference and value buffers, built once for the whole run."""
+
+    name: str
+    slave: Slave
+    input_names: list[str]
+    output_names: list[str]
+    in_vrs: ctypes.Array = field(repr=False, default=None)
+    in_values: ctypes.Array = field(repr=False, default=None)
+    out_vrs: ctypes.Array = field(repr=False, default=None)
+    out_values: ctypes.Array = field(repr=False, default=None)
+    links: list[tuple[int, ctypes.Array, int]] = field(default_factory=list)
+    """(input index, source output buffer, source index) per connection into this slave."""
+    signal_links: list[tuple[int, int]] = field(default_factory=list)
+    """(input index, signal column) per scenario signal into this slave."""
+
+
+class System:
+    """Slaves wired by connections: resolves names, checks causality, type and unit.
+
+    Parameters
+    ----------
+    spec : SystemSpec
+    slaves : dict
+        Component name -> instantiated slave.
+    signal_names : list of str
+        The signals the scenario provides, in column order.
+    """
+
+    def __init__(self, spec: SystemSpec, slaves: dict[str, Slave], signal_names: list[str]) -> None:
+        self.spec = spec
+        self.slaves = slaves
+        self.signal_names = list(signal_names)
+        self.ports = {name: self._port(name, slave) for name, slave in slaves.items()}
+        self._wire()
+
+    def _var(self, comp: str, name: str, conn: Connection):
+        var = self.slaves[comp].variables.get(name)
+        if var is None:
+            raise ConfigError(f"{self.spec.source}: connection '{conn}': {comp} has no variable "
+                              f"{name!r}")
+        if var.type != "Real":
+            raise ConfigError(f"{self.spec.source}: connection '{conn}': {comp}.{name} is "
+                              f"{var.type}; only Real variables can be connected")
+        return var
+
+    def _port(self, name: str, slave: Slave) -> Port:
+        inputs = [c.target_var for c in self.spec.connections if c.target == name]
+        outputs = [v.name for v in slave.variables.values()
+                   if v.causality == "output" and v.type == "Real"]
+        for conn in self.spec.connections:
+            if conn.source == name:
+                var = self._var(name, conn.source_var, conn)
+                if var.causality != "output":
+                    raise ConfigError(f"{self.spec.source}: connection '{conn}': "
+                                      f"{name}.{conn.source_var} is a {var.causality}, not an output")
+        return Port(name, slave, inputs, outputs)
+
+    def _wire(self) -> None:
+        seen_targets = set()
+        for conn in self.spec.connections:
+            target = self._var(conn.target, conn.target_var, conn)
+            if target.causality != "input":
+                raise ConfigError(f"{self.spec.source}: connection '{conn}': "
+                                  f"{conn.target}.{conn.target_var} is a {target.causality}, not an input")
+            if (conn.target, conn.target_var) in seen_targets:
+                raise ConfigError(f"{self.spec.source}: connection '{conn}': input already connected")
+            seen_targets.add((conn.target, conn.target_var))
+            if conn.source == SIGNAL_SOURCE:
+                if conn.source_var not in self.signal_names:
+                    raise ConfigError(f"{self.spec.source}: connection '{conn}': the scenario has no "
+                                      f"signal {conn.source_var!r} (it has {', '.join(self.signal_names)})")
+                continue
+            source = self._var(conn.source, conn.source_var, conn)
+            if source.unit and target.unit and source.unit != target.unit:
+                raise ConfigError(f"{self.spec.source}: connection '{conn}': unit mismatch, "
+                                  f"{source.unit} -> {target.unit}")
+        # Every port's value buffers are consecutive slices of one frame, in stepping order
+        # (inputs, then outputs, of each port): an observer copies a whole step at once.
+        size = sum(len(p.input_names) + len(p.output_names) for p in self.ports.values())
+        self.frame = (ctypes.c_double * max(size, 1))()
+        offset = 0
+        for port in self.ordered_ports():
+            variables = port.slave.variables
+            port.in_vrs = vr_array([variables[n].value_reference for n in port.input_names])
+            port.out_vrs = vr_array([variables[n].value_reference for n in port.output_names])
+            port.in_values, offset = self._slice(offset, len(port.input_names))
+            port.out_values, offset = self._slice(offset, len(port.output_names))
+        self.frame_size = offset
+        for conn in self.spec.connections:
+            port = self.ports[conn.target]
+            index = port.input_names.index(conn.target_var)
+            if conn.source == SIGNAL_SOURCE:
+                port.signal_links.append((index, self.signal_names.index(conn.source_var)))
+            else:
+                src = self.ports[conn.source]
+                port.links.append((index, src.out_values, src.output_names.index(conn.source_var)))
+
+    def _slice(self, offset: int, length: int) -> tuple[ctypes.Array, int]:
+        array = (ctypes.c_double * length).from_buffer(self.frame, offset * ctypes.sizeof(ctypes.c_double))
+        return array, offset + length
+
+    def ordered_ports(self) -> list[Port]:
+        """Ports in the system's Gauss-Seidel order."""
+        return [self.ports[name] for name in self.spec.order]

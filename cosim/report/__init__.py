@@ -1,0 +1,1 @@
+"""Reporting a run: metrics, the summary and the table beside the paper, plots."""

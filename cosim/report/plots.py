@@ -1,0 +1,66 @@
+"""PNG plots of a run in the style of the paper's figures 2-6."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only: the master runs headless
+import matplotlib.pyplot as plt  # noqa: E402
+
+from cosim.master.runner import RunResult  # noqa: E402
+
+_AXES = (("theta", "Pitch", "rad"), ("psi", "Yaw", "rad"))
+
+
+def _figure(title: str):
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True, constrained_layout=True)
+    fig.suptitle(title)
+    axes[-1].set_xlabel("time (s)")
+    return fig, axes
+
+
+def plot_run(result: RunResult, out_dir: Path) -> list[Path]:
+    """Write tracking.png, errors.png, voltages.png (and disturbances.png if any)."""
+    c = result.columns
+    t = c["time"]
+    name = result.scenario.name
+    written = []
+
+    fig, axes = _figure(f"{name}: tracking (paper figs. 2, 5)")
+    for ax, (axis, label, unit) in zip(axes, _AXES):
+        ax.plot(t, c[f"{axis}_ref"], "k--", lw=1.2, label="reference")
+        ax.plot(t, c[axis], lw=1.2, label="measured")
+        ax.set_ylabel(f"{label} ({unit})")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right")
+    written.append(_save(fig, out_dir / "tracking.png"))
+
+    fig, axes = _figure(f"{name}: tracking error")
+    for ax, (axis, label, unit) in zip(axes, _AXES):
+        ax.plot(t, c[axis] - c[f"{axis}_ref"], lw=1.0)
+        ax.set_ylabel(f"e_{axis} ({unit})")
+        ax.grid(alpha=0.3)
+    written.append(_save(fig, out_dir / "errors.png"))
+
+    fig, axes = _figure(f"{name}: motor voltages (paper figs. 3, 6)")
+    for ax, (volt, label) in zip(axes, (("Vp", "front (pitch)"), ("Vy", "rear (yaw)"))):
+        ax.plot(t, c[volt], lw=1.0)
+        ax.set_ylabel(f"{volt} (V), {label}")
+        ax.grid(alpha=0.3)
+    written.append(_save(fig, out_dir / "voltages.png"))
+
+    if result.disturbance_std is not None:
+        fig, axes = _figure(f"{name}: disturbances (paper fig. 4)")
+        for ax, volt in zip(axes, ("dVp", "dVy")):
+            ax.step(t, c[volt], where="post", lw=0.8)
+            ax.set_ylabel(f"{volt} (V)")
+            ax.grid(alpha=0.3)
+        written.append(_save(fig, out_dir / "disturbances.png"))
+    return written
+
+
+def _save(fig, path: Path) -> Path:
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,116 @@
+"""Write a run's files (results.csv, metrics.json, plots) and compare with the paper."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from cosim.hil.report import write_hil_report
+from cosim.master.observers import write_result_csv
+from cosim.master.runner import RunResult
+
+from .metrics import run_metrics
+
+PAPER = {
+    # Section 4 of the paper, as reported (simulation).
+    "undisturbed": {"settling_time": 2.0, "steady_state_band": 0.05, "Vp_peak": 5.2, "Vy_peak": 6.0},
+    "disturbed": {"steady_state_band": 0.08, "error_after_15s": 0.12, "transient_peak": 0.35,
+                  "Vp_peak": 7.5, "Vy_peak": 7.5},
+}
+
+
+def summarize(result: RunResult) -> dict[str, Any]:
+    """metrics.json content: status, scenario settings and every metric."""
+    s = result.scenario
+    metrics = run_metrics(result.columns, s.step, result.v_max, s.metrics.settling_band,
+                          s.metrics.steady_state_from) if len(result.columns["time"]) > 1 else {}
+    t = result.columns["time"]
+    after_15 = {}
+    for axis in ("theta", "psi"):
+        e = result.columns[axis] - result.columns[f"{axis}_ref"]
+        late = abs(e[t >= 15.0])
+        after_15[axis] = float(late.max()) if len(late) else math.nan
+    return {
+        "scenario": s.name,
+        "status": result.status,
+        "complete": result.complete,
+        "error": result.error,
+        "steps_recorded": int(len(t)),
+        "step": s.step,
+        "duration": s.duration,
+        "parameter_set": s.plant_set,
+        "controller_parameter_set": s.controller_set,
+        "controller_values": s.controller_values,
+        "plant_values": s.plant_values,
+        "V_max": result.v_max if math.isfinite(result.v_max) else "inf",
+        "disturbance_std_V": list(result.disturbance_std) if result.disturbance_std else None,
+        "wall_time_s": result.wall_time,
+        "step_loop": result.loop,
+        "real_time_factor": (s.step * len(t) / result.wall_time) if result.wall_time > 0 else None,
+        "settling_band_rad": s.metrics.settling_band,
+        "steady_state_from_s": s.metrics.steady_state_from,
+        "max_abs_error_after_15s": after_15,
+        "metrics": metrics,
+        "notes": result.notes,
+        "hil": result.hil,
+    }
+
+
+def write_run(result: RunResult, out_dir: Path, plots: bool = True) -> dict[str, Any]:
+    """Write results.csv, metrics.json and (optionally) the PNG plots into ``out_dir``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_result_csv(out_dir / "results.csv", result.columns, result.units, result.status)
+    summary = summarize(result)
+    (out_dir / "metrics.json").write_text(json.dumps(summary, indent=2, allow_nan=True) + "\n",
+                                          encoding="utf-8")
+    if result.hil is not None:
+        write_hil_report(result.hil, out_dir)
+    if plots and len(result.columns["time"]) > 1:
+        from .plots import plot_run
+        plot_run(result, out_dir)
+    return summary
+
+
+def _fmt(value: Any, unit: str = "") -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "n/a"
+    return f"{value:.3g}{unit}"
+
+
+def comparison_table(summaries: dict[str, dict[str, Any]]) -> str:
+    """A plain-text table of the reproduced figures beside the paper's."""
+    rows = [("figure", "this run", "paper")]
+    for name, summary in summaries.items():
+        m = summary.get("metrics") or {}
+        if not m:
+            continue
+        paper = PAPER.get(name, {})
+        th, ps = m["theta"], m["psi"]
+        rows.append((f"[{name}]", "", ""))
+        rows.append(("settling time theta / psi (s)",
+                     f"{_fmt(th['settling_time'])} / {_fmt(ps['settling_time'])}",
+                     _fmt(paper.get("settling_time"), " (both)") if "settling_time" in paper else "-"))
+        rows.append((f"steady-state |e| theta / psi (rad, t >= {summary['steady_state_from_s']:g} s)",
+                     f"{_fmt(th['steady_state_band'])} / {_fmt(ps['steady_state_band'])}",
+                     f"< {paper['steady_state_band']}" if "steady_state_band" in paper else "-"))
+        if name == "disturbed":
+            a15 = summary["max_abs_error_after_15s"]
+            rows.append(("max |e| after 15 s theta / psi (rad)",
+                         f"{_fmt(a15['theta'])} / {_fmt(a15['psi'])}", f"{paper['error_after_15s']}"))
+            rows.append(("max |e| theta / psi (rad)",
+                         f"{_fmt(th['max_abs_error'])} / {_fmt(ps['max_abs_error'])}",
+                         f"{paper['transient_peak']} (transient)"))
+        else:
+            rows.append(("max |e| theta / psi (rad)",
+                         f"{_fmt(th['max_abs_error'])} / {_fmt(ps['max_abs_error'])}", "-"))
+        rows.append(("peak |Vp| / |Vy| (V)", f"{_fmt(m['Vp']['peak_abs'])} / {_fmt(m['Vy']['peak_abs'])}",
+                     f"{paper['Vp_peak']} / {paper['Vy_peak']}" if paper else "-"))
+        rows.append(("total variation Vp / Vy (V)",
+                     f"{_fmt(m['Vp']['total_variation'])} / {_fmt(m['Vy']['total_variation'])}", "-"))
+        rows.append(("saturated fraction Vp / Vy",
+                     f"{_fmt(m['Vp']['saturated_fraction'])} / {_fmt(m['Vy']['saturated_fraction'])}", "-"))
+    widths = [max(len(r[i]) for r in rows) for i in range(3)]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)

@@ -1,0 +1,1 @@
+"""Scenarios: the TOML files shipped beside this module, their reader, presets."""

@@ -1,0 +1,248 @@
+"""Scenarios: what to simulate (parameter set, gains, references, disturbance, duration).
+
+A scenario is a TOML file; ``undisturbed`` and ``disturbed`` ship in ``cosim/scenarios``.
+Every key is checked: an unknown key or a wrong type is an error naming file and field.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cosim.exceptions import ConfigError
+from cosim.tomlfile import Fields, read_toml, resolve_shipped
+from fmu_src.control import GAIN_NAMES, IPBSMCGains
+from fmu_src.exceptions import ParameterError
+from fmu_src.noise import BandLimitedWhiteNoise
+from fmu_src.parameters import PlantParameters, load_parameter_set
+from fmu_src.reference import Sinusoid
+from fmu_src.simulation import ClosedLoopCase
+
+SCENARIO_DIR = Path(__file__).parent
+SIGNALS = ("theta_ref", "psi_ref", "theta_ref_dot", "psi_ref_dot", "theta_ref_ddot",
+           "psi_ref_ddot", "dVp", "dVy")
+"""Signals a scenario provides to the system (``scenario.<name>`` in connections)."""
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """Band-limited white noise added to both motor inputs (dVp, dVy).
+
+    With ``std`` unset, the standard deviation of each axis is ``scale`` times the RMS of
+    that axis' voltage in the same scenario run undisturbed (the paper's "10% of the control
+    signal"); that calibration run is made first.
+    """
+
+    enabled: bool = False
+    scale: float = 0.10
+    sample_time: float = 0.01
+    seed: int = 1
+    std: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
+class MetricWindows:
+    """Settings of the metrics (see cosim/report/metrics.py)."""
+
+    settling_band: float = 0.05
+    steady_state_from: float = 10.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One simulation case."""
+
+    name: str
+    description: str
+    plant_set: str
+    controller_set: str
+    plant_values: dict[str, Any]
+    controller_values: dict[str, Any]
+    reference_theta: Sinusoid
+    reference_psi: Sinusoid
+    duration: float
+    step: float
+    algorithm: str
+    disturbance: Disturbance
+    metrics: MetricWindows = field(default_factory=MetricWindows)
+    source: Path | None = None
+    controller_for: str = "IPBSMC"
+    """The controller (FMU model identifier) that the ``[controller]`` gains are for."""
+
+    @property
+    def steps(self) -> int:
+        """Number of communication steps."""
+        return int(round(self.duration / self.step))
+
+    def with_changes(self, **changes: Any) -> "Scenario":
+        """A copy with fields replaced."""
+        return replace(self, **changes)
+
+    def for_controller(self, name: str) -> "Scenario":
+        """The scenario run by controller ``name``: the ``[controller]`` gains are dropped if
+        they are another controller's (the controller then starts from its own defaults; a
+        gains file can set them)."""
+        if name == self.controller_for:
+            return self
+        return replace(self, controller_values={}, controller_for=name)
+
+    def plant_parameters(self) -> PlantParameters:
+        """The plant's physical parameters (set plus overrides)."""
+        return self._parameters(self.plant_set, self.plant_values, "plant")
+
+    def controller_model(self) -> PlantParameters:
+        """The controller's model of the plant (set plus overrides)."""
+        return self._parameters(self.controller_set, self.controller_values, "controller")
+
+    def _parameters(self, set_name: str, values: dict[str, Any], table: str) -> PlantParameters:
+        params = load_parameter_set(self._resolve(set_name))
+        physical = {k: v for k, v in values.items() if k in params.as_dict()}
+        try:
+            return params.with_values(**physical)
+        except (ParameterError, TypeError) as exc:
+            raise ConfigError(f"{self.source}: [{table}]: {exc}") from None
+
+    def _resolve(self, set_name: str) -> str:
+        if set_name.endswith(".toml") and self.source is not None and not Path(set_name).is_absolute():
+            return str(self.source.parent / set_name)
+        return set_name
+
+    def plant_start_values(self) -> dict[str, Any]:
+        """Every plant FMU parameter: the set's values, then the scenario's overrides."""
+        return {**self.plant_parameters().as_dict(), **self.plant_values}
+
+    def controller_start_values(self) -> dict[str, Any]:
+        """Every controller FMU parameter the scenario decides."""
+        return {**self.controller_model().as_dict(), **self.controller_values}
+
+    def closed_loop_case(self, disturbance_std: tuple[float, float] | None = None) -> ClosedLoopCase:
+        """The same run for :func:`fmu_src.simulation.simulate_closed_loop` (direct, no FMI)."""
+        gains = IPBSMCGains(**{k: v for k, v in self.controller_values.items() if k in GAIN_NAMES})
+        x0 = tuple(float(self.plant_values.get(n, 0.0))
+                   for n in ("theta_0", "psi_0", "theta_dot_0", "psi_dot_0"))
+        return ClosedLoopCase(plant=self.plant_parameters(), model=self.controller_model(),
+                              gains=gains, reference_theta=self.reference_theta,
+                              reference_psi=self.reference_psi, duration=self.duration,
+                              step=self.step, x0=x0,
+                              disturbance=None if disturbance_std is None
+                              else self.signals(disturbance_std)[:, 6:8])
+
+    def signals(self, disturbance_std: tuple[float, float] | None) -> np.ndarray:
+        """The signal matrix, one row per step, columns :data:`SIGNALS`."""
+        n = self.steps
+        times = np.arange(n) * self.step
+        out = np.zeros((n, len(SIGNALS)))
+        # Columns theta_ref, psi_ref, theta_ref_dot, ...: pitch in the even ones, yaw in the odd.
+        for first, reference in ((0, self.reference_theta), (1, self.reference_psi)):
+            out[:, first:6:2] = np.array(reference.evaluate_many(times.tolist())).T
+        if disturbance_std is not None:
+            noise = BandLimitedWhiteNoise(disturbance_std, self.disturbance.sample_time,
+                                          self.disturbance.seed, self.duration)
+            out[:, 6:8] = noise.at_times(times)
+        return out
+
+
+def resolve_scenario_path(name_or_path: str | Path) -> Path:
+    """The file of a shipped scenario name or a path."""
+    return resolve_shipped(name_or_path, SCENARIO_DIR, "scenario")
+
+
+def _sinusoid(f: Fields) -> Sinusoid:
+    result = Sinusoid(f.get("amplitude", float, 0.0), f.get("frequency", float, 0.0),
+                      f.get("phase", float, 0.0), f.get("offset", float, 0.0))
+    f.done()
+    if result.frequency < 0:
+        raise ConfigError(f"{f.source}: field '{f.where}.frequency' must be >= 0")
+    return result
+
+
+def _values(f: Fields) -> dict[str, Any]:
+    values = {}
+    for key, value in f.data.items():
+        if isinstance(value, bool | int | float):
+            values[key] = value
+        else:
+            raise ConfigError(f"{f.source}: field '{f.where}.{key}' must be a number or a "
+                              f"boolean, got {value!r}")
+    return values
+
+
+def apply_gains(scenario: Scenario, path: Path) -> Scenario:
+    """``scenario`` with the ``[controller]`` and ``[plant]`` values of a gains file over its
+    own (the file ``python -m cosim tune`` writes)."""
+    f = Fields(read_toml(Path(path)), Path(path))
+    controller, plant = _values(f.table("controller")), _values(f.table("plant"))
+    f.done()
+    return scenario.with_changes(controller_values={**scenario.controller_values, **controller},
+                                 plant_values={**scenario.plant_values, **plant})
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Read a scenario file and check every field.
+
+    Names in ``[plant]`` and ``[controller]`` are FMU parameter names; they are checked
+    against the FMUs when the run starts.
+    """
+    path = resolve_scenario_path(name_or_path)
+    f = Fields(read_toml(path), path)
+    plant_set = f.get("parameter_set", str, "aero2")
+    scenario = Scenario(
+        name=f.get("name", str, path.stem),
+        description=f.get("description", str, ""),
+        plant_set=plant_set,
+        controller_set=f.get("controller_parameter_set", str, plant_set),
+        duration=f.positive("duration"),
+        step=f.positive("step", 0.002),
+        algorithm=f.get("algorithm", str, "gauss-seidel"),
+        plant_values=_values(f.table("plant")),
+        controller_values=_values(f.table("controller")),
+        reference_theta=_sinusoid(f.table("reference").table("theta")),
+        reference_psi=_sinusoid(f.table("reference").table("psi")),
+        disturbance=_disturbance(f.table("disturbance")),
+        metrics=_metric_windows(f.table("metrics")),
+        source=path,
+        controller_for=f.get("gains_for", str, "IPBSMC"),
+    )
+    reference = f.table("reference")
+    for axis in reference.data:
+        if axis not in ("theta", "psi"):
+            raise ConfigError(f"{path}: unknown field 'reference.{axis}'")
+    f.done()
+    if scenario.algorithm not in ("gauss-seidel", "jacobi"):
+        raise ConfigError(f"{path}: field 'algorithm' must be 'gauss-seidel' or 'jacobi', "
+                          f"got {scenario.algorithm!r}")
+    if scenario.step > scenario.duration:
+        raise ConfigError(f"{path}: field 'step' ({scenario.step}) exceeds 'duration'")
+    try:
+        scenario.plant_parameters()
+        scenario.controller_model()
+    except ParameterError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+    return scenario
+
+
+def _disturbance(f: Fields) -> Disturbance:
+    std = f.get("std", list, None)
+    if std is not None and (len(std) != 2 or not all(isinstance(v, int | float) and v >= 0 for v in std)):
+        raise ConfigError(f"{f.source}: field 'disturbance.std' must be two numbers >= 0 "
+                          f"(V, front and rear motor), got {std!r}")
+    result = Disturbance(
+        enabled=f.get("enabled", bool, False),
+        scale=f.get("scale", float, 0.10),
+        sample_time=f.positive("sample_time", 0.01),
+        seed=f.get("seed", int, 1),
+        std=tuple(float(v) for v in std) if std is not None else None,
+    )
+    f.done()
+    if not (math.isfinite(result.scale) and result.scale >= 0):
+        raise ConfigError(f"{f.source}: field 'disturbance.scale' must be >= 0")
+    return result
+
+
+def _metric_windows(f: Fields) -> MetricWindows:
+    result = MetricWindows(f.positive("settling_band", 0.05), f.get("steady_state_from", float, 10.0))
+    f.done()
+    return result

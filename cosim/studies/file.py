@@ -1,0 +1,247 @@
+"""Study files: which scenario, which parameters to vary and how (a grid, Monte Carlo, or
+both), read strictly and checked against the FMUs before any run starts.
+
+A parameter is named ``Component.variable`` (a parameter of the system's plant or
+controller component, as its model description spells it: ``IPBSMC.lambda_theta``,
+``Aero2Plant.Jp``, the controller's model copy ``IPBSMC.Jp``) or ``disturbance.seed`` /
+``disturbance.scale``. See ``cosim/studies/*.toml`` for examples.
+
+Grid values: a list, ``{start, stop, num}`` (evenly spaced, both ends) or ``{start, stop,
+step}`` (from start, up to stop inclusive). Monte Carlo draws, per run, from ``uniform``
+(``relative = r``: nominal x U(1 - r, 1 + r); or ``low``/``high``) or ``normal``
+(``relative = r``: nominal x N(1, r); or ``mean`` (default nominal) and ``std``). With both,
+every grid point gets the same Monte Carlo samples (common random numbers).
+"""
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cosim.exceptions import ConfigError
+from cosim.scenarios.scenario import Scenario, load_scenario
+from cosim.tomlfile import Fields, read_toml, resolve_shipped
+
+STUDY_DIR = Path(__file__).parent
+"""Shipped study and tune files (``python -m cosim study robustness_mc``)."""
+MAX_RUNS = 1_000_000
+"""Largest study accepted (a typo in a range should not plan a billion runs)."""
+
+
+@dataclass(frozen=True)
+class Distribution:
+    """How one parameter is drawn in the Monte Carlo part.
+
+    ``kind`` is ``uniform`` or ``normal``; with ``relative`` set the draw is the nominal
+    value times (1 + u), u ~ U(-r, r) or N(0, r); otherwise (low, high) or (mean, std)
+    (a mean of None is the nominal value).
+    """
+
+    name: str
+    kind: str
+    relative: float | None = None
+    low: float | None = None
+    high: float | None = None
+    mean: float | None = None
+    std: float | None = None
+
+    def draw(self, rng: np.random.Generator, count: int, nominal: float) -> np.ndarray:
+        """``count`` samples."""
+        if self.relative is not None:
+            u = (rng.uniform(-self.relative, self.relative, count) if self.kind == "uniform"
+                 else rng.normal(0.0, self.relative, count))
+            return nominal * (1.0 + u)
+        if self.kind == "uniform":
+            return rng.uniform(self.low, self.high, count)
+        return rng.normal(nominal if self.mean is None else self.mean, self.std, count)
+
+
+@dataclass(frozen=True)
+class Study:
+    """A parsed study file.
+
+    Attributes
+    ----------
+    grid : tuple of (name, values)
+        Grid axes in file order.
+    distributions : tuple of Distribution
+        Monte Carlo parameters (empty: no Monte Carlo).
+    count, seed : int
+        Monte Carlo samples per grid point and the seed of their draws.
+    plot_metrics : tuple of str
+        Metrics the plots show (``theta.iae``, ...); every metric is in the table.
+    """
+
+    name: str
+    description: str
+    scenario: Scenario
+    grid: tuple[tuple[str, tuple[Any, ...]], ...]
+    distributions: tuple[Distribution, ...]
+    count: int
+    seed: int
+    plot_metrics: tuple[str, ...]
+    source: Path
+    controller: str | None = None
+    """A project controller FMU (PID, ...) or .fmu path that replaces the system's."""
+
+    def with_count(self, count: int) -> "Study":
+        """The same study with ``count`` Monte Carlo samples (same distributions and seed;
+        the samples differ from the full study's first ones, each column being drawn in turn)."""
+        return replace(self, count=count)
+
+    @property
+    def parameter_names(self) -> list[str]:
+        """Every varied parameter, grid first."""
+        return [name for name, _ in self.grid] + [d.name for d in self.distributions]
+
+    @property
+    def size(self) -> int:
+        """Number of runs."""
+        return math.prod(len(v) for _, v in self.grid) * (self.count if self.distributions else 1)
+
+    def runs(self, nominal: dict[str, float]) -> list[dict[str, Any]]:
+        """The parameter values of every run, in run-id order (grid-major)."""
+        samples: list[dict[str, Any]] = [{}]
+        if self.distributions:
+            rng = np.random.default_rng(self.seed)
+            columns = {d.name: d.draw(rng, self.count, nominal[d.name]) for d in self.distributions}
+            samples = [{name: float(values[j]) for name, values in columns.items()}
+                       for j in range(self.count)]
+        names = [name for name, _ in self.grid]
+        runs = []
+        for point in itertools.product(*(values for _, values in self.grid)):
+            for sample in samples:
+                runs.append({**dict(zip(names, point)), **sample})
+        return runs
+
+
+def _grid_values(f: Fields, key: str) -> tuple[Any, ...]:
+    raw = f.data[key]
+
+    def where(suffix: str = "") -> str:
+        return f"{f.source}: field 'grid.{key}{suffix}'"
+
+    if isinstance(raw, list):
+        values = tuple(raw)
+        if not values:
+            raise ConfigError(f"{where()}: empty list of values")
+        if not all(isinstance(v, bool | int | float) for v in values):
+            raise ConfigError(f"{where()}: values must be numbers or booleans, got {raw!r}")
+        f.get(key, list)
+        return values
+    sub = f.table(key)
+    start, stop = sub.get("start", float), sub.get("stop", float)
+    num, step = sub.get("num", int, None), sub.get("step", float, None)
+    sub.done()
+    if (num is None) == (step is None):
+        raise ConfigError(f"{where()}: give exactly one of 'num' or 'step'")
+    if num is not None:
+        if num < 1:
+            raise ConfigError(f"{where('.num')}: must be >= 1, got {num}")
+        values = np.linspace(start, stop, num) if num > 1 else np.array([start])
+    else:
+        if not step > 0:
+            raise ConfigError(f"{where('.step')}: must be > 0, got {step}")
+        if stop < start:
+            raise ConfigError(f"{where()}: empty range, stop {stop} < start {start}")
+        count = int(math.floor((stop - start) / step + 1e-9)) + 1
+        values = start + step * np.arange(count)
+    integral = all(isinstance(sub.data[k], int) for k in ("start", "stop") if k in sub.data) and \
+        (step is None or float(step).is_integer())
+    return tuple(int(round(v)) if integral and num is None else float(v) for v in values)
+
+
+def _distribution(f: Fields, key: str) -> Distribution:
+    sub = f.table(key)
+
+    def where(suffix: str = "") -> str:
+        return f"{f.source}: field 'monte_carlo.parameters.{key}{suffix}'"
+
+    kind = sub.get("distribution", str)
+    if kind not in ("uniform", "normal"):
+        raise ConfigError(f"{where('.distribution')}: 'uniform' or 'normal', got {kind!r}")
+    relative = sub.get("relative", float, None)
+    if kind == "uniform":
+        low, high = sub.get("low", float, None), sub.get("high", float, None)
+        mean = std = None
+    else:
+        mean, std = sub.get("mean", float, None), sub.get("std", float, None)
+        low = high = None
+    sub.done()
+    if relative is not None:
+        if not (relative >= 0 and math.isfinite(relative)):
+            raise ConfigError(f"{where('.relative')}: must be >= 0, got {relative}")
+        if any(v is not None for v in (low, high, mean, std)):
+            raise ConfigError(f"{where()}: 'relative' excludes low/high/mean/std")
+    elif kind == "uniform" and (low is None or high is None or not high >= low):
+        raise ConfigError(f"{where()}: uniform needs 'relative', or 'low' <= 'high'")
+    elif kind == "normal" and (std is None or not std >= 0):
+        raise ConfigError(f"{where()}: normal needs 'relative', or 'std' >= 0")
+    return Distribution(key, kind, relative, low, high, mean, std)
+
+
+def resolve_study_path(name_or_path: str | Path) -> Path:
+    """A path, or the file of a shipped study or tune name."""
+    return resolve_shipped(name_or_path, STUDY_DIR, "study")
+
+
+def scenario_field(f: Fields, path: Path) -> Scenario:
+    """The scenario of a study or tune file: ``scenario`` (a shipped name or a .toml
+    relative to the file), run by ``controller`` if given, cut to ``duration`` if given."""
+    ref = f.get("scenario", str)
+    candidate = Path(ref)
+    if candidate.suffix == ".toml" and not candidate.is_absolute():
+        candidate = path.parent / candidate
+    scenario = load_scenario(candidate if candidate.suffix == ".toml" else ref)
+    controller = f.get("controller", str, None)
+    if controller:
+        scenario = scenario.for_controller(controller)
+    duration = f.get("duration", float, None)
+    if duration is not None:
+        if not duration > 0:
+            raise ConfigError(f"{path}: field 'duration' must be > 0, got {duration}")
+        scenario = scenario.with_changes(duration=duration)
+    return scenario
+
+
+def load_study(path: Path | str) -> Study:
+    """Read a study file (structure and values; names are checked by the study plan)."""
+    path = resolve_study_path(path)
+    f = Fields(read_toml(path), path)
+    scenario = scenario_field(f, path)
+    controller = f.get("controller", str, None)
+    grid_fields = f.table("grid")
+    grid = tuple((key, _grid_values(grid_fields, key)) for key in grid_fields.data)
+    grid_fields.done()
+    mc = f.table("monte_carlo")
+    distributions: tuple[Distribution, ...] = ()
+    count = seed = 0
+    if mc.data:
+        count = mc.get("count", int)
+        seed = mc.get("seed", int, 0)
+        params = mc.table("parameters", required=True)
+        distributions = tuple(_distribution(params, key) for key in params.data)
+        params.done()
+        mc.done()
+        if count < 1:
+            raise ConfigError(f"{path}: field 'monte_carlo.count' must be >= 1, got {count}")
+        if not distributions:
+            raise ConfigError(f"{path}: field 'monte_carlo.parameters' is empty")
+    study = Study(name=f.get("name", str, path.stem), description=f.get("description", str, ""),
+                  scenario=scenario, grid=grid, distributions=distributions, count=count,
+                  seed=seed, plot_metrics=tuple(f.get("plot_metrics", list, ["theta.iae", "psi.iae"])),
+                  source=path, controller=controller)
+    f.done()
+    if not study.parameter_names:
+        raise ConfigError(f"{path}: nothing to vary: give a [grid] or a [monte_carlo] table")
+    duplicates = {n for n in study.parameter_names if study.parameter_names.count(n) > 1}
+    if duplicates:
+        raise ConfigError(f"{path}: parameter {sorted(duplicates)[0]!r} is both in the grid "
+                          f"and in the Monte Carlo part")
+    if study.size > MAX_RUNS:
+        raise ConfigError(f"{path}: {study.size} runs exceed the limit of {MAX_RUNS}")
+    return study

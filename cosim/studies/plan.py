@@ -1,0 +1,138 @@
+"""From a study to runs: parameter names checked against the FMUs' model descriptions,
+nominal values, and the scenario (and noise level) of each run.
+
+The noise level is fixed for the whole study: with ``disturbance.std`` unset it is
+``scale`` x the RMS voltage of the *nominal* scenario run undisturbed (one calibration run
+before the study), so every run of a robustness study sees the same noise, whatever its
+plant parameters. ``disturbance.scale`` as a study parameter scales that level.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from cosim.exceptions import ConfigError
+from cosim.master.system import SystemSpec
+from cosim.report.metrics import METRIC_NAMES
+from cosim.scenarios.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class Target:
+    """Where a study parameter goes: ``role`` is ``plant``, ``controller`` or ``disturbance``."""
+
+    name: str
+    role: str
+    variable: str
+    type: str
+    start: Any
+
+
+def check_names(names: list[str], plot_metrics: tuple[str, ...], spec: SystemSpec,
+                fmu_paths: dict[str, Path], source: Path, scenario: Scenario) -> dict[str, Target]:
+    """Resolve every parameter name; a name the FMUs do not have, or one that would change
+    nothing, is a :class:`ConfigError` naming the file, the key and why."""
+    from fmpy import read_model_description
+
+    parameters = {}
+    for role in ("plant", "controller"):
+        component = getattr(spec, role)
+        md = read_model_description(str(fmu_paths[component]), validate=False)
+        entry = (role, {v.name: v for v in md.modelVariables if v.causality == "parameter"})
+        # A parameter is named after its component or after the FMU in it (PID.kp_theta
+        # when the controller component runs PID.fmu).
+        parameters[component] = entry
+        parameters.setdefault(md.coSimulation.modelIdentifier, entry)
+    targets = {}
+    for name in names:
+        if name in ("disturbance.seed", "disturbance.scale"):
+            if not scenario.disturbance.enabled:
+                raise ConfigError(f"{source}: parameter {name!r}: scenario {scenario.name!r} "
+                                  f"has no disturbance (its [disturbance] is not enabled)")
+            if name == "disturbance.scale" and scenario.disturbance.std is not None:
+                raise ConfigError(f"{source}: parameter {name!r}: scenario {scenario.name!r} "
+                                  f"gives the noise std directly, so scale changes nothing")
+            targets[name] = Target(name, "disturbance", name.split(".")[1],
+                                   "Integer" if name.endswith("seed") else "Real", None)
+            continue
+        component, _, variable = name.partition(".")
+        if component not in parameters:
+            allowed = ", ".join([*parameters, "disturbance"])
+            raise ConfigError(f"{source}: parameter {name!r}: unknown component {component!r} "
+                              f"(use {allowed})")
+        role, variables = parameters[component]
+        var = variables.get(variable)
+        if var is None:
+            raise ConfigError(f"{source}: parameter {name!r}: {component} has no parameter "
+                              f"{variable!r}")
+        if var.type not in ("Real", "Integer", "Boolean"):
+            raise ConfigError(f"{source}: parameter {name!r} is a {var.type}: only numbers vary")
+        targets[name] = Target(name, role, variable, var.type, var.start)
+    for metric in plot_metrics:
+        if metric not in METRIC_NAMES:
+            raise ConfigError(f"{source}: plot metric {metric!r} unknown (e.g. {METRIC_NAMES[1]})")
+    return targets
+
+
+def check_scenario_values(scenario: Scenario, spec: SystemSpec, fmu_paths: dict[str, Path]) -> None:
+    """The scenario's ``[plant]`` and ``[controller]`` keys must be parameters of the FMUs:
+    checked once before a study, not found wrong by every run."""
+    from fmpy import read_model_description
+
+    for role, values in (("plant", scenario.plant_values), ("controller", scenario.controller_values)):
+        component = getattr(spec, role)
+        md = read_model_description(str(fmu_paths[component]), validate=False)
+        known = {v.name for v in md.modelVariables if v.causality in ("parameter", "input")}
+        for name in values:
+            if name not in known:
+                raise ConfigError(f"{scenario.source}: field '{role}.{name}': {component} "
+                                  f"({fmu_paths[component].name}) has no parameter {name!r}")
+
+
+def nominal_values(scenario: Scenario, targets: dict[str, Target]) -> dict[str, float]:
+    """The value each parameter has in the scenario (or its FMU start value)."""
+    plant, controller = scenario.plant_start_values(), scenario.controller_start_values()
+    values = {}
+    for name, t in targets.items():
+        if t.role == "disturbance":
+            values[name] = float(getattr(scenario.disturbance, t.variable))
+        else:
+            table = plant if t.role == "plant" else controller
+            values[name] = _number(table.get(t.variable, t.start), t.type)
+    return values
+
+
+def _number(value: Any, kind: str) -> float:
+    # Start values from a model description are strings ("false", "0.0232").
+    if value is None:
+        return float("nan")
+    if kind == "Boolean":
+        return float(value if isinstance(value, bool) else str(value).lower() in ("true", "1"))
+    return float(value)
+
+
+def scenario_for_run(scenario: Scenario, targets: dict[str, Target], values: dict[str, Any],
+                     calm_rms: tuple[float, float] | None) -> tuple[Scenario, tuple[float, float] | None]:
+    """The scenario of one run and its noise standard deviation (V, per motor)."""
+    plant, controller = dict(scenario.plant_values), dict(scenario.controller_values)
+    disturbance = scenario.disturbance
+    for name, value in values.items():
+        t = targets[name]
+        if t.type == "Integer" or t.role == "disturbance" and t.variable == "seed":
+            value = int(round(value))
+        elif t.type == "Boolean":
+            value = bool(value)
+        if t.role == "plant":
+            plant[t.variable] = value
+        elif t.role == "controller":
+            controller[t.variable] = value
+        else:
+            disturbance = replace(disturbance, **{t.variable: value})
+    run = scenario.with_changes(plant_values=plant, controller_values=controller,
+                                disturbance=disturbance)
+    if not disturbance.enabled:
+        return run, None
+    if disturbance.std is not None:
+        return run, disturbance.std
+    return run, (disturbance.scale * calm_rms[0], disturbance.scale * calm_rms[1])

@@ -1,0 +1,230 @@
+"""``python -m cosim tune FILE``: gains that minimise a stated objective, found by scipy's
+differential evolution whose populations run through the study engine in parallel.
+
+Objective of one run (all terms from the ``python -m cosim`` metrics)::
+
+    J = w_iae (IAE_theta + IAE_psi) + w_effort (effort_Vp + effort_Vy)
+        + w_tv (TV_Vp + TV_Vy) [+ saturation_penalty (1 + sat_Vp + sat_Vy) if |V| reached V_max]
+
+|V| <= V_max is the constraint: the controller FMU limits its output, so a run that reached
+the limit (saturated fraction > 0) is penalised rather than rejected; a failed run scores
+:data:`FAILED_OBJECTIVE`. The best gains are written as a gains file that ``python -m cosim
+run --gains FILE`` takes; every evaluation goes to ``history.csv`` as it finishes.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cosim.exceptions import ConfigError, StudyInterrupted
+from cosim.tomlfile import Fields, read_toml
+
+from .engine import Engine, make_engine
+from .file import STUDY_DIR, resolve_study_path, scenario_field
+from .results import ResultsTable
+from .study import Prepared, RunBar, execute, prepare
+from .worker import RunOutcome
+
+FAILED_OBJECTIVE = 1e12
+DEFAULT_TUNE_OUT = Path("results") / "tuning"
+
+
+@dataclass(frozen=True)
+class Objective:
+    """Weights of the objective (see the module docstring)."""
+
+    iae: float = 1.0
+    effort: float = 0.0
+    total_variation: float = 0.0
+    saturation_penalty: float = 1000.0
+
+    def __call__(self, outcome: RunOutcome) -> float:
+        if outcome.status != "complete":
+            return FAILED_OBJECTIVE
+        m = outcome.metrics
+        value = (self.iae * (m["theta.iae"] + m["psi.iae"])
+                 + self.effort * (m["Vp.effort"] + m["Vy.effort"])
+                 + self.total_variation * (m["Vp.total_variation"] + m["Vy.total_variation"]))
+        saturated = m["Vp.saturated_fraction"] + m["Vy.saturated_fraction"]
+        if saturated > 0:
+            value += self.saturation_penalty * (1.0 + saturated)
+        return value if math.isfinite(value) else FAILED_OBJECTIVE
+
+
+@dataclass(frozen=True)
+class TuneSpec:
+    """A parsed tune file."""
+
+    name: str
+    scenario: object
+    bounds: dict[str, tuple[float, float]]
+    objective: Objective
+    maxiter: int
+    population: int
+    seed: int
+    source: Path
+    controller: str | None = None
+
+
+def load_tune(path: Path | str) -> TuneSpec:
+    """Read a tune file strictly (see ``cosim/studies/tune_ipbsmc.toml``)."""
+    path = resolve_study_path(path)
+    f = Fields(read_toml(path), path)
+    scenario = scenario_field(f, path)
+    controller = f.get("controller", str, None)
+    params = f.table("parameters", required=True)
+    bounds = {}
+    for key in params.data:
+        sub = params.table(key)
+        low, high = sub.get("low", float), sub.get("high", float)
+        sub.done()
+        if not (math.isfinite(low) and math.isfinite(high) and high > low):
+            raise ConfigError(f"{path}: field 'parameters.{key}': need finite low < high, "
+                              f"got {low}, {high}")
+        bounds[key] = (low, high)
+    params.done()
+    if not bounds:
+        raise ConfigError(f"{path}: field 'parameters' is empty: nothing to tune")
+    o = f.table("objective")
+    objective = Objective(o.get("iae", float, 1.0), o.get("effort", float, 0.0),
+                          o.get("total_variation", float, 0.0), o.get("saturation_penalty", float, 1000.0))
+    o.done()
+    for name in ("iae", "effort", "total_variation", "saturation_penalty"):
+        if not getattr(objective, name) >= 0:
+            raise ConfigError(f"{path}: field 'objective.{name}' must be >= 0")
+    opt = f.table("optimizer")
+    maxiter, population = opt.get("maxiter", int, 10), opt.get("population", int, 24)
+    seed = opt.get("seed", int, 1)
+    opt.done()
+    if maxiter < 1:
+        raise ConfigError(f"{path}: field 'optimizer.maxiter' must be >= 1, got {maxiter}")
+    if population < 5:
+        raise ConfigError(f"{path}: field 'optimizer.population' must be >= 5, got {population}")
+    spec = TuneSpec(f.get("name", str, path.stem), scenario, bounds, objective, maxiter,
+                    population, seed, path, controller)
+    f.done()
+    return spec
+
+
+class Evaluator:
+    """Scores parameter vectors through the engine; records every evaluation."""
+
+    def __init__(self, spec: TuneSpec, prepared: Prepared, engine: Engine,
+                 table: ResultsTable, bar: RunBar) -> None:
+        self.spec, self.prepared, self.engine, self.table = spec, prepared, engine, table
+        self.names = list(spec.bounds)
+        self.bar = bar
+        self.generation = 0
+        self.scores: list[float] = []
+        self.best: tuple[float, dict[str, float]] = (math.inf, {})
+
+    def evaluate(self, vectors: list[np.ndarray]) -> list[float]:
+        first = len(self.scores)
+        tasks = [self.prepared.task(first + i, dict(zip(self.names, map(float, x))))
+                 for i, x in enumerate(vectors)]
+        generation = self.generation
+        self.generation += 1
+        outcomes = {o.run_id: o for o in execute(
+            self.engine, tasks, self.table, self.spec.name, len(tasks), bar=self.bar,
+            extra_of=lambda o: {"objective": self.spec.objective(o), "generation": generation})}
+        scores = [self.spec.objective(outcomes[t.run_id]) for t in tasks]
+        for task, score in zip(tasks, scores):
+            self.scores.append(score)
+            if score < self.best[0]:
+                self.best = (score, task.values)
+        return scores
+
+    def map(self, _func, population) -> list[float]:
+        """scipy's ``workers`` map: the whole population in parallel (``_func`` is scipy's
+        wrapper of the same objective, evaluated here through the engine instead)."""
+        return self.evaluate(list(population))
+
+
+def initial_population(spec: TuneSpec) -> np.ndarray:
+    """A Latin hypercube of ``population`` points in the bounds (scipy puts the start point
+    in place of the first): the budget, (maxiter + 1) x population evaluations, does not
+    depend on how many parameters are tuned, so controllers with more or fewer gains get
+    the same number of runs."""
+    from scipy.stats import qmc
+
+    low, high = np.array(list(spec.bounds.values())).T
+    sample = qmc.LatinHypercube(d=len(spec.bounds), seed=spec.seed).random(spec.population)
+    return qmc.scale(sample, low, high)
+
+
+def write_gains(path: Path, spec: TuneSpec, prepared: Prepared, values: dict[str, float],
+                score: float, start_score: float) -> None:
+    """A gains file for ``python -m cosim run --gains``."""
+    tables: dict[str, dict[str, float]] = {"controller": {}, "plant": {}}
+    for name, value in values.items():
+        target = prepared.targets[name]
+        tables[target.role][target.variable] = value
+    shipped = spec.source.parent.resolve() == STUDY_DIR.resolve()
+    lines = [f"# Tuned by 'python -m cosim tune {spec.source.stem if shipped else spec.source}' "
+             f"on scenario {spec.scenario.name!r}",
+             f"# ({spec.scenario.duration:g} s): objective {score:.6g}, start {start_score:.6g}.",
+             "# Use: python -m cosim run --scenario NAME --gains THIS_FILE"]
+    for table, entries in tables.items():
+        if entries:
+            lines.append(f"\n[{table}]")
+            lines += [f"{k} = {v!r}" for k, v in entries.items()]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def tune(spec: TuneSpec, out_dir: Path, args: argparse.Namespace) -> int:
+    """Run the optimisation; write history.csv, best_gains.toml, tune.json, convergence.png."""
+    from scipy.optimize import differential_evolution
+
+    prepared = prepare(spec.scenario, list(spec.bounds), (), spec.source, args.system,
+                       args.fmu_dir, controller=spec.controller)
+    for name, t in prepared.targets.items():
+        if t.role == "disturbance" or t.type != "Real":
+            raise ConfigError(f"{spec.source}: parameter {name!r}: only Real FMU parameters can be tuned")
+    start = np.array([min(max(prepared.nominal[n], lo), hi) for n, (lo, hi) in spec.bounds.items()])
+    out_dir.mkdir(parents=True, exist_ok=True)
+    table = ResultsTable(out_dir / "history.csv", list(spec.bounds), resume=False,
+                         extra=("objective", "generation"), resumable=False)
+    bar = RunBar(spec.name, (spec.maxiter + 1) * spec.population, enabled=not args.no_progress)
+    status = 0
+    try:
+        with make_engine(prepared.payload, args.workers, args.dask) as engine:
+            evaluator = Evaluator(spec, prepared, engine, table, bar)
+            try:
+                # scipy puts x0 first in the initial population: evaluation 0 is the start.
+                result = differential_evolution(
+                    lambda x: math.nan, list(spec.bounds.values()), x0=start, seed=spec.seed,
+                    maxiter=spec.maxiter, init=initial_population(spec), polish=False,
+                    updating="deferred", workers=evaluator.map, tol=0.0)  # the whole budget
+                message = str(result.message)
+            except (StudyInterrupted, KeyboardInterrupt) as exc:
+                message = f"stopped early: {exc or 'interrupted'}"
+                print(f"error: {message}; the evaluations so far are in {table.path}", file=sys.stderr)
+                status = 1
+    finally:
+        bar.close()
+        table.close()
+    if not evaluator.scores:
+        return status
+    start_score = evaluator.scores[0]
+    best_score, best = evaluator.best
+    write_gains(out_dir / "best_gains.toml", spec, prepared, best, best_score, start_score)
+    (out_dir / "tune.json").write_text(json.dumps(
+        {"tune": str(spec.source), "evaluations": len(evaluator.scores), "start": dict(zip(spec.bounds, start.tolist())),
+         "start_objective": start_score, "best": best, "best_objective": best_score,
+         "optimizer": "scipy.optimize.differential_evolution", "message": message}, indent=2) + "\n",
+        encoding="utf-8")
+    if not args.no_plots:
+        from .plots import plot_convergence
+        plot_convergence(np.array(evaluator.scores), out_dir, f"{spec.name}: objective")
+    print(f"best objective {best_score:.6g} (start {start_score:.6g}) after "
+          f"{len(evaluator.scores)} evaluations: " + ", ".join(f"{k} = {v:.6g}" for k, v in best.items()))
+    print(f"gains file: {out_dir / 'best_gains.toml'}")
+    return status
+
+
