@@ -1,5 +1,7 @@
-"""Speed of one scenario: FMU co-simulation (native and Python step loops) vs direct
-in-process simulation of the same ``fmu_src`` code, and the median cost of each FMU's calls.
+"""Speed of one scenario: FMU co-simulation of the default system (plant, estimator,
+controller: native and Python step loops) and of the two FMUs alone (the direct system),
+against the direct in-process simulation of the same ``fmu_src`` code (the two-FMU loop),
+and the median cost of each FMU's calls.
 
     python benchmarks/cosim_speed.py [--scenario undisturbed] [--repeat 5]
 
@@ -17,7 +19,7 @@ from cosim.fmus.build import build_all
 from cosim.master.algorithms import GaussSeidel
 from cosim.master.runner import run_scenario
 from cosim.master.slave import FMUSlave
-from cosim.master.system import DEFAULT_SYSTEM, System, load_system
+from cosim.master.system import DEFAULT_SYSTEM, DIRECT_SYSTEM, System, load_system
 from cosim.scenarios.scenario import SIGNALS, load_scenario
 from fmu_src.simulation import simulate_closed_loop
 
@@ -53,6 +55,7 @@ def per_step_costs(scenario, fmu_dir: Path) -> dict[str, float]:
     slaves = {n: FMUSlave(fmu_dir / f"{r}.fmu", n) for n, r in spec.components.items()}
     slaves[spec.plant].set_start_values(scenario.plant_start_values())
     slaves[spec.controller].set_start_values(scenario.controller_start_values())
+    slaves[spec.estimator].set_start_values(scenario.estimator_start_values())
     for s in slaves.values():
         s.initialize(0.0, scenario.duration)
     timed = {n: TimedSlave(s) for n, s in slaves.items()}
@@ -79,11 +82,15 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         fmu_dir = Path(tmp)
         build_all(fmu_dir)
-        times = {"native": [], "python": [], "direct": []}
+        two_fmus = load_system(DIRECT_SYSTEM)
+        alone = scenario.with_changes(estimator_values={})
+        times = {"native": [], "python": [], "two FMUs": [], "direct": []}
         for _ in range(args.repeat):  # interleaved: every variant sees the same machine
             for loop in ("native", "python"):
                 result = run_scenario(scenario, fmu_dir=fmu_dir, progress=False, loop=loop)
                 times[loop].append(result.wall_time)
+            result = run_scenario(alone, two_fmus, fmu_dir=fmu_dir, progress=False, loop="native")
+            times["two FMUs"].append(result.wall_time)
             case = scenario.closed_loop_case()
             start = time.perf_counter()
             simulate_closed_loop(case)
@@ -94,8 +101,8 @@ def main() -> None:
     direct = wall["direct"]
     print(f"scenario {scenario.name}: {scenario.duration:g} s at h = {scenario.step * 1e3:g} ms "
           f"({steps} steps), stepping only, median of {args.repeat}")
-    labels = {"native": "co-simulation, native loop", "python": "co-simulation, Python loop",
-              "direct": "direct in-process (fmu_src)"}
+    labels = {"native": "3 FMUs (estimator), native", "python": "3 FMUs (estimator), Python",
+              "two FMUs": "2 FMUs (no estimator), native", "direct": "direct in-process (fmu_src)"}
     for name, label in labels.items():
         print(f"  {label:28s}: {wall[name]:.3f} s  ({wall[name] / steps * 1e6:5.1f} us/step, "
               f"{wall[name] / direct:4.2f}x direct, {scenario.duration / wall[name]:4.0f}x real time)")

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from cosim.exceptions import ConfigError
 from cosim.master.runner import run_scenario
-from cosim.master.system import load_system
+from cosim.master.system import DIRECT_SYSTEM, load_system
 from cosim.scenarios.scenario import Scenario, load_scenario
 from cosim.ssp.container import export_container
 from cosim.ssp.export import export_ssp, exportable
@@ -42,8 +42,8 @@ pythonfmu instances live (shared/notes/fmi-toolchain.md); they go with the proce
 def time_master(scenario: Scenario, fmu_dir: Path, loop: str, algorithm: str) -> Timing:
     """``python -m cosim``'s master with its ``loop`` (native or python) and ``algorithm``."""
     start = time.perf_counter()
-    result = run_scenario(scenario, fmu_dir=fmu_dir, progress=False, algorithm=algorithm,
-                          loop=loop)
+    result = run_scenario(scenario, load_system(DIRECT_SYSTEM), fmu_dir=fmu_dir, progress=False,
+                          algorithm=algorithm, loop=loop)
     if result.loop != loop:
         raise RuntimeError(f"asked for the {loop} loop, ran the {result.loop} loop")
     whole = time.perf_counter() - start
@@ -143,14 +143,16 @@ def table(scenario: Scenario, timings: dict[str, tuple[str, list[Timing]]]) -> s
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark; print the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenario", default="undisturbed")
+    parser.add_argument("--scenario", default="verify_undisturbed")
     parser.add_argument("--repeat", type=int, default=3, help="runs per tool (median)")
     parser.add_argument("--duration", type=float,
                         help="simulated time, s (default: the scenario's)")
     parser.add_argument("--fmu-dir", type=Path,
                         help="built FMUs to use (default: built into a temporary folder)")
     args = parser.parse_args(argv)
-    scenario = load_scenario(args.scenario)
+    # The paper's two FMUs alone, as every tool runs them (fmpy.ssp cannot set the
+    # estimator's String method).
+    scenario = load_scenario(args.scenario).with_changes(estimator_values={})
     if args.duration is not None:
         scenario = scenario.with_changes(duration=args.duration)
     try:
@@ -161,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="peers_") as tmp:
         work = Path(tmp)
         fmu_dir = args.fmu_dir or work / "fmus"
-        spec = load_system()
+        spec = load_system(DIRECT_SYSTEM)
         ssp = export_ssp(scenario, spec, fmu_dir, work / "system.ssp")
         container = export_container(scenario, spec, fmu_dir, work / "Aero2Loop.fmu")
         runners: dict[str, tuple[str, Callable[[], Timing]]] = {

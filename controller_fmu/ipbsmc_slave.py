@@ -5,7 +5,8 @@ from __future__ import annotations
 from fmu_slave.controller_interface import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS,
                                             ControllerSlave, common_parameters,
                                             gain_parameters, state_locals)
-from fmu_src.control import GAIN_NAMES, IPBSMCController, IPBSMCGains, IPBSMCLaw
+from fmu_slave.variables import choice_parameter
+from fmu_src.control import GAIN_NAMES, INTEGRAL_INITS, IPBSMCController, IPBSMCGains, IPBSMCLaw
 
 GAIN_DOC = {
     "lambda_theta": ("1/s", "Sliding-surface proportional weight, pitch"),
@@ -34,10 +35,13 @@ class IPBSMC(ControllerSlave):
         *CONTROLLER_INPUTS,
         *CONTROLLER_OUTPUTS,
         *gain_parameters(IPBSMCGains(), GAIN_DOC, positive=("phi",)),
+        choice_parameter("integral_init", "surface", INTEGRAL_INITS,
+                         "How the error integrals start: so that s(0) = 0 (no reaching phase; "
+                         "0 on an axis with lambda_i = 0), or at 0"),
         *common_parameters(),
         *state_locals((("e_int_theta", "rad.s", "Integral of the pitch error (controller state)"),
                        ("e_int_psi", "rad.s", "Integral of the yaw error (controller state)"))),
     )
 
     def make_controller(self, model, gains):
-        return IPBSMCController(IPBSMCLaw(model, IPBSMCGains(**gains)))
+        return IPBSMCController(IPBSMCLaw(model, IPBSMCGains(**gains)), self.integral_init)

@@ -1,11 +1,12 @@
-"""pythonfmu slave of the LQR FMU: LQR with integral action on the model linearised about
-level flight; K from scipy's Riccati solver at initialisation, from the FMU's own model
+"""pythonfmu slave of the LQR FMU: LQR with integral action (conditional-integration
+anti-windup) on the model linearised about level flight, plus the model's feed-forward along
+the reference; K from scipy's Riccati solver at initialisation, from the FMU's own model
 parameters (``fmu_src.baselines``). The FMU needs scipy on the target."""
 from __future__ import annotations
 
 from fmu_slave.controller_interface import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS,
-                                            ControllerSlave, common_parameters,
-                                            gain_parameters, state_locals)
+                                            REFERENCE_FEEDFORWARD_DOC, ControllerSlave,
+                                            common_parameters, gain_parameters, state_locals)
 from fmu_slave.variables import local
 from fmu_src.baselines import LQR_GAIN_NAMES, LQR_STATE, LQRController, LQRWeights
 
@@ -17,6 +18,7 @@ GAIN_DOC = {
     "q_int_theta": ("1", "Cost weight of the pitch error integral, 1/(rad.s)2"),
     "q_int_psi": ("1", "Cost weight of the yaw error integral, 1/(rad.s)2"),
     "r": ("1", "Cost weight of each motor voltage, 1/V2"),
+    **REFERENCE_FEEDFORWARD_DOC,
 }
 _STATE_NAMES = ("e_theta", "e_psi", "e_theta_dot", "e_psi_dot", "e_int_theta", "e_int_psi")
 GAIN_MATRIX = tuple(f"K_{motor}_{state}" for motor in ("Vp", "Vy") for state in _STATE_NAMES)

@@ -6,8 +6,12 @@ as locals (so FMU get/set/serialize state restores it).
 
 Sampled-data semantics, the same for every controller: ``doStep(t, h)`` evaluates the law
 from the inputs present at t, holds the voltages over [t, t + h] and advances the
-controller's state over h. The outputs have no direct feedthrough: they change only in
-doStep (and at the end of initialisation, where the law is evaluated once with h = 0).
+controller's state over h (its integrals held in a step whose demand saturated,
+:func:`fmu_src.control.integrate_unless_saturated`). The controller's state starts at the
+end of initialisation from the inputs present then (``initial_state``: an importer sets them
+from the plant's initial outputs and the references at the start time in initialisation
+mode), where the law is also evaluated once with h = 0. The outputs have no direct
+feedthrough: they change only in doStep and at the end of initialisation.
 """
 from __future__ import annotations
 
@@ -42,6 +46,11 @@ CONTROLLER_OUTPUTS = (
     real_output("e_psi", "rad", "Tracking error psi - psi_ref"),
 )
 BOOLEAN = (lambda v: isinstance(v, bool), "true or false")
+REFERENCE_FEEDFORWARD_DOC = {
+    "reference_feedforward": (None, "Feed forward the model's torque of the reference's motion, "
+                                    "M(r) r'' + C(r, r') r' + F r', on top of G(r)"),
+}
+"""The gain doc of the PID's and the LQR's ``reference_feedforward`` (a Boolean gain)."""
 _REFERENCE_DOC = {
     "amplitude": ("rad", "amplitude"),
     "frequency": ("Hz", "frequency"),

@@ -1,6 +1,7 @@
-"""The plant's FMU interface, shared by every slave that stands in for the Aero 2
-(the simulated plant and, later, the hardware-in-the-loop slave), so that swapping them is
-swapping one file."""
+"""The plant's FMU interface, shared by every slave that stands in for the Aero 2 (the
+simulated plant and the hardware-in-the-loop slave), so that swapping them is swapping one
+file: the voltages in; out, what the hardware reports (encoder angles, rate channels) and the
+true state beside it (for metrics only)."""
 from __future__ import annotations
 
 from fmu_src.parameters import INTEGER_PARAMETERS, PARAMETER_RULES, PlantParameters
@@ -14,11 +15,20 @@ PLANT_INPUTS = (
     real_input("dVy", "V", "Matched disturbance on the rear motor, added after the limit"),
 )
 PLANT_OUTPUTS = (
-    real_output("theta", "rad", "Measured pitch angle (at the encoder's resolution, if any)"),
-    real_output("psi", "rad", "Measured yaw angle (at the encoder's resolution, if any)"),
-    real_output("theta_dot", "rad/s", "Pitch rate"),
-    real_output("psi_dot", "rad/s", "Yaw rate"),
+    real_output("theta", "rad", "Measured pitch angle: the encoder's reading"),
+    real_output("psi", "rad", "Measured yaw angle: the encoder's reading"),
+    real_output("theta_dot", "rad/s", "Measured pitch rate: the board's rate channel (14002)"),
+    real_output("psi_dot", "rad/s", "Measured yaw rate: the board's rate channel (14003)"),
 )
+TRUE_STATE = (("theta_true", "rad", "pitch angle"), ("psi_true", "rad", "yaw angle"),
+              ("theta_dot_true", "rad/s", "pitch rate"), ("psi_dot_true", "rad/s", "yaw rate"))
+
+
+def true_outputs(source: str) -> tuple[Var, ...]:
+    """The outputs of what the Aero 2 really does, for recording and metrics only (no
+    shipped system wires them to a controller); ``source`` says where the values come from."""
+    return tuple(real_output(name, unit, f"True {what}: {source} (for metrics, not for control)")
+                 for name, unit, what in TRUE_STATE)
 
 PARAMETER_DOC = {
     "Jp": ("kg.m2", "Pitch inertia about the pivot"),
@@ -40,6 +50,7 @@ PARAMETER_DOC = {
     "omega_c_yaw": ("rad/s", "Rate that smooths the friction sign: tanh(psi_dot/omega_c_yaw)"),
     "counts_pitch": ("1", "Pitch encoder counts per revolution (0: exact angle)"),
     "counts_yaw": ("1", "Yaw encoder counts per revolution (0: exact angle)"),
+    "rate_window": ("s", "Window of the rate channels' count difference (0: exact rate)"),
 }
 
 

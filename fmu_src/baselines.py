@@ -1,18 +1,38 @@
 """Baseline controllers to compare IPBSMC with, on the same model and the same interface.
 
-All three decouple through the model's (D_t Lambda)^-1 and add the feed-forward of the
-model's gravity and stiffness, G(r) = m_h g l_cm cos(r_theta) + K_sp sin(r_theta), as a
-practitioner would; they differ in the feedback:
+Every controller takes the same inputs (the measured angles and rates, the reference and its
+first two derivatives) and acts on the same errors e = q - r and e' = q' - r', the rate
+taken from its rate inputs, never differentiated inside the controller
+(:func:`fmu_src.control.tracking_errors`). The three baselines decouple through the model's
+(D_t Lambda)^-1; they differ in the feedback:
 
-- :class:`PIDController`: per axis, torque = G(r) - (Kp e + I + Kd d), with d a first-order
-  filtered derivative of e (cut-off N rad/s) and I the integral term with back-calculation
-  anti-windup, I' = Ki e + (tau_cmd - tau_sat) / T_t.
+- :class:`PIDController`: per axis, torque = tau_ff - (Kp e + I + Kd e'), I the integral
+  term, I' = Ki e.
 - :class:`LQRController`: state feedback on the model linearised about level flight, with
   the error integrals as extra states; K from the continuous algebraic Riccati equation,
   computed once from the controller's model (scipy, imported when built).
 - :class:`SMCController`: conventional sliding mode, s = e' + lambda e (no integral term, no
   passivity term -1/2 M' s), the equivalent control of the model plus gamma sign(s) or
   gamma tanh(s/phi).
+
+Reference feed-forward. IPBSMC and SMC contain the model's equivalent control, which on the
+reference (e = e' = 0) is the model's inverse dynamics along it. The PID and the LQR get the
+same through their ``reference_feedforward`` option (default on), tau_ff =
+M(r_theta) r'' + C(r, r') r' + F r' + G(r): with a perfect model and the plant on the
+reference, every controller asks for the same voltages. The Coriolis term C(r, r') r' belongs
+to it because it is part of that inverse dynamics (it is what the equivalent control cancels
+at e = 0); it is zero on the aero2 sets (m_h l_cm^2 = 0). Off, tau_ff = G(r) =
+[m_h g l_cm cos r_theta + K_sp sin r_theta, 0], the gravity and stiffness alone.
+
+Anti-windup, one method for every controller that integrates (IPBSMC's error integral, the
+LQR's error integrals, the PID's integral term): conditional integration
+(:func:`fmu_src.control.integrate_unless_saturated`). In a step where the law's demanded
+voltage of either motor exceeded V_max, so that the limited voltage differs from the demand,
+every integral of the controller is held; otherwise it advances by forward Euler, h times its
+rate (h e, or h Ki e for the PID). Chosen over back-calculation because it is the same rule
+whatever the integral's unit and place in the law (rad*s inside IPBSMC's sliding variable and
+the LQR's state, N*m for the PID) and needs no constant of its own: back-calculation's
+tracking time would be one more gain, tuned for some controllers and not for others.
 
 Every controller has the step of :class:`fmu_src.control.IPBSMCController`:
 ``step(measured, reference_theta, reference_psi, state, h) -> (ControlOutput, state)``, its
@@ -23,7 +43,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .control import ControlOutput, IPBSMCGains, IPBSMCLaw, voltage_of_torque
+from .control import (ControlOutput, IPBSMCGains, IPBSMCLaw, integrate_unless_saturated,
+                      tracking_errors, voltage_of_torque)
 from .dynamics import Aero2Dynamics, saturate
 from .exceptions import ParameterError
 from .parameters import PlantParameters
@@ -34,10 +55,8 @@ REPORTED_SURFACE_SLOPE = 3.0
 surface without its integral) on the outputs s_theta, s_psi, so that every controller FMU
 has the same outputs. Their laws do not use it."""
 
-
-def _reported_surface(measured, reference_theta, reference_psi) -> tuple[float, float]:
-    return ((measured[2] - reference_theta[1]) + REPORTED_SURFACE_SLOPE * (measured[0] - reference_theta[0]),
-            (measured[3] - reference_psi[1]) + REPORTED_SURFACE_SLOPE * (measured[1] - reference_psi[0]))
+Errors = tuple[float, float, float, float]
+"""(e_theta, e_psi) rad, (e_theta', e_psi') rad/s: :func:`fmu_src.control.tracking_errors`."""
 
 
 def _check(gains: object, positive: tuple[str, ...] = ()) -> None:
@@ -51,35 +70,68 @@ def _check(gains: object, positive: tuple[str, ...] = ()) -> None:
 
 
 class _Decoupled:
-    """Torques to limited voltages, and the gravity/stiffness feed-forward, of a model."""
+    """The feed-forward along the reference and the decoupling (torques to voltages) of a
+    model."""
 
     def __init__(self, model: PlantParameters) -> None:
         self.model = model
         self.dynamics = Aero2Dynamics(model)
         self.inverse = voltage_of_torque(model)
 
-    def feedforward(self, theta_ref: float) -> float:
-        """G(r), N*m: the pitch torque that holds theta at theta_ref."""
-        return (self.dynamics.gravity_torque * math.cos(theta_ref)
-                + self.model.K_sp * math.sin(theta_ref))
+    def feedforward(self, reference_theta: tuple[float, float, float],
+                    reference_psi: tuple[float, float, float],
+                    motion: bool) -> tuple[float, float]:
+        """Feed-forward torques along the reference, N*m.
 
-    def voltages(self, tau_p: float, tau_y: float) -> tuple[float, float, float, float]:
-        """(Vp, Vy) limited, then (Vp, Vy) asked for, V."""
+        G(r), the torque that holds theta at r_theta; with ``motion`` also the torque of the
+        reference's motion, M(r_theta) r'' + C(r, r') r' + F r', so that the sum is the
+        model's inverse dynamics along r (C as in :mod:`fmu_src.dynamics`).
+        """
+        r_theta, r_theta_dot, r_theta_ddot = reference_theta
+        sin_r, cos_r = math.sin(r_theta), math.cos(r_theta)
+        gravity = self.dynamics.gravity_torque * cos_r + self.model.K_sp * sin_r
+        if not motion:
+            return gravity, 0.0
+        m, d = self.model, self.dynamics
+        _, r_psi_dot, r_psi_ddot = reference_psi
+        c_sc = d.coupling_inertia * sin_r * cos_r
+        m_pitch, m_yaw = d.inertia(r_theta)
+        return (m_pitch * r_theta_ddot + c_sc * r_psi_dot * r_psi_dot + m.Dp * r_theta_dot + gravity,
+                m_yaw * r_psi_ddot - 2.0 * c_sc * r_psi_dot * r_theta_dot + m.Dy * r_psi_dot)
+
+    def demand(self, tau_p: float, tau_y: float) -> tuple[float, float]:
+        """(Vp, Vy), V, that give the torques ``tau_p``, ``tau_y`` (N*m), unlimited."""
         i_pp, i_py, i_yp, i_yy = self.inverse
-        vp, vy = i_pp * tau_p + i_py * tau_y, i_yp * tau_p + i_yy * tau_y
-        v_max = self.model.V_max
-        return saturate(vp, v_max), saturate(vy, v_max), vp, vy
+        return i_pp * tau_p + i_py * tau_y, i_yp * tau_p + i_yy * tau_y
 
-    def torques_of(self, vp: float, vy: float) -> tuple[float, float]:
-        """What voltages (V) give as torques, N*m."""
-        return self.dynamics.torques(vp, vy)
+    def output(self, vp: float, vy: float, errors: Errors) -> ControlOutput:
+        """The output of demanded voltages ``vp``, ``vy`` (V): limited to +-V_max, with the
+        errors and the reported s = e' + 3 e."""
+        e_theta, e_psi, e_theta_dot, e_psi_dot = errors
+        v_max = self.model.V_max
+        return ControlOutput(saturate(vp, v_max), saturate(vy, v_max),
+                             e_theta_dot + REPORTED_SURFACE_SLOPE * e_theta,
+                             e_psi_dot + REPORTED_SURFACE_SLOPE * e_psi,
+                             e_theta, e_psi, vp, vy)
 
 
 # --- PID -----------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
 class PIDGains:
-    """Per-axis PID gains on torque, and the filter and anti-windup constants.
+    """Per-axis PID gains on torque, and the reference feed-forward switch.
+
+    Attributes
+    ----------
+    kp_theta, kp_psi : float
+        Proportional gain, N*m/rad.
+    ki_theta, ki_psi : float
+        Integral gain, N*m/(rad*s).
+    kd_theta, kd_psi : float
+        Derivative gain, N*m*s/rad, on the rate error e' = q' - r' of the rate inputs.
+    reference_feedforward : bool
+        Feed forward M(r_theta) r'' + C(r, r') r' + F r' on top of G(r) (default); false:
+        G(r) alone.
 
     Defaults: each decoupled axis, J q'' = -(D + Kd) q' - (K + Kp) q - Ki int q, gets the
     poles (s + 2)^2 (s + 0.2) on the aero2 set: Kd = 4.2 J - D, Kp = 4.8 J - K, Ki = 0.8 J
@@ -93,57 +145,46 @@ class PIDGains:
     kp_psi: float = 0.114
     ki_psi: float = 0.0190
     kd_psi: float = 0.0980
-    derivative_cutoff: float = 50.0   # rad/s, N of the derivative filter
-    tracking_time: float = 0.5        # s, T_t of the back-calculation anti-windup
+    reference_feedforward: bool = True
 
     def __post_init__(self) -> None:
-        _check(self, positive=("derivative_cutoff", "tracking_time"))
+        _check(self)
 
 
 PID_GAIN_NAMES = tuple(PIDGains.__dataclass_fields__)
-PID_STATE = ("i_theta", "i_psi", "ef_theta", "ef_psi")
-"""Integral terms (N*m) and filtered errors (rad) of the PID."""
+PID_STATE = ("i_theta", "i_psi")
+"""Integral terms of the PID, N*m."""
 
 
 class PIDController(_Decoupled):
     """Per-axis PID through the decoupling, with feed-forward and anti-windup.
 
-    Sign convention: e = q - q_ref; the feedback torque is -(Kp e + I + Kd d) with
-    d = N (e - e_f) the filtered derivative (e_f' = N (e - e_f), discretised exactly over h)
-    and I' = Ki e + (tau_cmd - tau_sat) / T_t, where tau_sat is the torque the limited
-    voltages give: while a motor is saturated the integral is pulled back instead of
-    winding up.
+    Sign convention: e = q - q_ref, e' = q' - q_ref' (the rate inputs); the torque is
+    tau_ff - (Kp e + I + Kd e'), tau_ff the feed-forward along the reference (module
+    docstring; G(r) alone with ``reference_feedforward`` false). The integral term advances
+    by h Ki e (forward Euler) and is held in a step whose demanded voltage of either motor
+    exceeded V_max (conditional integration,
+    :func:`fmu_src.control.integrate_unless_saturated`).
     """
 
     def __init__(self, model: PlantParameters, gains: PIDGains) -> None:
         super().__init__(model)
         self.gains = gains
 
-    def initial_state(self, measured, reference_theta, reference_psi) -> tuple[float, ...]:
-        """No integral yet; the derivative filter starts at the first error (no kick)."""
-        return (0.0, 0.0, measured[0] - reference_theta[0], measured[1] - reference_psi[0])
+    def initial_state(self, measured, reference_theta, reference_psi) -> tuple[float, float]:
+        """No integral yet."""
+        return (0.0, 0.0)
 
     def step(self, measured, reference_theta, reference_psi, state, h):
         g = self.gains
-        i_theta, i_psi, ef_theta, ef_psi = state
-        e_theta = measured[0] - reference_theta[0]
-        e_psi = measured[1] - reference_psi[0]
-        n = g.derivative_cutoff
-        d_theta, d_psi = n * (e_theta - ef_theta), n * (e_psi - ef_psi)
-        tau_p = self.feedforward(reference_theta[0]) - (g.kp_theta * e_theta + i_theta + g.kd_theta * d_theta)
-        tau_y = -(g.kp_psi * e_psi + i_psi + g.kd_psi * d_psi)
-        vp, vy, vp_ask, vy_ask = self.voltages(tau_p, tau_y)
-        sat_p, sat_y = self.torques_of(vp, vy)
-        # Back-calculation: the shortfall of torque drives the integral back (tau_cmd -
-        # tau_sat has the sign of the windup, and the integral enters with a minus).
-        i_theta += h * (g.ki_theta * e_theta + (tau_p - sat_p) / g.tracking_time)
-        i_psi += h * (g.ki_psi * e_psi + (tau_y - sat_y) / g.tracking_time)
-        blend = 1.0 - math.exp(-n * h)
-        ef_theta += blend * (e_theta - ef_theta)
-        ef_psi += blend * (e_psi - ef_psi)
-        out = ControlOutput(vp, vy, *_reported_surface(measured, reference_theta, reference_psi),
-                            e_theta, e_psi, vp_ask, vy_ask)
-        return out, (i_theta, i_psi, ef_theta, ef_psi)
+        errors = tracking_errors(measured, reference_theta, reference_psi)
+        e_theta, e_psi, e_theta_dot, e_psi_dot = errors
+        ff_p, ff_y = self.feedforward(reference_theta, reference_psi, g.reference_feedforward)
+        tau_p = ff_p - (g.kp_theta * e_theta + state[0] + g.kd_theta * e_theta_dot)
+        tau_y = ff_y - (g.kp_psi * e_psi + state[1] + g.kd_psi * e_psi_dot)
+        out = self.output(*self.demand(tau_p, tau_y), errors)
+        return out, integrate_unless_saturated(state, (g.ki_theta * e_theta, g.ki_psi * e_psi),
+                                               h, out)
 
 
 # --- LQR -----------------------------------------------------------------------------------
@@ -155,7 +196,8 @@ class LQRWeights:
 
     Defaults: an error of 0.05 rad (the paper's band) costs as much as 2 V (Bryson's rule:
     1/0.05^2 = 400 against 1/2^2 = 0.25, i.e. 1600 relative to r = 1), rates of 0.5 rad/s and
-    integrals of 0.05 rad*s likewise.
+    integrals of 0.05 rad*s likewise. ``reference_feedforward`` is not a weight: it feeds
+    forward M(r_theta) r'' + C(r, r') r' + F r' on top of G(r) (default); false: G(r) alone.
     """
 
     q_theta: float = 400.0        # 1/rad^2
@@ -165,6 +207,7 @@ class LQRWeights:
     q_int_theta: float = 400.0    # 1/(rad*s)^2
     q_int_psi: float = 400.0
     r: float = 0.25               # 1/V^2, both motors
+    reference_feedforward: bool = True
 
     def __post_init__(self) -> None:
         _check(self, positive=("r",))
@@ -217,36 +260,31 @@ def lqr_gain(model: PlantParameters, weights: LQRWeights) -> list[list[float]]:
 
 
 class LQRController(_Decoupled):
-    """u = u_ff - K x: the feed-forward voltages of the model along the reference
-    ((D_t Lambda)^-1 (M r'' + F r' + G(r))) and LQR feedback on the error state; the
-    integrals advance by h e (forward Euler) like IPBSMC's."""
+    """u = u_ff - K x: the feed-forward voltages along the reference,
+    (D_t Lambda)^-1 tau_ff (module docstring; G(r) alone with ``reference_feedforward``
+    false), and LQR feedback on the error state. The integrals advance by h e (forward
+    Euler) like IPBSMC's and are held in a step whose demanded voltage of either motor
+    exceeded V_max (conditional integration,
+    :func:`fmu_src.control.integrate_unless_saturated`)."""
 
     def __init__(self, model: PlantParameters, weights: LQRWeights) -> None:
         super().__init__(model)
         self.weights = weights
         self.gain = lqr_gain(model, weights)
 
-    def initial_state(self, measured, reference_theta, reference_psi) -> tuple[float, ...]:
+    def initial_state(self, measured, reference_theta, reference_psi) -> tuple[float, float]:
+        """No integral yet."""
         return (0.0, 0.0)
 
     def step(self, measured, reference_theta, reference_psi, state, h):
-        m = self.model
-        jp, jy = self.dynamics.inertia(reference_theta[0])
-        tau_p = jp * reference_theta[2] + m.Dp * reference_theta[1] + self.feedforward(reference_theta[0])
-        tau_y = jy * reference_psi[2] + m.Dy * reference_psi[1]
-        i_pp, i_py, i_yp, i_yy = self.inverse
-        ff_p, ff_y = i_pp * tau_p + i_py * tau_y, i_yp * tau_p + i_yy * tau_y
-        e_theta, e_psi = measured[0] - reference_theta[0], measured[1] - reference_psi[0]
-        x = (e_theta, e_psi, measured[2] - reference_theta[1], measured[3] - reference_psi[1],
-             state[0], state[1])
+        errors = tracking_errors(measured, reference_theta, reference_psi)
+        ff_p, ff_y = self.demand(*self.feedforward(reference_theta, reference_psi,
+                                                   self.weights.reference_feedforward))
+        x = (*errors, *state)
         k_p, k_y = self.gain
-        vp_ask = ff_p - sum(k * v for k, v in zip(k_p, x))
-        vy_ask = ff_y - sum(k * v for k, v in zip(k_y, x))
-        v_max = m.V_max
-        out = ControlOutput(saturate(vp_ask, v_max), saturate(vy_ask, v_max),
-                            *_reported_surface(measured, reference_theta, reference_psi),
-                            e_theta, e_psi, vp_ask, vy_ask)
-        return out, (state[0] + h * e_theta, state[1] + h * e_psi)
+        out = self.output(ff_p - sum(k * v for k, v in zip(k_p, x)),
+                          ff_y - sum(k * v for k, v in zip(k_y, x)), errors)
+        return out, integrate_unless_saturated(state, errors[:2], h, out)
 
 
 # --- SMC -----------------------------------------------------------------------------------

@@ -7,6 +7,11 @@
 sigma(s) = tanh(s/phi) (phi = 1 is eq. 19) or sign(s) (eq. 18). M' = dM/dt =
 diag(0, -2 m_h l_cm^2 sin(theta) cos(theta) theta'). The model inside the law is the
 controller's own :class:`PlantParameters`, so a plant/controller mismatch can be studied.
+
+Sampled, the error integral advances by forward Euler with conditional-integration
+anti-windup (:func:`integrate_unless_saturated`, the rule of every controller of the project
+that integrates) and starts on the sliding surface, s(0) = 0, or at 0
+(:class:`IPBSMCController`).
 """
 from __future__ import annotations
 
@@ -64,6 +69,8 @@ class IPBSMCGains:
 
 GAIN_NAMES = ("lambda_theta", "lambda_psi", "lambda_i_theta", "lambda_i_psi",
               "gamma_theta", "gamma_psi", "phi", "use_sign")
+INTEGRAL_INITS = ("surface", "zero")
+"""How :class:`IPBSMCController` starts its error integrals: so that s(0) = 0, or at 0."""
 
 
 @dataclass(frozen=True)
@@ -79,6 +86,48 @@ class ControlOutput:
     e_psi: float
     Vp_demand: float
     Vy_demand: float
+
+    @property
+    def saturated(self) -> bool:
+        """Whether the limit cut either motor's demand (the limited voltage is not the demand)."""
+        return self.Vp != self.Vp_demand or self.Vy != self.Vy_demand
+
+
+def tracking_errors(measured: tuple[float, float, float, float],
+                    reference_theta: tuple[float, float, float],
+                    reference_psi: tuple[float, float, float]) -> tuple[float, float, float, float]:
+    """(e_theta, e_psi) rad and (e_theta', e_psi') rad/s, e = q - r: the errors every
+    controller acts on, the rates taken from the rate inputs (not differentiated)."""
+    return (measured[0] - reference_theta[0], measured[1] - reference_psi[0],
+            measured[2] - reference_theta[1], measured[3] - reference_psi[1])
+
+
+def integrate_unless_saturated(integrals: tuple[float, ...], rates: tuple[float, ...],
+                               h: float, out: ControlOutput) -> tuple[float, ...]:
+    """The integrals after a step of ``h`` s, with conditional-integration anti-windup.
+
+    Every controller that integrates (IPBSMC, and the PID and the LQR of
+    :mod:`fmu_src.baselines`) advances its integrals by this one rule: forward Euler,
+    ``integral + h * rate``, in a step whose demanded voltages are both within +-V_max;
+    in a step where the law's demand of either motor exceeded V_max (``out.saturated``)
+    every integral is held. Both axes are held together: the decoupling (D_t Lambda)^-1
+    gives each motor a share of both axes' torques, so with one motor saturated neither
+    axis gets the torque its law asked for.
+
+    Parameters
+    ----------
+    integrals : tuple of float
+        The integrals at the start of the step (their unit: that of ``rates`` times s).
+    rates : tuple of float
+        Their derivatives at the start of the step.
+    h : float
+        Step, s.
+    out : ControlOutput
+        The law's output at the start of the step.
+    """
+    if out.saturated:
+        return tuple(integrals)
+    return tuple(i + h * rate for i, rate in zip(integrals, rates))
 
 
 def voltage_of_torque(model: PlantParameters) -> tuple[float, float, float, float]:
@@ -164,11 +213,9 @@ class IPBSMCLaw:
         e_int_theta, e_int_psi : float
             Integral of the error so far, rad*s.
         """
-        theta, psi, theta_dot, psi_dot = measured
-        e_theta = theta - reference_theta[0]
-        e_psi = psi - reference_psi[0]
-        e_theta_dot = theta_dot - reference_theta[1]
-        e_psi_dot = psi_dot - reference_psi[1]
+        theta, _psi, theta_dot, psi_dot = measured
+        e_theta, e_psi, e_theta_dot, e_psi_dot = tracking_errors(measured, reference_theta,
+                                                                 reference_psi)
         k = self.gains
         s_theta = e_theta_dot + k.lambda_theta * e_theta + k.lambda_i_theta * e_int_theta
         s_psi = e_psi_dot + k.lambda_psi * e_psi + k.lambda_i_psi * e_int_psi
@@ -188,15 +235,49 @@ class IPBSMCController:
 
     At each sample the law is evaluated from the measurement and the integral so far, the
     voltages are held for the step, and the integral advances by ``h * e`` (forward Euler,
-    like a discrete-time integrator in the paper's Simulink diagram).
+    like a discrete-time integrator in the paper's Simulink diagram), or is held in a step
+    whose demand saturated (:func:`integrate_unless_saturated`, conditional integration).
+
+    Parameters
+    ----------
+    law : IPBSMCLaw
+        The law.
+    integral_init : str
+        How the error integrals start (:meth:`initial_state`): ``"surface"`` (default), so
+        that s(0) = 0, or ``"zero"``.
+
+    Raises
+    ------
+    ParameterError
+        If ``integral_init`` is not one of :data:`INTEGRAL_INITS`.
     """
 
-    def __init__(self, law: IPBSMCLaw) -> None:
+    def __init__(self, law: IPBSMCLaw, integral_init: str = "surface") -> None:
+        if integral_init not in INTEGRAL_INITS:
+            raise ParameterError(f"integral_init = {integral_init!r} is invalid: must be "
+                                 + " or ".join(repr(c) for c in INTEGRAL_INITS))
         self.law = law
+        self.integral_init = integral_init
 
-    def initial_state(self, measured, reference_theta, reference_psi) -> tuple[float, float]:
-        """The error integrals start at 0."""
-        return (0.0, 0.0)
+    def initial_state(self, measured: tuple[float, float, float, float],
+                      reference_theta: tuple[float, float, float],
+                      reference_psi: tuple[float, float, float]) -> tuple[float, float]:
+        """The error integrals (rad*s) at the first sample.
+
+        ``"surface"``: per axis e_int(0) = -(e'(0) + lambda e(0)) / lambda_i, so that
+        s(0) = 0: integral sliding mode's premise, no reaching phase, the motion is on the
+        surface from the start (the paper's reading). On an axis with lambda_i = 0 the
+        integral cannot place s: it starts at 0 and s(0) = e'(0) + lambda e(0) there.
+        ``"zero"``: both start at 0, s(0) = e'(0) + lambda e(0), and the reaching phase
+        shows.
+        """
+        if self.integral_init == "zero":
+            return (0.0, 0.0)
+        e_theta, e_psi, e_theta_dot, e_psi_dot = tracking_errors(measured, reference_theta,
+                                                                 reference_psi)
+        k = self.law.gains
+        return (_on_surface(e_theta_dot + k.lambda_theta * e_theta, k.lambda_i_theta),
+                _on_surface(e_psi_dot + k.lambda_psi * e_psi, k.lambda_i_psi))
 
     def step(self, measured: tuple[float, float, float, float],
              reference_theta: tuple[float, float, float],
@@ -204,4 +285,9 @@ class IPBSMCController:
              e_int: tuple[float, float], h: float) -> tuple[ControlOutput, tuple[float, float]]:
         """Evaluate the law at the start of a step of ``h`` s; return it and the next integral."""
         out = self.law.evaluate(measured, reference_theta, reference_psi, e_int[0], e_int[1])
-        return out, (e_int[0] + h * out.e_theta, e_int[1] + h * out.e_psi)
+        return out, integrate_unless_saturated(e_int, (out.e_theta, out.e_psi), h, out)
+
+
+def _on_surface(s_without_integral: float, lambda_i: float) -> float:
+    """The integral (rad*s) that makes s = 0 on one axis, or 0 if lambda_i = 0."""
+    return -s_without_integral / lambda_i if lambda_i > 0.0 else 0.0

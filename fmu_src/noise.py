@@ -25,9 +25,31 @@ def noise_power(std: float, sample_time: float) -> float:
 
 
 def rms(values: np.ndarray) -> float:
-    """Root mean square of a signal: what a disturbance given as a scale is a fraction of
-    (``scale`` times the RMS of the undisturbed voltage)."""
+    """Root mean square of a signal."""
     return float(np.sqrt(np.mean(np.asarray(values) ** 2)))
+
+
+RELATIVE_TO = ("rms", "peak")
+"""What a disturbance given as a ``scale`` is a fraction of (:func:`scale_base`)."""
+PEAK_SIGMAS = 3.0
+"""A Gaussian noise's amplitude, in standard deviations (99.7 % of its samples)."""
+
+
+def scale_base(voltage: np.ndarray, relative_to: str) -> float:
+    """The noise std (V) that a disturbance ``scale`` of 1 gives on a motor whose voltage
+    in the undisturbed run is ``voltage``: the paper's "10 % of the control signal", made
+    exact one of two ways.
+
+    ``rms``: the noise's standard deviation is ``scale`` times the voltage's RMS.
+    ``peak``: the noise's amplitude (:data:`PEAK_SIGMAS` standard deviations) is ``scale``
+    times the voltage's peak |V|.
+    """
+    if relative_to == "rms":
+        return rms(voltage)
+    if relative_to == "peak":
+        return float(np.max(np.abs(voltage))) / PEAK_SIGMAS
+    raise ParameterError(f"disturbance relative_to = {relative_to!r}: choose "
+                         f"{' or '.join(RELATIVE_TO)}")
 
 
 class BandLimitedWhiteNoise:

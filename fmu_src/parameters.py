@@ -18,6 +18,10 @@ from typing import Any
 from .exceptions import ParameterError
 
 PARAMETER_SET_DIR = Path(__file__).parent / "parameter_sets"
+MAX_COUNTS = 2**31 - 1
+"""Encoder counts per revolution are FMI Integers (int32)."""
+MAX_RATE_WINDOW = 1.0
+"""s. A longer window of the rate channels is no rate sensor (and its history grows)."""
 
 
 @dataclass(frozen=True)
@@ -52,6 +56,9 @@ class PlantParameters:
         Yaw rate over which the friction sign is smoothed by ``tanh``, rad/s.
     counts_pitch, counts_yaw : int
         Encoder counts per revolution used to quantize the measured angles (0: exact).
+    rate_window : float
+        Window of the rate channels' count difference, s (0: the exact rate); see
+        :mod:`fmu_src.sensing` for the assumption behind it.
     """
 
     Jp: float = 0.0232
@@ -73,6 +80,7 @@ class PlantParameters:
     omega_c_yaw: float = 0.01
     counts_pitch: int = 0
     counts_yaw: int = 0
+    rate_window: float = 0.0
 
     def __post_init__(self) -> None:
         problem = first_problem(self)
@@ -104,9 +112,10 @@ _RULES = (
     (("Jp", "Jy", "g", "omega_c_yaw", "D_t"), lambda v: math.isfinite(v) and v > 0, "> 0"),
     (("Dp", "Dy", "m_h", "l_cm", "K_sp", "tau_rotor", "Fc_yaw"),
      lambda v: math.isfinite(v) and v >= 0, ">= 0"),
+    (("rate_window",), lambda v: 0 <= v <= MAX_RATE_WINDOW, f"in [0, {MAX_RATE_WINDOW:g}] s"),
     (("Kpp", "Kpy", "Kyp", "Kyy"), math.isfinite, "finite"),
     (("V_max",), lambda v: v > 0 and not math.isnan(v), "> 0 (inf for no limit)"),
-    (INTEGER_PARAMETERS, lambda v: v >= 0, ">= 0"),
+    (INTEGER_PARAMETERS, lambda v: 0 <= v <= MAX_COUNTS, f"in [0, {MAX_COUNTS}]"),
 )
 PARAMETER_RULES: dict[str, tuple[Any, str]] = {
     name: (test, text) for names, test, text in _RULES for name in names

@@ -1,4 +1,5 @@
-"""The Aero 2 plant as a sampled system: zero-order-hold voltages in, measured angles out.
+"""The Aero 2 plant as a sampled system: zero-order-hold voltages in, the next state out
+(what its sensors report of a state: :mod:`fmu_src.sensing`).
 
 This is the code the plant FMU, the real-time emulator and the direct simulation all run.
 """
@@ -14,21 +15,11 @@ MAX_SUBSTEP = 0.002
 default scenario: below 1e-9 rad for any communication step from 1 to 20 ms
 (tests/test_plant_accuracy.py)."""
 
-TWO_PI = 2.0 * math.pi
-
 
 def initial_state(theta_0: float = 0.0, psi_0: float = 0.0,
                   theta_dot_0: float = 0.0, psi_dot_0: float = 0.0) -> State:
     """A plant state at rest in the rotor lag (w = 0 V)."""
     return (theta_0, psi_0, theta_dot_0, psi_dot_0, 0.0, 0.0)
-
-
-def quantize(angle: float, counts_per_rev: int) -> float:
-    """``angle`` (rad) as an encoder of ``counts_per_rev`` reads it (0: unchanged)."""
-    if counts_per_rev <= 0:
-        return angle
-    resolution = TWO_PI / counts_per_rev
-    return math.floor(angle / resolution + 0.5) * resolution
 
 
 class Aero2Plant:
@@ -79,12 +70,6 @@ class Aero2Plant:
             # Without lag the rotors follow the input at once; keep that in the state for logs.
             x4, x5 = u_p, u_y
         return (x0, x1, x2, x3, x4, x5)
-
-    def measure(self, state: State) -> tuple[float, float, float, float]:
-        """What the sensors report: (theta rad, psi rad, theta_dot rad/s, psi_dot rad/s)."""
-        p = self.params
-        return (quantize(state[0], p.counts_pitch), quantize(state[1], p.counts_yaw),
-                state[2], state[3])
 
     def equilibrium_pitch(self, Vp: float, Vy: float) -> float:
         """Steady pitch angle (rad) under constant voltages, from K_sp sin(theta) = tau_p.

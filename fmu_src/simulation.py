@@ -14,6 +14,7 @@ from .control import IPBSMCController, IPBSMCGains, IPBSMCLaw
 from .parameters import PlantParameters
 from .plant import Aero2Plant, initial_state
 from .reference import Sinusoid
+from .sensing import Aero2Sensors
 
 COLUMNS = ("time", "theta", "psi", "theta_dot", "psi_dot", "theta_ref", "psi_ref",
            "e_theta", "e_psi", "s_theta", "s_psi", "Vp", "Vy", "dVp", "dVy")
@@ -35,6 +36,8 @@ class ClosedLoopCase:
     step: float = 0.002
     x0: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     disturbance: np.ndarray | None = None
+    integral_init: str = "surface"
+    """How the controller's error integral starts (:class:`IPBSMCController`)."""
 
     @property
     def steps(self) -> int:
@@ -49,22 +52,27 @@ def simulate_closed_loop(case: ClosedLoopCase) -> dict[str, np.ndarray]:
     the controller output computed from them, which is held over [t_k, t_k + h]: every row
     is one complete communication step, as the co-simulation master records it.
     """
-    plant = Aero2Plant(case.plant)
-    controller = IPBSMCController(IPBSMCLaw(case.model or case.plant, case.gains))
+    plant, sensors = Aero2Plant(case.plant), Aero2Sensors(case.plant)
+    controller = IPBSMCController(IPBSMCLaw(case.model or case.plant, case.gains),
+                                  case.integral_init)
     state = initial_state(*case.x0)
-    e_int = (0.0, 0.0)
+    e_int = None
+    sample_time = 0.0  # as the plant FMU stamps its samples: the previous one's time + h
     n, h = case.steps, case.step
     rows = np.zeros((n, len(COLUMNS)))
     dist = case.disturbance
     for k in range(n):
         t = k * h
-        measured = plant.measure(state)
+        measured = sensors.measure(state, sample_time)
         ref_theta = case.reference_theta.evaluate(t)
         ref_psi = case.reference_psi.evaluate(t)
+        if e_int is None:  # the controller starts from the first sample, as the FMU does
+            e_int = controller.initial_state(measured, ref_theta, ref_psi)
         out, next_e_int = controller.step(measured, ref_theta, ref_psi, e_int, h)
         d_p, d_y = (dist[k, 0], dist[k, 1]) if dist is not None and k < len(dist) else (0.0, 0.0)
         rows[k] = (t, *measured, ref_theta[0], ref_psi[0], out.e_theta, out.e_psi,
                    out.s_theta, out.s_psi, out.Vp, out.Vy, d_p, d_y)
         state = plant.step(state, out.Vp, out.Vy, d_p, d_y, h)
+        sample_time = t + h
         e_int = next_e_int
     return {name: rows[:, i] for i, name in enumerate(COLUMNS)}

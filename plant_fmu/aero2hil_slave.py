@@ -16,7 +16,7 @@ import atexit
 import functools
 
 from fmu_slave.guarded import GuardedSlave
-from fmu_slave.plant_interface import PLANT_INPUTS, PLANT_OUTPUTS
+from fmu_slave.plant_interface import PLANT_INPUTS, PLANT_OUTPUTS, true_outputs
 from fmu_slave.variables import (POSITIVE, Var, choice_parameter, local, parameter,
                                  string_parameter)
 from fmu_src.device.backend import HARDWARE_V_MAX, Backend, DeviceError, clamp_voltage
@@ -79,6 +79,7 @@ class Aero2HIL(GuardedSlave):
     VARIABLES: tuple[Var, ...] = (
         *PLANT_INPUTS,
         *PLANT_OUTPUTS,
+        *true_outputs("on a device, its measurements (its true state cannot be observed)"),
         choice_parameter("backend", "emulator", BACKENDS, "Device to drive"),
         string_parameter("address", "",
                          "Device address: emulator host:port (default 127.0.0.1:18960); "
@@ -123,6 +124,8 @@ class Aero2HIL(GuardedSlave):
 
     def _take(self, reading) -> None:
         self.theta, self.psi, self.theta_dot, self.psi_dot = reading.angles()
+        self.theta_true, self.psi_true = self.theta, self.psi
+        self.theta_dot_true, self.psi_dot_true = self.theta_dot, self.psi_dot
         self.device_time = reading.timestamp
 
     def configure(self) -> str | None:

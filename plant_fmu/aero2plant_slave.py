@@ -5,12 +5,27 @@ The module and the libraries it imports are bundled under names unique to this F
 """
 from __future__ import annotations
 
+import math
+
 from fmu_slave.guarded import GuardedSlave
 from fmu_slave.plant_interface import (PLANT_INPUTS, PLANT_OUTPUTS, model_parameters,
-                                       plant_parameters_of)
+                                       plant_parameters_of, true_outputs)
 from fmu_slave.variables import parameter, real_local
 from fmu_src.exceptions import ParameterError
-from fmu_src.plant import MAX_SUBSTEP, Aero2Plant as PlantModel, initial_state, quantize
+from fmu_src.plant import MAX_SUBSTEP, Aero2Plant as PlantModel, initial_state
+from fmu_src.sensing import Aero2Sensors
+
+
+INITIAL_PITCH_LIMIT = 1.5707963267948966
+"""rad: the beam cannot pitch past vertical on its stand (pi/2; labs keep within 0.45)."""
+INITIAL_YAW_LIMIT = 100.0
+"""rad: yaw turns freely, but a start beyond some turns is a typo, not an experiment."""
+INITIAL_RATE_LIMIT = 20.0
+"""rad/s: several times what the rotors' 24 V can reach in a lab's motion."""
+
+
+def _within(limit: float, unit: str):
+    return (lambda v: math.isfinite(v) and abs(v) <= limit, f"within +-{limit:g} {unit}")
 
 
 class Aero2Plant(GuardedSlave):
@@ -25,29 +40,39 @@ class Aero2Plant(GuardedSlave):
     VARIABLES = (
         *PLANT_INPUTS,
         *PLANT_OUTPUTS,
+        *true_outputs("the plant's state"),
         *model_parameters(),
-        parameter("theta_0", 0.0, "rad", "Initial pitch angle"),
-        parameter("psi_0", 0.0, "rad", "Initial yaw angle"),
-        parameter("theta_dot_0", 0.0, "rad/s", "Initial pitch rate"),
-        parameter("psi_dot_0", 0.0, "rad/s", "Initial yaw rate"),
+        parameter("theta_0", 0.0, "rad", "Initial pitch angle",
+                  check=_within(INITIAL_PITCH_LIMIT, "rad")),
+        parameter("psi_0", 0.0, "rad", "Initial yaw angle", check=_within(INITIAL_YAW_LIMIT, "rad")),
+        parameter("theta_dot_0", 0.0, "rad/s", "Initial pitch rate",
+                  check=_within(INITIAL_RATE_LIMIT, "rad/s")),
+        parameter("psi_dot_0", 0.0, "rad/s", "Initial yaw rate",
+                  check=_within(INITIAL_RATE_LIMIT, "rad/s")),
         parameter("max_substep", MAX_SUBSTEP, "s",
                   "Longest internal RK4 step inside one communication step",
                   check=(lambda v: 0 < v <= 1.0, "in (0, 1] s")),
-        real_local("theta_true", "rad", "Pitch angle state (before quantization)"),
-        real_local("psi_true", "rad", "Yaw angle state (before quantization)"),
         real_local("w_p", "V", "Voltage reaching the front rotor (after lag)"),
         real_local("w_y", "V", "Voltage reaching the rear rotor (after lag)"),
     )
     INITIAL_DEPENDENCIES = {
         "theta": ("theta_0", "counts_pitch"),
         "psi": ("psi_0", "counts_yaw"),
-        "theta_dot": ("theta_dot_0",),
-        "psi_dot": ("psi_dot_0",),
+        "theta_dot": ("theta_dot_0", "rate_window"),
+        "psi_dot": ("psi_dot_0", "rate_window"),
+        "theta_true": ("theta_0",),
+        "psi_true": ("psi_0",),
+        "theta_dot_true": ("theta_dot_0",),
+        "psi_dot_true": ("psi_dot_0",),
     }
+    EXTRA_STATE = (*GuardedSlave.EXTRA_STATE, "_sensor_history")
+    """The rate channels' recent encoder readings belong to a saved FMU state."""
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self._plant: PlantModel | None = None
+        self._sensors: Aero2Sensors | None = None
+        self._sensor_history: tuple[float, ...] = ()
 
     def configure(self) -> str | None:
         try:
@@ -55,28 +80,39 @@ class Aero2Plant(GuardedSlave):
         except ParameterError as exc:
             return str(exc)
         self._plant = PlantModel(params, self.max_substep)
-        state = initial_state(self.theta_0, self.psi_0, self.theta_dot_0, self.psi_dot_0)
-        self._store(state)
+        self._sensors = Aero2Sensors(params)
+        self._store(self._initial_state(), self._time)
         return None
+
+    def _initial_state(self):
+        return initial_state(self.theta_0, self.psi_0, self.theta_dot_0, self.psi_dot_0)
 
     def initial_outputs(self) -> None:
         # The outputs are InitialUnknowns (theta of theta_0, ...): importers such as
-        # libcosim read them in initialisation mode to seed the connected inputs.
-        self.theta = quantize(self.theta_0, self.counts_pitch)
-        self.psi = quantize(self.psi_0, self.counts_yaw)
-        self.theta_dot, self.psi_dot = self.theta_dot_0, self.psi_dot_0
+        # libcosim read them in initialisation mode to seed the connected inputs. The
+        # first sample has no history: the rate channels read 0 unless they are exact.
+        params = plant_parameters_of(self)
+        sensors = Aero2Sensors(params)
+        state = self._initial_state()
+        self.theta, self.psi, self.theta_dot, self.psi_dot = sensors.measure(state, self._time)
+        self.theta_true, self.psi_true, self.theta_dot_true, self.psi_dot_true = state[:4]
 
     def refresh(self) -> None:
         # A restored FMU state carries its own parameter values: rebuild the model from them.
         if self._plant is not None:
-            self._plant = PlantModel(plant_parameters_of(self), self.max_substep)
+            params = plant_parameters_of(self)
+            self._plant = PlantModel(params, self.max_substep)
+            self._sensors = Aero2Sensors(params)
+            self._sensors.history = tuple(self._sensor_history)
 
-    def _store(self, state) -> None:
-        (self.theta_true, self.psi_true, self.theta_dot, self.psi_dot,
+    def _store(self, state, t: float) -> None:
+        (self.theta_true, self.psi_true, self.theta_dot_true, self.psi_dot_true,
          self.w_p, self.w_y) = state
-        self.theta, self.psi, _, _ = self._plant.measure(state)
+        self.theta, self.psi, self.theta_dot, self.psi_dot = self._sensors.measure(state, t)
+        self._sensor_history = self._sensors.history
 
     def advance(self, t: float, h: float) -> str | None:
-        state = (self.theta_true, self.psi_true, self.theta_dot, self.psi_dot, self.w_p, self.w_y)
-        self._store(self._plant.step(state, self.Vp, self.Vy, self.dVp, self.dVy, h))
+        state = (self.theta_true, self.psi_true, self.theta_dot_true, self.psi_dot_true,
+                 self.w_p, self.w_y)
+        self._store(self._plant.step(state, self.Vp, self.Vy, self.dVp, self.dVy, h), t + h)
         return None

@@ -28,9 +28,11 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
-from fmu_src.control import GAIN_NAMES, IPBSMCGains
+from fmu_src.control import GAIN_NAMES, IPBSMCController, IPBSMCGains, IPBSMCLaw
 from fmu_src.parameters import PlantParameters
+from fmu_src.plant import Aero2Plant, initial_state
 from fmu_src.reference import Sinusoid
+from fmu_src.sensing import Aero2Sensors
 
 PLANT_OUTPUTS = ("theta", "psi", "theta_dot", "psi_dot")
 CONTROLLER_OUTPUTS = ("Vp", "Vy", "s_theta", "s_psi", "e_theta", "e_psi")
@@ -271,8 +273,13 @@ def make_loop(plant_fmu: BuiltFMU, controller_fmu: BuiltFMU, params: PlantParame
             ref = ref or Sinusoid()
             for f in ("amplitude", "frequency", "phase", "offset"):
                 values[f"{axis}_ref_{f}"] = getattr(ref, f)
-    # The controller evaluates its law at initialisation: give it the initial measurement.
+    # The controller evaluates its law (and starts its integral) at initialisation: give it
+    # the initial measurement and, with reference inputs, the references at t0.
     values.update(zip(PLANT_OUTPUTS, plant.get(*PLANT_OUTPUTS)))
+    if not internal_reference:
+        for axis, ref in (("theta", reference_theta), ("psi", reference_psi)):
+            r, r_dot, r_ddot = (ref or Sinusoid()).evaluate(0.0)
+            values.update({f"{axis}_ref": r, f"{axis}_ref_dot": r_dot, f"{axis}_ref_ddot": r_ddot})
     controller.initialize(**values)
     if internal_reference:
         reference_theta = reference_psi = None
@@ -283,6 +290,34 @@ def free_loop(loop: ClosedLoop) -> None:
     """Free both instances of ``loop``."""
     loop.controller.free()
     loop.plant.free()
+
+
+def jacobi_direct(params: PlantParameters, model: PlantParameters, gains: IPBSMCGains,
+                  reference_theta, reference_psi, h: float, steps: int,
+                  x0=(0.0, 0.0, 0.0, 0.0), first_hold=None) -> dict[str, np.ndarray]:
+    """Direct simulation of the Jacobi loop: the plant is driven by the voltages of the
+    previous sample; over the first step by the controller's initial output (as libcosim and
+    the master hold it), or by ``first_hold`` (V, V) (fmpy.ssp's connectors start at 0).
+    Row k: the measurement at t_k and the controller's outputs of its step k."""
+    plant, sensors = Aero2Plant(params), Aero2Sensors(params)
+    ctrl = IPBSMCController(IPBSMCLaw(model, gains))
+    state = initial_state(*x0)
+    e_int = ctrl.initial_state(sensors.measure(state, 0.0), reference_theta.evaluate(0.0),
+                               reference_psi.evaluate(0.0))
+    sensors.reset()
+    held = first_hold
+    rows = []
+    for k in range(steps):
+        t = k * h
+        measured = sensors.measure(state, t)
+        out, e_int = ctrl.step(measured, reference_theta.evaluate(t), reference_psi.evaluate(t),
+                               e_int, h)
+        held = held or (out.Vp, out.Vy)  # k = 0: the controller's initial output
+        state = plant.step(state, held[0], held[1], 0.0, 0.0, h)
+        rows.append((*measured, out.Vp, out.Vy, out.s_theta, out.s_psi, out.e_theta, out.e_psi))
+        held = (out.Vp, out.Vy)
+    rows = np.asarray(rows)
+    return {name: rows[:, i] for i, name in enumerate((*PLANT_OUTPUTS, *CONTROLLER_OUTPUTS))}
 
 
 def max_abs_diff(a: np.ndarray, b: np.ndarray) -> float:

@@ -1,5 +1,6 @@
 """The IPBSMC law (eqs. 10-25): with a perfect model it makes V = 1/2 s^T M s decrease at
-exactly V' = -sum gamma_i s_i sigma(s_i) (eq. 20, with eq. 14 as corrected in the notes)."""
+exactly V' = -sum gamma_i s_i sigma(s_i) (eq. 20, with eq. 14 as corrected in the notes);
+the sampled controller's integral, its start on the surface or at 0."""
 from __future__ import annotations
 
 import math
@@ -10,6 +11,7 @@ import pytest
 from fmu_src.control import IPBSMCController, IPBSMCGains, IPBSMCLaw
 from fmu_src.dynamics import Aero2Dynamics
 from fmu_src.exceptions import ParameterError
+from fmu_src.plant import Aero2Plant, initial_state
 from fmu_src.reference import Sinusoid
 from fmu_src.simulation import ClosedLoopCase, simulate_closed_loop
 
@@ -158,10 +160,75 @@ def test_sampled_controller_integrates_forward_euler(aero2):
     """The sampled controller evaluates with the integral so far, then adds h*e."""
     ctrl = IPBSMCController(IPBSMCLaw(aero2, IPBSMCGains()))
     out, e_int = ctrl.step((0.2, 0.5, 0.0, 0.0), (0.1, 0.0, 0.0), (0.3, 0.0, 0.0), (0.01, -0.02), 0.002)
+    assert not out.saturated  # saturated, the integral would be held (tests/test_baselines.py)
     assert out.e_theta == pytest.approx(0.1) and out.e_psi == pytest.approx(0.2)
     assert e_int == (pytest.approx(0.01 + 0.002 * 0.1), pytest.approx(-0.02 + 0.002 * 0.2))
     k = IPBSMCGains()
     assert out.s_theta == pytest.approx(k.lambda_theta * 0.1 + k.lambda_i_theta * 0.01)
+
+
+def test_integral_init_surface_starts_on_the_surface(aero2):
+    """integral_init = "surface" (the default): at random first samples the integrals are
+    -(e' + lambda e) / lambda_i, so that the law's s(0) is 0 on both axes; on an axis with
+    lambda_i = 0 the integral stays 0 and s(0) = e' + lambda e there."""
+    for x in _random_instants(4, count=10):
+        measured = (x["theta"], x["psi"], x["theta_dot"], x["psi_dot"])
+        ctrl = IPBSMCController(IPBSMCLaw(aero2, GAINS))
+        assert ctrl.integral_init == "surface"
+        e_int = ctrl.initial_state(measured, x["ref_theta"], x["ref_psi"])
+        out, _ = ctrl.step(measured, x["ref_theta"], x["ref_psi"], e_int, 0.002)
+        assert (out.s_theta, out.s_psi) == (pytest.approx(0.0, abs=1e-14), pytest.approx(0.0, abs=1e-14))
+        e_theta_dot = x["theta_dot"] - x["ref_theta"][1]
+        assert e_int[0] == pytest.approx(-(e_theta_dot + GAINS.lambda_theta * out.e_theta)
+                                         / GAINS.lambda_i_theta, rel=1e-12)
+        no_psi_integral = IPBSMCGains(**{**GAINS.__dict__, "lambda_i_psi": 0.0})
+        ctrl = IPBSMCController(IPBSMCLaw(aero2, no_psi_integral))
+        e_int = ctrl.initial_state(measured, x["ref_theta"], x["ref_psi"])
+        out, _ = ctrl.step(measured, x["ref_theta"], x["ref_psi"], e_int, 0.002)
+        assert e_int[1] == 0.0 and out.s_theta == pytest.approx(0.0, abs=1e-14)
+        assert out.s_psi == (x["psi_dot"] - x["ref_psi"][1]) + GAINS.lambda_psi * out.e_psi
+
+
+def test_integral_init_zero_and_unknown(aero2):
+    """integral_init = "zero": the integrals start at 0, s(0) = e' + lambda e. Any other
+    value is refused with a ParameterError naming the parameter and the value."""
+    ctrl = IPBSMCController(IPBSMCLaw(aero2, GAINS), integral_init="zero")
+    measured, ref_theta, ref_psi = (0.1, -0.2, 0.3, 0.4), (0.0, 0.5, 0.0), (0.0, -0.1, 0.0)
+    e_int = ctrl.initial_state(measured, ref_theta, ref_psi)
+    assert e_int == (0.0, 0.0)
+    out, _ = ctrl.step(measured, ref_theta, ref_psi, e_int, 0.002)
+    assert out.s_theta == pytest.approx((0.3 - 0.5) + GAINS.lambda_theta * 0.1, rel=1e-15)
+    with pytest.raises(ParameterError, match="integral_init = 'surfaces' is invalid"):
+        IPBSMCController(IPBSMCLaw(aero2, GAINS), integral_init="surfaces")
+
+
+def _sliding_variables(params, integral_init, seconds=2.0, h=0.002):
+    """max(|s_theta|, |s_psi|) at each sample of a closed loop started off the reference."""
+    ctrl = IPBSMCController(IPBSMCLaw(params, IPBSMCGains()), integral_init)
+    plant = Aero2Plant(params)
+    ref_theta, ref_psi = Sinusoid(0.3, 0.05), Sinusoid(1.0, 0.05)
+    x = initial_state(0.1, -0.2, 0.0, 0.0)
+    e_int = ctrl.initial_state(x[:4], ref_theta.evaluate(0.0), ref_psi.evaluate(0.0))
+    s = []
+    for k in range(int(round(seconds / h))):
+        out, e_int = ctrl.step(x[:4], ref_theta.evaluate(k * h), ref_psi.evaluate(k * h), e_int, h)
+        assert not out.saturated
+        x = plant.step(x, out.Vp, out.Vy, 0.0, 0.0, h)
+        s.append(max(abs(out.s_theta), abs(out.s_psi)))
+    return np.array(s)
+
+
+def test_surface_start_has_no_reaching_phase(aero2):
+    """Perfect model, no voltage limit, 0.1 / -0.2 rad off a moving reference: started on the
+    surface, |s| stays below 5e-3 rad/s all along (measured 4.9e-4: the hold's departure
+    from the continuous law); started at 0, s(0) = e' + lambda e = 0.914 rad/s and the
+    reaching phase shows, |s| still 0.74 rad/s after 1 s (gamma = 0.004 N*m on J = 0.023
+    kg*m^2 moves it by about 0.17 rad/s^2)."""
+    params = aero2.with_values(V_max=math.inf)
+    on_surface = _sliding_variables(params, "surface")
+    assert on_surface[0] == pytest.approx(0.0, abs=1e-15) and on_surface.max() < 5e-3
+    reaching = _sliding_variables(params, "zero")
+    assert reaching[0] == pytest.approx(0.914, abs=1e-3) and reaching[500] > 0.5
 
 
 def _lyapunov_along(run, params):
@@ -176,7 +243,7 @@ def _closed_loop(paper, h):
                         gamma_theta=0.05, gamma_psi=0.05, phi=0.5)
     case = ClosedLoopCase(plant=paper, gains=gains, duration=5.0, step=h,
                           reference_theta=Sinusoid(0.3, 0.2), reference_psi=Sinusoid(1.0, 0.1),
-                          x0=(0.2, -0.3, 0.5, -0.5))
+                          x0=(0.2, -0.3, 0.5, -0.5), integral_init="zero")
     run = simulate_closed_loop(case)
     v = _lyapunov_along(run, paper)
     rate = -(gains.gamma_theta * run["s_theta"] * np.tanh(run["s_theta"] / gains.phi)

@@ -27,6 +27,16 @@ def paper_study(fmu_dir, tmp_path_factory) -> Path:
     return out
 
 
+@pytest.fixture(scope="module")
+def verification(fmu_dir, tmp_path_factory) -> Path:
+    """The verification scenarios (exact model, exact sensing, on the surface) run once:
+    ``<out>/undisturbed`` and ``<out>/disturbed``."""
+    out = tmp_path_factory.mktemp("verification")
+    for case in ("undisturbed", "disturbed"):
+        assert _run(fmu_dir, out / case, "--scenario", f"verify_{case}") == 0
+    return out
+
+
 def _run(fmu_dir: Path, out: Path, *extra: str) -> int:
     return main(["run", "--fmu-dir", str(fmu_dir), "--out", str(out), "--no-progress",
                  "--no-plots", *extra])
@@ -46,15 +56,54 @@ def test_default_job_writes_files_and_columns(paper_study):
         assert len(columns["time"]) == 15000
         summary = json.loads((folder / "metrics.json").read_text())
         assert summary["complete"] is True
-        assert set(summary["metrics"]) == {"theta", "psi", "Vp", "Vy"}
+        assert set(summary["metrics"]) == {"theta", "psi", "theta_measured", "psi_measured",
+                                           "Vp", "Vy"}
+        # judged on the plant's true state, recorded beside what the controller was given
+        assert {"theta_true", "psi_true", "theta_dot_true", "psi_dot_true"} <= set(columns)
     assert (paper_study / "disturbed" / "disturbances.png").is_file()
 
 
-def test_undisturbed_tracks_within_bound(paper_study):
+def test_default_run_meets_its_stated_bounds_on_the_true_state(paper_study):
+    """The default study under lab conditions meets the bounds the README states for it,
+    judged on the plant's true angles: a start at least 0.05 rad off the reference on each
+    axis, settled into the 0.05 rad band within 3 s (the paper: about 2 s), steady-state
+    error below 0.05 rad undisturbed and 0.08 rad disturbed after 10 s, |V| within 24 V
+    without saturating, pitch within +-0.45 rad."""
+    for case, bound in (("undisturbed", 0.05), ("disturbed", 0.08)):
+        columns, status = read_result_csv(paper_study / case / "results.csv")
+        summary = json.loads((paper_study / case / "metrics.json").read_text())
+        m = summary["metrics"]
+        for axis in ("theta", "psi"):
+            assert abs(columns[f"{axis}_true"][0] - columns[f"{axis}_ref"][0]) >= 0.05, axis
+            assert m[axis]["settling_time"] <= 3.0, (case, axis, m[axis]["settling_time"])
+            assert m[axis]["steady_state_band"] < bound, (case, axis)
+            late = columns["time"] >= 10.0
+            e_true = np.abs(columns[f"{axis}_true"] - columns[f"{axis}_ref"])[late]
+            assert np.max(e_true) == pytest.approx(m[axis]["steady_state_band"], rel=1e-12)
+        assert max(m["Vp"]["peak_abs"], m["Vy"]["peak_abs"]) <= 24.0
+        assert m["Vp"]["saturated_fraction"] == 0 and m["Vy"]["saturated_fraction"] == 0
+        assert np.max(np.abs(columns["theta_true"])) < 0.45
+        assert summary["parameter_set"] == "aero2_hifi"
+        assert summary["controller_parameter_set"] == "aero2"
+
+
+def test_default_disturbance_is_ten_percent_of_the_peak_voltage(paper_study):
+    """The paper's 10 % made exact: 3 std of the noise = 10 % of each motor's peak |V| in
+    the undisturbed run (the calibration is that run); metrics.json sets it against gamma."""
+    calm, _ = read_result_csv(paper_study / "undisturbed" / "results.csv")
+    summary = json.loads((paper_study / "disturbed" / "metrics.json").read_text())
+    for std, volt in zip(summary["disturbance_std_V"], ("Vp", "Vy")):
+        assert 3 * std == pytest.approx(0.1 * np.max(np.abs(calm[volt])), rel=1e-12)
+    report = summary["disturbance"]
+    assert report["given_as"] == "0.1 x peak"
+    assert 0 < report["theta"]["torque_std_over_gamma"] < 1
+
+
+def test_undisturbed_verification_tracks_within_bound(verification):
     """On the aero2 set with a perfect controller model, starting on s = 0, tracking is exact
     up to the 2 ms sample-and-hold: |e| stays below 1e-4 rad (measured 1.1e-6), 100 times
     inside the paper's 0.05 rad, without saturating and with pitch inside +-0.45 rad."""
-    columns, _ = read_result_csv(paper_study / "undisturbed" / "results.csv")
+    columns, _ = read_result_csv(verification / "undisturbed" / "results.csv")
     for axis in ("theta", "psi"):
         assert np.max(np.abs(columns[axis] - columns[f"{axis}_ref"])) < 1e-4
     assert np.max(np.abs(columns["theta"])) < 0.45
@@ -62,27 +111,28 @@ def test_undisturbed_tracks_within_bound(paper_study):
 
 
 @pytest.mark.parametrize("case", ["undisturbed", "disturbed"])
-def test_master_agrees_with_direct_simulation(paper_study, case):
-    """The cosim master's co-simulation of the FMUs equals the direct in-process simulation
-    of the same fmu_src code with the same step scheme, to round-off (measured: 0)."""
+def test_master_agrees_with_direct_simulation(verification, case):
+    """The cosim master's co-simulation of the FMUs (the estimator passing the exact rates
+    through) equals the direct in-process simulation of the same fmu_src code with the same
+    step scheme, to round-off (measured: 0)."""
     from cosim.scenarios.scenario import load_scenario
     from fmu_src.simulation import simulate_closed_loop
 
-    columns, _ = read_result_csv(paper_study / case / "results.csv")
-    summary = json.loads((paper_study / case / "metrics.json").read_text())
+    columns, _ = read_result_csv(verification / case / "results.csv")
+    summary = json.loads((verification / case / "metrics.json").read_text())
     std = tuple(summary["disturbance_std_V"]) if summary["disturbance_std_V"] else None
-    direct = simulate_closed_loop(load_scenario(case).closed_loop_case(std))
+    direct = simulate_closed_loop(load_scenario(f"verify_{case}").closed_loop_case(std))
     for name in ("theta", "psi", "theta_dot", "psi_dot", "Vp", "Vy", "s_theta", "e_psi", "dVp"):
         np.testing.assert_allclose(columns[name], direct[name], rtol=0, atol=1e-12, err_msg=name)
 
 
-def test_disturbed_noise_is_ten_percent_of_undisturbed_rms(paper_study):
+def test_verification_noise_is_ten_percent_of_undisturbed_rms(verification):
     """The disturbance std is 10% of the RMS of the undisturbed voltage of each axis."""
-    calm, _ = read_result_csv(paper_study / "undisturbed" / "results.csv")
-    summary = json.loads((paper_study / "disturbed" / "metrics.json").read_text())
+    calm, _ = read_result_csv(verification / "undisturbed" / "results.csv")
+    summary = json.loads((verification / "disturbed" / "metrics.json").read_text())
     for std, volt in zip(summary["disturbance_std_V"], ("Vp", "Vy")):
         assert std == pytest.approx(0.1 * np.sqrt(np.mean(calm[volt] ** 2)), rel=1e-12)
-    noisy, _ = read_result_csv(paper_study / "disturbed" / "results.csv")
+    noisy, _ = read_result_csv(verification / "disturbed" / "results.csv")
     assert np.std(noisy["dVp"]) == pytest.approx(summary["disturbance_std_V"][0], rel=0.25)
 
 
@@ -111,7 +161,7 @@ def test_disturbed_reproducible_from_seed(fmu_dir, tmp_path):
 
 def test_preset_paper_warns_and_shows_both_limits(fmu_dir, tmp_path, capsys):
     """Table 1 as printed: a clear warning, ~2000 V without a limit, a fall with 24 V."""
-    short = _scenario_copy(tmp_path, "undisturbed", "duration = 30.0", "duration = 5.0")
+    short = _scenario_copy(tmp_path, "verify_undisturbed", "duration = 30.0", "duration = 5.0")
     assert _run(fmu_dir, tmp_path / "p", "--scenario", str(short), "--preset", "paper") == 0
     err = capsys.readouterr().err
     assert "not physically realisable" in err and "1962 V" in err  # 0.0061*4.7*9.81*0.1674/(0.0032*0.0061+0.0014*0.0032)
@@ -163,14 +213,14 @@ def fmus_here(fmu_dir, tmp_path):
 
 
 def test_connection_to_unknown_variable(fmu_dir, fmus_here, capsys):
-    system = _system_copy(fmus_here, '"Aero2Plant.theta -> IPBSMC.theta"',
+    system = _system_copy(fmus_here, '"Aero2Estimator.theta -> IPBSMC.theta"',
                           '"Aero2Plant.thetaX -> IPBSMC.theta"')
     assert _run(fmu_dir, fmus_here, "--scenario", "undisturbed", "--system", str(system)) == 2
     _assert_one_line_error(capsys, str(system), "Aero2Plant.thetaX -> IPBSMC.theta", "thetaX")
 
 
 def test_connection_unit_mismatch(fmu_dir, fmus_here, capsys):
-    system = _system_copy(fmus_here, '"Aero2Plant.theta -> IPBSMC.theta"',
+    system = _system_copy(fmus_here, '"Aero2Estimator.theta -> IPBSMC.theta"',
                           '"Aero2Plant.theta_dot -> IPBSMC.theta"')
     assert _run(fmu_dir, fmus_here, "--scenario", "undisturbed", "--system", str(system)) == 2
     _assert_one_line_error(capsys, str(system), "unit mismatch", "rad/s -> rad")
@@ -185,11 +235,29 @@ def test_connection_unit_mismatch(fmu_dir, fmus_here, capsys):
     ('parameter_set = "aero2"', 'parameter_set = "aero3"', "aero3"),
 ])
 def test_bad_scenario_field(fmu_dir, tmp_path, capsys, old, new, field):
-    scenario = _scenario_copy(tmp_path, "undisturbed", old, new)
+    scenario = _scenario_copy(tmp_path, "verify_undisturbed", old, new)
     assert _run(fmu_dir, tmp_path / "out", "--scenario", str(scenario)) == 2
     line = _assert_one_line_error(capsys, field)
     if field != "aero3":
         assert str(scenario) in line
+
+
+@pytest.mark.parametrize("old, new, field", [
+    ('method = "levant"', 'method = "levant"\ncutoff_hz = -1.0', "cutoff_hz"),
+    ('method = "levant"', 'method = "kalman"\nprocess_std_V = 0.0', "process_std_V"),
+    ('method = "levant"', 'method = "magic"', "method"),
+    # an estimator model without yaw torque authority: the Kalman filter cannot be stable
+    ('method = "levant"', 'method = "kalman"\nKyp = 0.0\nKyy = 0.0', "unstable"),
+    ("[plant]", "[plant]\ntheta_0 = 3.0", "theta_0"),
+    ("[plant]", "[plant]\npsi_dot_0 = -1e9", "psi_dot_0"),
+])
+def test_bad_estimator_or_initial_state_is_refused_before_any_step(fmu_dir, tmp_path, capsys,
+                                                                    old, new, field):
+    scenario = _scenario_copy(tmp_path, "undisturbed", old, new)
+    out = tmp_path / "out"
+    assert _run(fmu_dir, out, "--scenario", str(scenario)) == 2
+    _assert_one_line_error(capsys, field)
+    assert not (out / "results.csv").exists()
 
 
 def test_invalid_parameter_value_is_named(fmu_dir, tmp_path, capsys):

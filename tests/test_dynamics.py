@@ -9,7 +9,7 @@ import pytest
 
 from fmu_src.control import IPBSMCGains
 from fmu_src.dynamics import Aero2Dynamics, saturate
-from fmu_src.plant import Aero2Plant, initial_state, quantize
+from fmu_src.plant import Aero2Plant, initial_state
 from fmu_src.reference import Sinusoid
 from fmu_src.simulation import ClosedLoopCase, simulate_closed_loop
 
@@ -145,17 +145,6 @@ def test_saturation_and_disturbance_order(aero2):
     assert plant.rotor_inputs(3.0, -2.0, 0.0, 0.0) == (3.0, -2.0)
     assert saturate(math.inf, 24.0) == 24.0 and saturate(-1e9, math.inf) == -1e9
 
-
-def test_quantization(aero2_hifi):
-    """Encoders round to the nearest count: 2880 counts/rev gives 2.18e-3 rad steps."""
-    res = 2 * math.pi / 2880
-    assert quantize(0.3, 2880) == pytest.approx(round(0.3 / res) * res, abs=1e-15)
-    assert abs(quantize(0.3, 2880) - 0.3) <= res / 2
-    assert quantize(0.3, 0) == 0.3
-    plant = Aero2Plant(aero2_hifi)
-    measured = plant.measure((0.3, -1.0, 0.25, -0.5, 0.0, 0.0))
-    assert measured[0] == quantize(0.3, 2880) and measured[1] == quantize(-1.0, 4096)
-    assert measured[2:] == (0.25, -0.5)  # rates are not quantized
 
 
 def test_aero2_equilibrium_under_constant_voltages(aero2):

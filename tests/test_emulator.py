@@ -53,11 +53,14 @@ def test_emulator_answers_and_clamps_to_24V(emulator, client):
 
 
 def test_emulator_plant_moves_under_voltage(emulator, client):
-    """Pitch rises under +V on the front motor (thrust gain Kpp > 0): the model runs."""
+    """Pitch rises under +V on the front motor (thrust gain Kpp > 0): the model runs. The
+    rate channel is a count difference over the preset's window: whole counts per window."""
     for seq in range(1, 101):
         payload = command(client, seq, 10.0, 0.0)
         time.sleep(0.002)
-    assert payload[1] > 0 and payload[3] > 0  # pitch counts and rate (counts/s)
+    assert payload[1] > 0 and payload[3] >= 0  # pitch counts and rate (counts/s)
+    per_window = payload[3] * 0.01  # aero2_hifi's rate_window
+    assert per_window == pytest.approx(round(per_window), abs=1e-6)
     command(client, 101, 0.0, 0.0, enable=False)
 
 

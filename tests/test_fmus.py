@@ -13,6 +13,7 @@ import pytest
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
+from fmu_slave.plant_interface import TRUE_STATE
 from fmu_src.control import IPBSMCGains
 from fmu_src.noise import BandLimitedWhiteNoise
 from fmu_src.reference import Sinusoid
@@ -59,7 +60,7 @@ def test_plant_outputs_have_no_direct_feedthrough(plant_fmu, controller_fmu):
     at the same instant), so importers see no algebraic loop; the sampled controller's
     outputs change only in doStep and declare none either."""
     md = plant_fmu.model_description
-    assert [u.variable.name for u in md.outputs] == list(PLANT_OUTPUTS)
+    assert [u.variable.name for u in md.outputs] == [*PLANT_OUTPUTS, *(n for n, _, _ in TRUE_STATE)]
     for unknown in md.outputs:
         assert unknown.dependencies == [], unknown.variable.name
     for unknown in controller_fmu.model_description.outputs:

@@ -25,10 +25,13 @@ from fmu_src.device.udp import parse_address, query_status
 from fmu_helpers import SCHEDULING_SLACK, WATCHDOG
 
 TRACKING_BOUND = 0.05
-"""rad. The paper's steady-state band. Against the emulator the loop has what simulation
-lacks: one step of actuation delay, up to one tick of sensor delay, encoders (2.2 mrad on
-pitch), the rotor lag and yaw friction of aero2_hifi that the controller does not model.
-Measured over the first 3 s: 0.002 rad pitch, 0.012 rad yaw."""
+"""rad. The paper's steady-state band, after the start's transient (SETTLED_AFTER). Against
+the emulator the loop has what simulation lacks: one step of actuation delay, up to one
+tick of sensor delay, encoders (2.2 mrad on pitch) and rate channels from them, the rotor
+lag and yaw friction of aero2_hifi that the controller does not model."""
+SETTLED_AFTER = 1.5
+"""s. The undisturbed lab scenario starts 0.1 rad off the reference on both axes and
+settles in about 1 s in simulation."""
 
 
 def short_scenario(tmp_path: Path, seconds: float, name: str = "undisturbed") -> Path:
@@ -51,13 +54,14 @@ def max_errors(out: Path) -> tuple[float, float]:
 
 
 def assert_tracks(out: Path) -> None:
-    """Each axis within TRACKING_BOUND and within a fifth of how far its reference moved:
-    short runs barely move theta_ref, and a loop that did nothing must still fail."""
+    """Each axis, started 0.1 rad off its reference, within TRACKING_BOUND once settled:
+    a loop that did nothing stays 0.1 rad off and fails."""
     columns, _ = read_result_csv(out / "results.csv")
+    settled = columns["time"] >= SETTLED_AFTER
     for axis in ("theta", "psi"):
-        error = float(np.max(np.abs(columns[axis] - columns[f"{axis}_ref"])))
-        moved = float(np.max(np.abs(columns[f"{axis}_ref"] - columns[f"{axis}_ref"][0])))
-        assert error < min(TRACKING_BOUND, 0.2 * moved), (axis, error, moved)
+        error = np.abs(columns[f"{axis}_true"] - columns[f"{axis}_ref"])
+        assert error[0] >= 0.05, (axis, error[0])
+        assert float(np.max(error[settled])) < TRACKING_BOUND, (axis, float(np.max(error[settled])))
 
 
 def test_closed_loop_against_a_started_emulator(fmu_dir, tmp_path, capsys):
@@ -145,7 +149,7 @@ def test_malformed_packets_during_a_run(fmu_dir, tmp_path):
         thread = threading.Thread(target=spam)
         thread.start()
         try:
-            assert main(run_args(fmu_dir, out, short_scenario(tmp_path, 1.5),
+            assert main(run_args(fmu_dir, out, short_scenario(tmp_path, 2.5),
                                  "--hil-address", emulator.address)) == 0
         finally:
             stop.set()

@@ -83,13 +83,18 @@ def test_clamps_whatever_the_controller_asks(emulator):
 
 
 def test_outputs_are_the_sensors_in_radians(emulator):
-    """Front motor at 10 V for 0.4 s: pitch goes up (counts converted to rad and rad/s)."""
+    """Front motor at 10 V for 0.4 s: pitch goes up (counts converted to rad and rad/s).
+    The rate channel counts whole encoder counts over its 10 ms window (aero2_hifi's
+    rate_window), so at this speed (about 0.1 rad/s, half a count per window) it reads 0 or
+    one count per window."""
     slave, vr = hil(emulator.address)
     assert all(steps(slave, vr, 200, Vp=10.0))
     theta, theta_dot = slave.get_real([vr["theta"], vr["theta_dot"]])
     true_theta = query_status(emulator.address)["state"][0]
     slave.terminate()
-    assert theta > 0.005 and theta_dot > 0
+    assert theta > 0.005 and theta_dot >= 0
+    counts_per_window = theta_dot * 0.01 / (2 * math.pi / 2880)
+    assert counts_per_window == pytest.approx(round(counts_per_window), abs=1e-6)
     assert abs(theta - true_theta) < 0.01  # one sample of delay and the encoder's resolution
     assert_motors_off(emulator.address)
 

@@ -24,9 +24,10 @@ from libcosimpy.CosimSlave import CosimLocalSlave  # noqa: E402
 from fmu_src.control import IPBSMCController, IPBSMCGains, IPBSMCLaw  # noqa: E402
 from fmu_src.plant import Aero2Plant, initial_state  # noqa: E402
 from fmu_src.reference import Sinusoid  # noqa: E402
+from fmu_src.sensing import Aero2Sensors  # noqa: E402
 from fmu_src.simulation import ClosedLoopCase, simulate_closed_loop  # noqa: E402
 
-from fmu_helpers import (CONTROLLER_OUTPUTS, PLANT_OUTPUTS, free_loop, make_loop,  # noqa: E402
+from fmu_helpers import (CONTROLLER_OUTPUTS, PLANT_OUTPUTS, free_loop, jacobi_direct, make_loop,  # noqa: E402
                          max_abs_diff)
 
 REF_THETA = Sinusoid(amplitude=0.3, frequency=0.05)
@@ -94,25 +95,6 @@ def _libcosim_run(plant_fmu, controller_fmu, params, h, steps, gains):
     return {name: rows[:, i] for i, name in enumerate(names)}
 
 
-def _delayed_direct(params, h, steps, gains):
-    """Direct simulation, plant driven by the voltages of the previous sample (Jacobi)."""
-    plant = Aero2Plant(params)
-    ctrl = IPBSMCController(IPBSMCLaw(params, gains))
-    state, e_int = initial_state(*X0), (0.0, 0.0)
-    held = None
-    rows = []
-    for k in range(steps):
-        t = k * h
-        measured = plant.measure(state)
-        out, e_int = ctrl.step(measured, REF_THETA.evaluate(t), REF_PSI.evaluate(t), e_int, h)
-        held = held or (out.Vp, out.Vy)  # k = 0: the controller's initial output
-        state = plant.step(state, held[0], held[1], 0.0, 0.0, h)
-        rows.append((*measured, out.Vp, out.Vy, out.s_theta, out.s_psi, out.e_theta, out.e_psi))
-        held = (out.Vp, out.Vy)
-    rows = np.asarray(rows)
-    return {name: rows[:, i] for i, name in enumerate((*PLANT_OUTPUTS, *CONTROLLER_OUTPUTS))}
-
-
 def _compare(a, b):
     for name in PLANT_OUTPUTS:
         assert max_abs_diff(a[name], b[name]) <= ANGLE_ATOL, (name, max_abs_diff(a[name], b[name]))
@@ -141,7 +123,8 @@ def test_libcosim_matches_jacobi_fmpy(libcosim_2ms, plant_fmu, controller_fmu, a
 def test_libcosim_matches_delayed_direct_simulation(libcosim_2ms, aero2):
     """libcosim equals the direct simulation with a one-step delay on the voltages."""
     steps = len(libcosim_2ms["theta"])
-    _compare(libcosim_2ms, _delayed_direct(aero2, 0.002, steps, IPBSMCGains()))
+    _compare(libcosim_2ms, jacobi_direct(aero2, aero2, IPBSMCGains(), REF_THETA, REF_PSI, 0.002,
+                                         steps, X0))
 
 
 def _gs_difference(lc, params, h):

@@ -155,7 +155,7 @@ def test_a_compile_error_is_reported_not_raised(tmp_path, monkeypatch):
     ("pythonfmu_floor.py", ["--steps", "500", "--repeat", "1"],
      ("native loop:", "python loop:", "direct in-process", "times the direct simulation")),
     ("cosim_speed.py", ["--repeat", "1"],
-     ("co-simulation, native loop", "co-simulation, Python loop", "direct in-process")),
+     ("3 FMUs (estimator), native", "2 FMUs (no estimator), native", "direct in-process")),
 ])
 def test_speed_benchmarks_run(script, args, expected):
     """The speed scripts run and print their figures (which no test checks: they are the

@@ -21,6 +21,7 @@ from scipy.integrate import solve_ivp
 from fmu_src.control import IPBSMCController, IPBSMCGains, IPBSMCLaw
 from fmu_src.plant import MAX_SUBSTEP, Aero2Plant, initial_state
 from fmu_src.reference import Sinusoid
+from fmu_src.sensing import Aero2Sensors
 from fmu_src.simulation import ClosedLoopCase, simulate_closed_loop
 
 REF_THETA = Sinusoid(amplitude=0.3, frequency=0.05)
@@ -96,7 +97,7 @@ def test_plant_matches_solve_ivp_hifi(aero2_hifi):
     still well inside what 2 ms RK4 resolves, so the same bound holds (measured ~1e-10 rad)."""
     h = 0.002
     params = aero2_hifi
-    plant = Aero2Plant(params)
+    plant, sensors = Aero2Plant(params), Aero2Sensors(params)
     ctrl = IPBSMCController(IPBSMCLaw(params, IPBSMCGains()))
     state, e_int = initial_state(), (0.0, 0.0)
     n = int(round(DURATION / h))
@@ -105,7 +106,7 @@ def test_plant_matches_solve_ivp_hifi(aero2_hifi):
     crossings = 0
     for k in range(n):
         t = k * h
-        out, e_int = ctrl.step(plant.measure(state), REF_THETA.evaluate(t), REF_PSI.evaluate(t), e_int, h)
+        out, e_int = ctrl.step(sensors.measure(state, t), REF_THETA.evaluate(t), REF_PSI.evaluate(t), e_int, h)
         u[k] = plant.rotor_inputs(out.Vp, out.Vy, 0.0, 0.0)
         previous = state[3]
         state = plant.step(state, out.Vp, out.Vy, 0.0, 0.0, h)

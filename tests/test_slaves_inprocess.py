@@ -13,6 +13,10 @@ import pytest
 from pythonfmu.enums import Fmi2Status
 
 from controller_fmu.ipbsmc_slave import IPBSMC
+from controller_fmu.lqr_slave import LQR
+from controller_fmu.pid_slave import PID
+from controller_fmu.smc_slave import SMC
+from fmu_src.baselines import LQRController, LQRWeights, PIDController, PIDGains, SMCController, SMCGains
 from fmu_src.control import IPBSMCController, IPBSMCGains, IPBSMCLaw
 from fmu_src.parameters import PlantParameters
 from fmu_src.plant import Aero2Plant as PlantModel, initial_state
@@ -29,7 +33,8 @@ def errors(slave):
     return [m.msg for m in slave.log_queue if m.status in (Fmi2Status.error, Fmi2Status.fatal)]
 
 
-def initialized(cls, name, reals=None, integers=None, booleans=None, start_time=0.0):
+def initialized(cls, name, reals=None, integers=None, booleans=None, strings=None,
+                start_time=0.0):
     """A slave instantiated and taken through initialisation, with start values set."""
     slave = cls(instance_name=name)
     vr = vrs(slave)
@@ -39,6 +44,8 @@ def initialized(cls, name, reals=None, integers=None, booleans=None, start_time=
         slave.set_integer([vr[n] for n in integers], list(integers.values()))
     if booleans:
         slave.set_boolean([vr[n] for n in booleans], list(booleans.values()))
+    if strings:
+        slave.set_string([vr[n] for n in strings], list(strings.values()))
     slave.setup_experiment(start_time)
     slave.enter_initialization_mode()
     slave.exit_initialization_mode()
@@ -100,6 +107,61 @@ def test_controller_slave_evaluates_the_law():
         got = slave.get_real([vr[n] for n in ("Vp", "Vy", "s_theta", "s_psi", "e_theta", "e_psi",
                                               "e_int_theta", "e_int_psi")])
         assert got == [out.Vp, out.Vy, out.s_theta, out.s_psi, out.e_theta, out.e_psi, *e_int]
+        t += h
+    assert errors(slave) == []
+
+
+INPUTS = (*OUT, "theta_ref", "theta_ref_dot", "theta_ref_ddot", "psi_ref", "psi_ref_dot",
+          "psi_ref_ddot")
+
+
+def test_controller_slave_integral_init():
+    """integral_init (a fixed String parameter, default "surface"): the integrals start from
+    the inputs present at initialisation as IPBSMCController.initial_state has them, s = 0
+    on the outputs; "zero" starts them at 0; another value is refused naming the parameter,
+    and so is a change after initialisation."""
+    meas, ref_t, ref_p = (0.1, -0.2, 0.3, 0.0), (0.0, 0.2, 0.0), (0.1, -0.4, 0.0)
+    inputs = dict(zip(INPUTS, (*meas, *ref_t, *ref_p)))
+    for choice in ("surface", "zero"):
+        slave, vr = initialized(IPBSMC, "c", reals=inputs,
+                                strings=None if choice == "surface" else {"integral_init": choice})
+        ctrl = IPBSMCController(IPBSMCLaw(PlantParameters(), IPBSMCGains()), choice)
+        e_int = ctrl.initial_state(meas, ref_t, ref_p)
+        assert slave.get_real([vr["e_int_theta"], vr["e_int_psi"]]) == list(e_int)
+        s = slave.get_real([vr["s_theta"], vr["s_psi"]])
+        if choice == "surface":
+            assert e_int[0] != 0.0 and s == [pytest.approx(0.0, abs=1e-15)] * 2
+        else:
+            assert e_int == (0.0, 0.0) and s[0] == pytest.approx((0.3 - 0.2) + 3.0 * 0.1)
+        assert errors(slave) == []
+        slave.set_string([vr["integral_init"]], ["zero"])
+        assert any("integral_init is a fixed parameter" in m for m in errors(slave)), errors(slave)
+    slave = IPBSMC(instance_name="c")
+    slave.set_string([vrs(slave)["integral_init"]], ["reaching"])
+    assert any("integral_init" in m and "reaching" in m for m in errors(slave)), errors(slave)
+
+
+@pytest.mark.parametrize("cls, controller, gains, options", [
+    (PID, PIDController, PIDGains, {"reference_feedforward": True}),
+    (PID, PIDController, PIDGains, {"reference_feedforward": False}),
+    (LQR, LQRController, LQRWeights, {"reference_feedforward": False}),
+    (SMC, SMCController, SMCGains, {}),
+], ids=["PID", "PID_no_ff", "LQR_no_ff", "SMC"])
+def test_baseline_slave_steps_like_the_library(cls, controller, gains, options):
+    """A baseline slave (reference_feedforward a Boolean parameter of PID and LQR) gives the
+    outputs and the state its library controller gives, step by step."""
+    slave, vr = initialized(cls, "c", booleans=options or None)
+    ctrl = controller(PlantParameters(), gains(**options))
+    state = ctrl.initial_state((0.0,) * 4, (0.0,) * 3, (0.0,) * 3)
+    t, h = 0.0, 0.002
+    for k in range(5):
+        meas, ref_t, ref_p = (0.05 * k, -0.1, 0.2, 0.3), (0.1, 0.01, -0.02), (0.5, 0.2, 0.1)
+        slave.set_real([vr[n] for n in INPUTS], [*meas, *ref_t, *ref_p])
+        assert slave.do_step(t, h)
+        out, state = ctrl.step(meas, ref_t, ref_p, state, h)
+        got = slave.get_real([vr[n] for n in ("Vp", "Vy", "s_theta", "s_psi", "e_theta", "e_psi",
+                                              *cls.STATE)])
+        assert got == [out.Vp, out.Vy, out.s_theta, out.s_psi, out.e_theta, out.e_psi, *state]
         t += h
     assert errors(slave) == []
 

@@ -46,11 +46,14 @@ from lxml import etree
 from cosim.cli import main as cli_main
 from cosim.exceptions import ConfigError
 from cosim.master.runner import run_scenario
-from cosim.master.system import Connection, load_system
+from cosim.master.system import DIRECT_SYSTEM, Connection, load_system
 from cosim.scenarios.scenario import load_scenario
 from cosim.ssp import export as ssp_module
 from cosim.ssp.container import export_container
 from cosim.ssp.export import NS, export_ssp, fmpy_parameter_set, internal_reference_values
+from fmu_src.control import GAIN_NAMES, IPBSMCGains
+
+from fmu_helpers import jacobi_direct
 
 DURATION = 4.0
 ANGLE_ATOL = 1e-11   # rad, rad/s (see the module docstring)
@@ -60,21 +63,26 @@ VOLTAGES = ("Vp", "Vy")
 CONTROLLER_OUT = ("e_theta", "e_psi", "s_theta", "s_psi")
 ROOT = Path(__file__).resolve().parent.parent
 
+DIRECT = load_system(DIRECT_SYSTEM)
+"""Plant and controller alone: the loop every tool here is compared on."""
+
 _KEEP_ALIVE: list = []
 """libcosim executions and FMPy instances kept to the end of the process (see above)."""
 
 
 @pytest.fixture(scope="module")
 def scenario():
-    """The undisturbed scenario, 4 s at 2 ms."""
-    return load_scenario("undisturbed").with_changes(duration=DURATION)
+    """The verification scenario, 4 s at 2 ms, on the two FMUs of the direct system (the
+    estimator is not what these tools are tried on: its String method is more than fmpy.ssp
+    can set)."""
+    return load_scenario("verify_undisturbed").with_changes(duration=DURATION, estimator_values={})
 
 
 @pytest.fixture(scope="module")
 def ssp_file(tmp_path_factory, scenario, fmu_dir) -> Path:
     """The exported package."""
     out = tmp_path_factory.mktemp("ssp") / "system.ssp"
-    return export_ssp(scenario, load_system(), fmu_dir, out)
+    return export_ssp(scenario, DIRECT, fmu_dir, out)
 
 
 @pytest.fixture(scope="module")
@@ -83,9 +91,9 @@ def master(scenario, fmu_dir) -> dict[str, dict[str, np.ndarray]]:
     and Jacobi with the internal reference set as in the SSP."""
     internal = scenario.with_changes(controller_values={**scenario.controller_values,
                                                         **internal_reference_values(scenario)})
-    runs = {"gauss-seidel": run_scenario(scenario, fmu_dir=fmu_dir, progress=False),
-            "jacobi": run_scenario(scenario, fmu_dir=fmu_dir, progress=False, algorithm="jacobi"),
-            "jacobi-internal": run_scenario(internal, fmu_dir=fmu_dir, progress=False,
+    runs = {"gauss-seidel": run_scenario(scenario, DIRECT, fmu_dir=fmu_dir, progress=False),
+            "jacobi": run_scenario(scenario, DIRECT, fmu_dir=fmu_dir, progress=False, algorithm="jacobi"),
+            "jacobi-internal": run_scenario(internal, DIRECT, fmu_dir=fmu_dir, progress=False,
                                             algorithm="jacobi")}
     for result in runs.values():
         assert result.complete, result.error
@@ -175,7 +183,7 @@ def test_disturbed_scenario_is_refused(tmp_path, fmu_dir):
     """No signal source for the noise: refused with the field named, nothing written."""
     out = tmp_path / "d.ssp"
     with pytest.raises(ConfigError, match=r"disturbance\.enabled"):
-        export_ssp(load_scenario("disturbed"), load_system(), fmu_dir, out)
+        export_ssp(load_scenario("disturbed"), DIRECT, fmu_dir, out)
     assert not out.exists()
 
 
@@ -183,9 +191,9 @@ def test_what_an_ssp_cannot_hold_is_refused(tmp_path, scenario, fmu_dir):
     """A scenario field naming no parameter, and a scenario signal into anything but the
     controller's reference inputs or the plant's disturbance inputs, are errors."""
     with pytest.raises(ConfigError, match=r"'plant\.bogus': Aero2Plant .*has no parameter"):
-        export_ssp(scenario.with_changes(plant_values={"bogus": 1.0}), load_system(), fmu_dir,
+        export_ssp(scenario.with_changes(plant_values={"bogus": 1.0}), DIRECT, fmu_dir,
                    tmp_path / "a.ssp")
-    spec = load_system()
+    spec = load_system(DIRECT_SYSTEM)  # a copy: it is changed below
     spec.connections.append(Connection("scenario", "theta_ref", "Aero2Plant", "theta_0"))
     with pytest.raises(ConfigError, match="has no equivalent in an SSP"):
         export_ssp(scenario, spec, fmu_dir, tmp_path / "b.ssp")
@@ -203,7 +211,7 @@ def test_invalid_ssd_raises(tmp_path, scenario, fmu_dir, monkeypatch):
     monkeypatch.setattr(ssp_module, "build_ssd", broken)
     out = tmp_path / "bad.ssp"
     with pytest.raises(ConfigError, match="not valid SSP 1.0"):
-        export_ssp(scenario, load_system(), fmu_dir, out)
+        export_ssp(scenario, DIRECT, fmu_dir, out)
     assert not out.exists()
 
 
@@ -226,17 +234,21 @@ def _fmpy_ssp_columns(result) -> dict[str, np.ndarray]:
     return {short: result[full] for short, full in names.items()}
 
 
-def test_fmpy_ssp_matches_master_jacobi(ssp_file, scenario, master):
+def test_fmpy_ssp_matches_master_jacobi(ssp_file, scenario):
     """``fmpy.ssp.simulate_ssp`` (Jacobi: every FMU steps, then the connections are applied;
-    connectors start at 0) against the master's Jacobi run of the scenario (its plant also
-    holds 0 V over the first step): round-off tolerances of the module docstring.
-    Row k of ``simulate_ssp`` holds the values after step k: plant outputs at t_{k+1}, the
-    controller's outputs of its step k (the voltages of the plant's step k + 1)."""
+    connectors start at 0, so its plant holds 0 V over the first step, where the master's
+    holds the controller's initial output) against the direct simulation of that loop:
+    round-off tolerances of the module docstring. Row k of ``simulate_ssp`` holds the values
+    after step k: plant outputs at t_{k+1}, the controller's outputs of its step k."""
     from fmpy.ssp.simulation import simulate_ssp
 
     result = simulate_ssp(str(ssp_file), stop_time=DURATION, step_size=scenario.step,
                           parameter_set=fmpy_parameter_set(ssp_file))
-    _assert_matches(_fmpy_ssp_columns(result), master["jacobi"], shifts=(1, 1, 0))
+    gains = IPBSMCGains(**{k: v for k, v in scenario.controller_values.items() if k in GAIN_NAMES})
+    direct = jacobi_direct(scenario.plant_parameters(), scenario.controller_model(), gains,
+                           scenario.reference_theta, scenario.reference_psi, scenario.step,
+                           scenario.steps + 1, first_hold=(0.0, 0.0))
+    _assert_matches(_fmpy_ssp_columns(result), direct, shifts=(1, 0, 0))
 
 
 def test_fmpy_ssp_ignores_bindings(ssp_file, scenario):
@@ -277,7 +289,7 @@ def test_container_matches_master(tmp_path, scenario, fmu_dir, master, sequentia
     of its step j - 1, which is the plant's voltage of step j - 1 (Gauss-Seidel) or j
     (Jacobi)."""
     pytest.importorskip("fmu_manipulation_toolbox")
-    path = export_container(scenario, load_system(), fmu_dir, tmp_path / "Aero2Loop.fmu",
+    path = export_container(scenario, DIRECT, fmu_dir, tmp_path / "Aero2Loop.fmu",
                             sequential=sequential)
     peer = _run_container(path, tmp_path / "unzipped", scenario.step)
     if sequential:

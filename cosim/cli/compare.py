@@ -19,7 +19,8 @@ def register(subparsers) -> None:
                     "perturbations; write a table and overlay plots.")
     parser.add_argument("--scenarios", nargs="+", choices=SCENARIOS + EXTRA_SCENARIOS,
                         default=list(SCENARIOS),
-                        help="cases (default: %(default)s; 'realistic' is the tuning scenario)")
+                        help="cases (default: %(default)s; also strong_disturbance, noise "
+                             "comparable to gamma)")
     parser.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS))
     parser.add_argument("--seeds", type=int, default=10,
                         help="noise seeds (and plant draws of 'mismatch') per case (default 10)")

@@ -16,7 +16,7 @@ from cosim.master.runner import run_scenario
 from cosim.master.system import DEFAULT_SYSTEM, load_system
 from cosim.report.summary import comparison_table, write_run
 from cosim.scenarios.presets import PRESETS, preset_variants
-from cosim.scenarios.scenario import apply_gains, load_scenario
+from cosim.scenarios.scenario import apply_gains, load_scenario, shipped_scenarios
 
 DEFAULT_OUT = Path("results")
 """Where results go, relative to the working directory."""
@@ -70,7 +70,8 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser("run", help="run one scenario",
                                    description="Co-simulate one scenario and write its files.")
     parser.add_argument("--scenario", required=True,
-                        help="a shipped scenario name (undisturbed, disturbed) or a .toml file")
+                        help=f"a shipped scenario name ({', '.join(shipped_scenarios())}) "
+                             "or a .toml file")
     add_common_options(parser)
     parser.set_defaults(handler=run_command)
 

@@ -33,8 +33,8 @@ from cosim.studies.worker import RunOutcome, RunTask
 
 CONTROLLERS = ("IPBSMC", "PID", "LQR", "SMC")
 SCENARIOS = ("undisturbed", "disturbed", "mismatch")
-EXTRA_SCENARIOS = ("realistic",)
-"""Also available: the scenario the tuned gains were tuned on (aero2_hifi plant)."""
+EXTRA_SCENARIOS = ("strong_disturbance",)
+"""Also available: the lab case whose noise is comparable to gamma."""
 GAINS_DIR = Path(__file__).parent / "gains"
 DEFAULT_COMPARE_OUT = Path("results") / "compare"
 COLUMNS = (
@@ -73,7 +73,8 @@ def base_scenario(name: str, duration: float | None) -> Scenario:
     return scenario.with_changes(duration=duration, metrics=metrics)
 
 
-CASE_NOISE = {"undisturbed": False, "disturbed": True, "mismatch": True, "realistic": True}
+CASE_NOISE = {"undisturbed": False, "disturbed": True, "mismatch": True,
+              "strong_disturbance": True}
 
 
 def case_parameters(case: str) -> list[str]:

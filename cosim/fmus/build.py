@@ -74,6 +74,7 @@ FMUS = {
     "PID": FMUSpec("PID", "controller_fmu", "pid_slave", _STATEFUL),
     "LQR": FMUSpec("LQR", "controller_fmu", "lqr_slave", _STATEFUL),
     "SMC": FMUSpec("SMC", "controller_fmu", "smc_slave", _STATEFUL),
+    "Aero2Estimator": FMUSpec("Aero2Estimator", "controller_fmu", "aero2estimator_slave", _STATEFUL),
     "Aero2HIL": FMUSpec("Aero2HIL", "plant_fmu", "aero2hil_slave", _HARDWARE),
 }
 

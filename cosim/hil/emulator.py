@@ -8,8 +8,8 @@ hardware it has
 - a watchdog: with no valid command for ``watchdog`` s the motors go to 0 V (and disabled)
   until commands resume;
 - its own ±24 V clamp, whatever it is sent;
-- encoders (pitch 2880, yaw 4096 counts/rev) and rate channels in counts/s, optional rate
-  noise, and one sample of I/O delay (a command is answered with the sample of the last
+- encoders (pitch 2880, yaw 4096 counts/rev) and rate channels in counts/s derived from
+  them over the preset's ``rate_window`` (:mod:`fmu_src.sensing`), optional rate noise, and one sample of I/O delay (a command is answered with the sample of the last
   tick, and applied from the next tick on);
 - one client at a time: while a client is active (until it releases the device or the
   watchdog trips), commands from any other address are dropped; so are stale (not
@@ -31,10 +31,12 @@ from dataclasses import dataclass, field
 
 from cosim.exceptions import ConfigError
 from fmu_src.device import protocol
-from fmu_src.device.backend import HARDWARE_V_MAX, clamp_voltage, counts_of, rate_counts_of
+from fmu_src.device.backend import (HARDWARE_V_MAX, PITCH_COUNTS_PER_REV, YAW_COUNTS_PER_REV,
+                                    clamp_voltage, counts_of, rate_counts_of)
 from fmu_src.device.udp import DEFAULT_HOST, DEFAULT_PORT
 from fmu_src.parameters import load_parameter_set
 from fmu_src.plant import Aero2Plant, initial_state
+from fmu_src.sensing import Aero2Sensors
 
 DROP_REASONS = (*protocol.REASONS, "stale", "other_client", "not_finite", "injected", "error")
 PARENT_CHECK_TICKS = 100
@@ -120,6 +122,9 @@ class Emulator:
         except ValueError as exc:
             raise ConfigError(f"--preset {config.preset!r}: {exc}") from None
         self.plant = Aero2Plant(params)
+        # The protocol carries counts: the encoders are the hardware's, whatever the preset.
+        self.sensors = Aero2Sensors(params.with_values(counts_pitch=PITCH_COUNTS_PER_REV,
+                                                       counts_yaw=YAW_COUNTS_PER_REV))
         self.state = initial_state()
         self.offsets = (0, 0)
         self.session = _Session()
@@ -140,11 +145,11 @@ class Emulator:
         self._last_seq: dict[tuple[str, int], int] = {}
         self._tripped: set[tuple[str, int]] = set()
         self._started = time.perf_counter()
-        self._sample = self._measure()
+        self._sample = self._measure(0.0)
 
     # --- model ------------------------------------------------------------------------
-    def _measure(self) -> tuple[int, int, float, float]:
-        theta, psi, theta_dot, psi_dot = self.state[:4]
+    def _measure(self, t: float) -> tuple[int, int, float, float]:
+        theta, psi, theta_dot, psi_dot = self.sensors.measure(self.state, t)
         pitch, yaw = counts_of(theta, psi)
         rate_p, rate_y = rate_counts_of(theta_dot, psi_dot)
         if self.config.rate_noise > 0:
@@ -162,7 +167,7 @@ class Emulator:
             self.session = _Session()
         vp, vy = self.session.applied
         self.state = self.plant.step(self.state, vp, vy, 0.0, 0.0, dt)
-        self._sample = self._measure()
+        self._sample = self._measure(self.model_time + dt)
 
     # --- packets ----------------------------------------------------------------------
     def _drop(self, reason: str) -> None:

@@ -88,14 +88,6 @@ class Algorithm(ABC):
         """One communication step of the Python loop."""
 
 
-def _load_inputs(port: Port, row: Sequence[float]) -> None:
-    values = port.in_values
-    for i, source, j in port.links:
-        values[i] = source[j]
-    for i, column in port.signal_links:
-        values[i] = row[column]
-
-
 def _read_outputs(ports: Sequence[Port]) -> None:
     for port in ports:
         port.slave.get_reals(port.out_vrs, port.out_values)
@@ -109,7 +101,7 @@ class GaussSeidel(Algorithm):
 
     def _step(self, ports, t, h, row):
         for port in ports:
-            _load_inputs(port, row)
+            port.load_inputs(row)
             slave = port.slave
             slave.set_reals(port.in_vrs, port.in_values)
             slave.do_step(t, h)
@@ -124,7 +116,7 @@ class Jacobi(Algorithm):
 
     def _step(self, ports, t, h, row):
         for port in ports:
-            _load_inputs(port, row)
+            port.load_inputs(row)
         for port in ports:
             port.slave.set_reals(port.in_vrs, port.in_values)
             port.slave.do_step(t, h)

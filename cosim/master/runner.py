@@ -19,13 +19,17 @@ from cosim.hil.options import HILOptions, check_hil_options
 from cosim.hil.process import EmulatorProcess
 from cosim.master.native.build import load_library, unavailable_reason
 from cosim.scenarios.scenario import SIGNALS, Scenario
-from fmu_src.noise import rms
+from fmu_src.noise import scale_base
 
 from .algorithms import ALGORITHMS
 from .interrupts import DeferredInterrupts
 from .observers import Progress, Recorder, TimingRecorder
 from .slave import FMUSlave, Slave
 from .system import DEFAULT_SYSTEM, System, SystemSpec, load_system
+
+
+SWITCHING = ("gamma_theta", "gamma_psi", "phi")
+"""Controller parameters a run reports (:attr:`RunResult.switching`)."""
 
 
 @dataclass
@@ -45,6 +49,14 @@ class RunResult:
     """The HIL report (:mod:`cosim.hil.report`) when the plant is a device in the loop."""
     loop: str = ""
     """The step loop that ran: ``native`` or ``python`` (:mod:`cosim.master.algorithms`)."""
+    switching: dict[str, float] = field(default_factory=dict)
+    """The controller's switching gains gamma_theta, gamma_psi (N*m) and boundary layer phi
+    (rad/s), those it has: the metrics compare the disturbance and s with them."""
+
+    @property
+    def boundary_layer(self) -> float:
+        """The controller's phi, rad/s (nan: it has none)."""
+        return self.switching.get("phi", math.nan)
 
     @property
     def status(self) -> str:
@@ -65,7 +77,8 @@ def _apply_values(slave: Slave, defaults: dict[str, Any], overrides: dict[str, A
 
 
 def disturbance_std(scenario: Scenario, spec: SystemSpec, fmu_dir: Path) -> tuple[float, float] | None:
-    """Standard deviation (V) of the noise on (dVp, dVy): stated, or scale x undisturbed RMS.
+    """Standard deviation (V) of the noise on (dVp, dVy): stated, or ``scale`` times the
+    undisturbed voltage's statistic (:func:`fmu_src.noise.scale_base`).
 
     The calibration run is a simulation: with a device in the loop it runs on the
     simulated plant (``Aero2Plant``), never on the device.
@@ -84,7 +97,8 @@ def disturbance_std(scenario: Scenario, spec: SystemSpec, fmu_dir: Path) -> tupl
         raise KeyboardInterrupt("interrupted during the disturbance calibration") from None
     if not base.complete:
         raise FMUError(f"calibration run for the disturbance failed: {base.error}")
-    return d.scale * rms(base.columns["Vp"]), d.scale * rms(base.columns["Vy"])
+    return (d.scale * scale_base(base.columns["Vp"], d.relative_to),
+            d.scale * scale_base(base.columns["Vy"], d.relative_to))
 
 
 def run_scenario(scenario: Scenario, spec: SystemSpec | None = None,
@@ -209,10 +223,17 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
         _apply_values(plant, scenario.plant_start_values(), scenario.plant_values, scenario, "plant")
         if device_values is not None:
             plant.set_start_values(device_values)
-        _apply_values(slaves[spec.controller], scenario.controller_start_values(),
+        controller = slaves[spec.controller]
+        _apply_values(controller, scenario.controller_start_values(),
                       scenario.controller_values, scenario, "controller")
-        for slave in slaves.values():
-            slave.initialize(0.0, scenario.duration)
+        if spec.estimator is not None:
+            _apply_values(slaves[spec.estimator], scenario.estimator_start_values(),
+                          scenario.estimator_values, scenario, "estimator")
+        elif scenario.estimator_values:
+            raise ConfigError(f"{scenario.source}: table [estimator]: the system "
+                              f"{spec.source} has no estimator component")
+        system.initialize(0.0, scenario.duration, signals[0].tolist())
+        switching = controller.get_values([n for n in SWITCHING if n in controller.variables])
         recorder = Recorder(system, scenario.steps, 0.0, scenario.step)
         timing = TimingRecorder(plant, scenario.steps) if is_device(plant) else None
         algorithm = ALGORITHMS[algorithm_name](loop)
@@ -246,7 +267,7 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
                            complete=error is None, error=error, wall_time=wall,
                            disturbance_std=std, v_max=scenario.plant_parameters().V_max,
                            hil=timing.report(scenario.step) if timing is not None else None,
-                           loop=algorithm.used_loop)
+                           loop=algorithm.used_loop, switching=switching)
     finally:
         if bar is not None:
             bar.close()

@@ -6,6 +6,7 @@ Call sequence (the master follows it; a slave may rely on it)::
     slave = FMUSlave(path, name)       # load, extract, instantiate
     slave.set_start_values({...})      # parameters and start values, by name
     slave.initialize(t0, t_stop)       # setupExperiment, enter/exitInitializationMode
+                                       # (or enter_initialization, set inputs, exit_initialization)
     loop k: slave.set_reals(vrs, values); slave.do_step(t0 + k*h, h); slave.get_reals(vrs, out)
             (or the same three FMI calls from C, through slave.fmi_functions())
     slave.terminate()                  # always, also after a failure
@@ -100,8 +101,18 @@ class Slave(ABC):
         """Set parameters and start values by name (before :meth:`initialize`)."""
 
     @abstractmethod
+    def enter_initialization(self, start_time: float, stop_time: float | None) -> None:
+        """Set up the experiment and enter initialisation mode (inputs may be set and
+        outputs read there, before :meth:`exit_initialization`)."""
+
+    @abstractmethod
+    def exit_initialization(self) -> None:
+        """Leave initialisation mode: the slave computes its initial state and outputs."""
+
     def initialize(self, start_time: float, stop_time: float | None) -> None:
-        """Set up the experiment and leave initialisation mode."""
+        """Set up the experiment and leave initialisation mode, with the inputs as they are."""
+        self.enter_initialization(start_time, stop_time)
+        self.exit_initialization()
 
     @abstractmethod
     def set_reals(self, vrs: ctypes.Array, values: ctypes.Array) -> None:
@@ -273,14 +284,19 @@ class FMUSlave(Slave):
     def _error_logged(self) -> bool:
         return any(status in ("error", "fatal") for status, _, _ in self.messages)
 
-    def initialize(self, start_time: float, stop_time: float | None) -> None:
+    def enter_initialization(self, start_time: float, stop_time: float | None) -> None:
         self._time = start_time
         self._terminated = False
         fmu = self._fmu
+        self._initializing(lambda: (fmu.setupExperiment(startTime=start_time, stopTime=stop_time),
+                                    fmu.enterInitializationMode()))
+
+    def exit_initialization(self) -> None:
+        self._initializing(self._fmu.exitInitializationMode)
+
+    def _initializing(self, call) -> None:
         try:
-            fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
-            fmu.enterInitializationMode()
-            fmu.exitInitializationMode()
+            call()
         except Exception as exc:
             raise FMUError(f"{self.name}: initialisation failed: {exc}{self._last_message()}") from None
         if self._error_logged():

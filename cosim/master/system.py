@@ -16,6 +16,9 @@ from .slave import Slave, vr_array
 
 SYSTEM_DIR = Path(__file__).parent / "systems"
 DEFAULT_SYSTEM = SYSTEM_DIR / "aero2_ipbsmc.toml"
+"""Plant, estimator and controller: the loop as a lab runs it."""
+DIRECT_SYSTEM = SYSTEM_DIR / "aero2_ipbsmc_direct.toml"
+"""Plant and controller alone, the controller reading the plant's sensors."""
 SIGNAL_SOURCE = "scenario"
 
 
@@ -45,6 +48,9 @@ class SystemSpec:
         Stepping order for Gauss-Seidel.
     plant, controller : str
         Components that ``--plant`` and ``--controller`` replace.
+    estimator : str or None
+        The component that gives the controller its angles and rates (a scenario's
+        ``[estimator]`` values go to it); None when the controller reads the plant directly.
     source : Path
         The file it was read from (errors name it).
     """
@@ -56,6 +62,7 @@ class SystemSpec:
     controller: str
     source: Path
     description: str = ""
+    estimator: str | None = None
 
     def replace_fmu(self, role: str, fmu: str) -> None:
         """Point the ``plant`` or ``controller`` component at another FMU."""
@@ -92,9 +99,10 @@ def load_system(path: Path | str = DEFAULT_SYSTEM) -> SystemSpec:
     order = f.get("order", list, list(components))
     plant = f.get("plant", str)
     controller = f.get("controller", str)
+    estimator = f.get("estimator", str, None)
     f.done()
-    for role, name in (("plant", plant), ("controller", controller)):
-        if name not in components:
+    for role, name in (("plant", plant), ("controller", controller), ("estimator", estimator)):
+        if name is not None and name not in components:
             raise ConfigError(f"{path}: field {role!r} names {name!r}, which is not a component")
     if sorted(order) != sorted(components):
         raise ConfigError(f"{path}: field 'order' must list every component once: {order}")
@@ -102,7 +110,8 @@ def load_system(path: Path | str = DEFAULT_SYSTEM) -> SystemSpec:
         for comp in (conn.source, conn.target):
             if comp not in components and comp != SIGNAL_SOURCE:
                 raise ConfigError(f"{path}: connection '{conn}' names unknown component {comp!r}")
-    return SystemSpec(components, connections, order, plant, controller, path, description)
+    return SystemSpec(components, connections, order, plant, controller, path, description,
+                      estimator)
 
 
 @dataclass
@@ -121,6 +130,14 @@ class Port:
     """(input index, source output buffer, source index) per connection into this slave."""
     signal_links: list[tuple[int, int]] = field(default_factory=list)
     """(input index, signal column) per scenario signal into this slave."""
+
+    def load_inputs(self, row) -> None:
+        """Fill the input buffer from the sources' output buffers and the signal ``row``."""
+        values = self.in_values
+        for i, source, j in self.links:
+            values[i] = source[j]
+        for i, column in self.signal_links:
+            values[i] = row[column]
 
 
 class System:
@@ -141,6 +158,26 @@ class System:
         self.signal_names = list(signal_names)
         self.ports = {name: self._port(name, slave) for name, slave in slaves.items()}
         self._wire()
+
+    def initialize(self, start_time: float, stop_time: float | None, row) -> None:
+        """Initialise every slave with its connected inputs at ``start_time``.
+
+        All enter initialisation mode; then, in stepping order, each gets its inputs (from
+        the outputs its sources have now, and the scenario's signals of the first step,
+        ``row``) and leaves initialisation mode, and its outputs are read again. A slave
+        whose initial state depends on its inputs (a controller that starts its integral on
+        the sliding surface, an estimator) so starts from the plant's initial state.
+        """
+        ports = self.ordered_ports()
+        for port in ports:
+            port.slave.enter_initialization(start_time, stop_time)
+        for port in ports:
+            port.slave.get_reals(port.out_vrs, port.out_values)
+        for port in ports:
+            port.load_inputs(row)
+            port.slave.set_reals(port.in_vrs, port.in_values)
+            port.slave.exit_initialization()
+            port.slave.get_reals(port.out_vrs, port.out_values)
 
     def _var(self, comp: str, name: str, conn: Connection):
         var = self.slaves[comp].variables.get(name)

@@ -21,7 +21,8 @@ def _figure(title: str):
 
 
 def plot_run(result: RunResult, out_dir: Path) -> list[Path]:
-    """Write tracking.png, errors.png, voltages.png (and disturbances.png if any)."""
+    """Write tracking.png, errors.png, voltages.png (and sensing.png when the plant reports
+    its true state, disturbances.png when there is a disturbance)."""
     c = result.columns
     t = c["time"]
     name = result.scenario.name
@@ -30,7 +31,7 @@ def plot_run(result: RunResult, out_dir: Path) -> list[Path]:
     fig, axes = _figure(f"{name}: tracking (paper figs. 2, 5)")
     for ax, (axis, label, unit) in zip(axes, _AXES):
         ax.plot(t, c[f"{axis}_ref"], "k--", lw=1.2, label="reference")
-        ax.plot(t, c[axis], lw=1.2, label="measured")
+        ax.plot(t, c.get(f"{axis}_true", c[axis]), lw=1.2, label="true")
         ax.set_ylabel(f"{label} ({unit})")
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right")
@@ -38,7 +39,7 @@ def plot_run(result: RunResult, out_dir: Path) -> list[Path]:
 
     fig, axes = _figure(f"{name}: tracking error")
     for ax, (axis, label, unit) in zip(axes, _AXES):
-        ax.plot(t, c[axis] - c[f"{axis}_ref"], lw=1.0)
+        ax.plot(t, c.get(f"{axis}_true", c[axis]) - c[f"{axis}_ref"], lw=1.0)
         ax.set_ylabel(f"e_{axis} ({unit})")
         ax.grid(alpha=0.3)
     written.append(_save(fig, out_dir / "errors.png"))
@@ -50,6 +51,9 @@ def plot_run(result: RunResult, out_dir: Path) -> list[Path]:
         ax.grid(alpha=0.3)
     written.append(_save(fig, out_dir / "voltages.png"))
 
+    if all(f"{axis}_true" in c for axis in ("theta", "psi")):
+        written.append(plot_sensing(result, out_dir / "sensing.png"))
+
     if result.disturbance_std is not None:
         fig, axes = _figure(f"{name}: disturbances (paper fig. 4)")
         for ax, volt in zip(axes, ("dVp", "dVy")):
@@ -58,6 +62,30 @@ def plot_run(result: RunResult, out_dir: Path) -> list[Path]:
             ax.grid(alpha=0.3)
         written.append(_save(fig, out_dir / "disturbances.png"))
     return written
+
+
+def plot_sensing(result: RunResult, path: Path, window: tuple[float, float] = (0.0, 2.0)) -> Path:
+    """sensing.png: per axis, the true angle beside the one the controller was given, and
+    the true rate beside the estimated one, over ``window`` (s; the transient, where the
+    estimator works hardest)."""
+    c = result.columns
+    t = c["time"]
+    shown = (t >= window[0]) & (t <= window[1])
+    fig, axes = plt.subplots(2, 2, figsize=(10, 5.5), sharex=True, constrained_layout=True)
+    fig.suptitle(f"{result.scenario.name}: what the controller is given against the truth")
+    for column, (axis, label, unit) in enumerate(_AXES):
+        angle, rate = axes[0][column], axes[1][column]
+        angle.plot(t[shown], c[f"{axis}_true"][shown], "k", lw=1.4, label="true")
+        angle.step(t[shown], c[axis][shown], where="post", lw=0.9, label="measured")
+        angle.set_ylabel(f"{label} ({unit})")
+        rate.plot(t[shown], c[f"{axis}_dot_true"][shown], "k", lw=1.4, label="true")
+        rate.plot(t[shown], c[f"{axis}_dot"][shown], lw=0.9, label="estimated")
+        rate.set_ylabel(f"{label} rate ({unit}/s)")
+        rate.set_xlabel("time (s)")
+        for ax in (angle, rate):
+            ax.grid(alpha=0.3)
+            ax.legend(loc="best")
+    return _save(fig, path)
 
 
 def _save(fig, path: Path) -> Path:

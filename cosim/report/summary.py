@@ -20,15 +20,45 @@ PAPER = {
 }
 
 
+def disturbance_report(result: RunResult) -> dict[str, Any] | None:
+    """The disturbance against what the controller's switching term can reject.
+
+    Per axis: the noise std on each motor (V), the torque std it causes on the plant
+    (N*m, from the plant's D_t Lambda, the motors' noises independent), the controller's
+    gamma (N*m) and their ratio, and gamma's voltage equivalent gamma / (D_t K_axis,axis)
+    (V): the front-motor voltage whose torque is gamma on pitch, the rear one's on yaw.
+    The switching term rejects a matched torque disturbance that stays below gamma.
+    """
+    if result.disturbance_std is None:
+        return None
+    p = result.scenario.plant_parameters()
+    std_p, std_y = result.disturbance_std
+    torque_std = {"theta": p.D_t * math.hypot(p.Kpp * std_p, p.Kpy * std_y),
+                  "psi": p.D_t * math.hypot(p.Kyp * std_p, p.Kyy * std_y)}
+    own_gain = {"theta": p.D_t * p.Kpp, "psi": p.D_t * p.Kyy}
+    axes = {}
+    for axis in ("theta", "psi"):
+        gamma = result.switching.get(f"gamma_{axis}", math.nan)
+        axes[axis] = {"torque_std_Nm": torque_std[axis], "gamma_Nm": gamma,
+                      "torque_std_over_gamma": torque_std[axis] / gamma if gamma > 0 else math.nan,
+                      "gamma_voltage_equivalent_V": gamma / own_gain[axis]}
+    d = result.scenario.disturbance
+    return {"std_V": [std_p, std_y],
+            "given_as": "std" if d.std is not None else f"{d.scale:g} x {d.relative_to}",
+            **axes}
+
+
 def summarize(result: RunResult) -> dict[str, Any]:
     """metrics.json content: status, scenario settings and every metric."""
     s = result.scenario
     metrics = run_metrics(result.columns, s.step, result.v_max, s.metrics.settling_band,
-                          s.metrics.steady_state_from) if len(result.columns["time"]) > 1 else {}
+                          s.metrics.steady_state_from, result.boundary_layer
+                          ) if len(result.columns["time"]) > 1 else {}
     t = result.columns["time"]
     after_15 = {}
     for axis in ("theta", "psi"):
-        e = result.columns[axis] - result.columns[f"{axis}_ref"]
+        angle = result.columns.get(f"{axis}_true", result.columns[axis])
+        e = angle - result.columns[f"{axis}_ref"]
         late = abs(e[t >= 15.0])
         after_15[axis] = float(late.max()) if len(late) else math.nan
     return {
@@ -45,6 +75,7 @@ def summarize(result: RunResult) -> dict[str, Any]:
         "plant_values": s.plant_values,
         "V_max": result.v_max if math.isfinite(result.v_max) else "inf",
         "disturbance_std_V": list(result.disturbance_std) if result.disturbance_std else None,
+        "disturbance": disturbance_report(result),
         "wall_time_s": result.wall_time,
         "step_loop": result.loop,
         "real_time_factor": (s.step * len(t) / result.wall_time) if result.wall_time > 0 else None,

@@ -16,9 +16,9 @@ from cosim.exceptions import ConfigError
 from cosim.tomlfile import Fields, read_toml, resolve_shipped
 from fmu_src.control import GAIN_NAMES, IPBSMCGains
 from fmu_src.exceptions import ParameterError
-from fmu_src.noise import BandLimitedWhiteNoise
+from fmu_src.noise import RELATIVE_TO, BandLimitedWhiteNoise
 from fmu_src.parameters import PlantParameters, load_parameter_set
-from fmu_src.reference import Sinusoid
+from fmu_src.reference import Ramp, Reference, Sinusoid, Step
 from fmu_src.simulation import ClosedLoopCase
 
 SCENARIO_DIR = Path(__file__).parent
@@ -31,13 +31,15 @@ SIGNALS = ("theta_ref", "psi_ref", "theta_ref_dot", "psi_ref_dot", "theta_ref_dd
 class Disturbance:
     """Band-limited white noise added to both motor inputs (dVp, dVy).
 
-    With ``std`` unset, the standard deviation of each axis is ``scale`` times the RMS of
-    that axis' voltage in the same scenario run undisturbed (the paper's "10% of the control
-    signal"); that calibration run is made first.
+    With ``std`` unset, the standard deviation of each axis is ``scale`` times a statistic
+    of that axis' voltage in the same scenario run undisturbed (the paper's "10% of the
+    control signal"; ``relative_to`` says which, :func:`fmu_src.noise.scale_base`); that
+    calibration run is made first.
     """
 
     enabled: bool = False
     scale: float = 0.10
+    relative_to: str = "rms"
     sample_time: float = 0.01
     seed: int = 1
     std: tuple[float, float] | None = None
@@ -61,8 +63,10 @@ class Scenario:
     controller_set: str
     plant_values: dict[str, Any]
     controller_values: dict[str, Any]
-    reference_theta: Sinusoid
-    reference_psi: Sinusoid
+    reference_theta: Sinusoid | Reference
+    """Pitch reference: a :class:`Sinusoid` for the plain form of ``[reference.theta]``,
+    else a :class:`Reference` (see :func:`_reference`)."""
+    reference_psi: Sinusoid | Reference
     duration: float
     step: float
     algorithm: str
@@ -71,6 +75,8 @@ class Scenario:
     source: Path | None = None
     controller_for: str = "IPBSMC"
     """The controller (FMU model identifier) that the ``[controller]`` gains are for."""
+    estimator_values: dict[str, Any] = field(default_factory=dict)
+    """``[estimator]``: parameters of the system's estimator component (its method...)."""
 
     @property
     def steps(self) -> int:
@@ -118,6 +124,13 @@ class Scenario:
         """Every controller FMU parameter the scenario decides."""
         return {**self.controller_model().as_dict(), **self.controller_values}
 
+    def estimator_start_values(self) -> dict[str, Any]:
+        """Every estimator FMU parameter the scenario decides: its model is the
+        controller's (both run on the controller's side), its sample time the scenario's
+        step, then the ``[estimator]`` values."""
+        return {**self.controller_model().as_dict(), "sample_time": self.step,
+                **self.estimator_values}
+
     def closed_loop_case(self, disturbance_std: tuple[float, float] | None = None) -> ClosedLoopCase:
         """The same run for :func:`fmu_src.simulation.simulate_closed_loop` (direct, no FMI)."""
         gains = IPBSMCGains(**{k: v for k, v in self.controller_values.items() if k in GAIN_NAMES})
@@ -127,6 +140,7 @@ class Scenario:
                               gains=gains, reference_theta=self.reference_theta,
                               reference_psi=self.reference_psi, duration=self.duration,
                               step=self.step, x0=x0,
+                              integral_init=self.controller_values.get("integral_init", "surface"),
                               disturbance=None if disturbance_std is None
                               else self.signals(disturbance_std)[:, 6:8])
 
@@ -145,28 +159,111 @@ class Scenario:
         return out
 
 
+def shipped_scenarios() -> list[str]:
+    """Names of the scenarios that ship with the project."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
 def resolve_scenario_path(name_or_path: str | Path) -> Path:
     """The file of a shipped scenario name or a path."""
     return resolve_shipped(name_or_path, SCENARIO_DIR, "scenario")
 
 
-def _sinusoid(f: Fields) -> Sinusoid:
-    result = Sinusoid(f.get("amplitude", float, 0.0), f.get("frequency", float, 0.0),
-                      f.get("phase", float, 0.0), f.get("offset", float, 0.0))
+MAX_REFERENCE_COMPONENTS = 100
+"""Most sinusoids, steps and ramps together in one axis' reference (each costs a pass over
+the run's times in :meth:`Scenario.signals`: about 20 ms per sinusoid per 1e5 steps)."""
+_COMPOSITE_FIELDS = ("sinusoids", "steps", "ramps", "prefilter_omega")
+
+
+def _field(f: Fields, key: str) -> str:
+    return f"{f.where}.{key}" if f.where else key
+
+
+def _finite(f: Fields, key: str, default: Any = ...) -> float:
+    value = f.get(key, float, default)
+    if not math.isfinite(value):
+        raise ConfigError(f"{f.source}: field {_field(f, key)!r} must be finite, got {value!r}")
+    return value
+
+
+def _frequency(f: Fields, key: str, nyquist: float, default: Any = ...) -> float:
+    value = _finite(f, key, default)
+    if value < 0:
+        raise ConfigError(f"{f.source}: field {_field(f, key)!r} must be >= 0")
+    if value > nyquist:
+        raise ConfigError(f"{f.source}: field {_field(f, key)!r} ({value!r} Hz) is above half "
+                          f"the sample rate, 1/(2 step) = {nyquist!r} Hz")
+    return value
+
+
+def _items(f: Fields, key: str) -> list[Fields]:
+    items = f.get(key, list, [])
+    for i, item in enumerate(items):
+        if not isinstance(item, dict):
+            raise ConfigError(f"{f.source}: field '{_field(f, key)}[{i}]' must be a table "
+                              f"({{...}}), got {item!r}")
+    return [Fields(item, f.source, f"{_field(f, key)}[{i}]") for i, item in enumerate(items)]
+
+
+def _reference(f: Fields, step: float) -> Sinusoid | Reference:
+    """One axis' ``[reference.<axis>]``.
+
+    The plain form, ``amplitude``, ``frequency`` (Hz), ``phase``, ``offset`` (all optional,
+    0 by default), is one :class:`Sinusoid`, as it always was. With any of ``sinusoids =
+    [{amplitude, frequency, phase}, ...]``, ``steps = [{time, size}, ...]``, ``ramps =
+    [{time, slope}, ...]`` or ``prefilter_omega`` (rad/s, required with a step or a ramp)
+    it is a :class:`Reference`: ``offset``, then the plain-form sinusoid if one of its
+    fields is given, then the listed ones. Frequencies lie in [0, 1/(2 step)].
+    """
+    nyquist = 0.5 / step
+    plain = Sinusoid(_finite(f, "amplitude", 0.0), _frequency(f, "frequency", nyquist, 0.0),
+                     _finite(f, "phase", 0.0), _finite(f, "offset", 0.0))
+    if not any(key in f.data for key in _COMPOSITE_FIELDS):
+        f.done()
+        return plain
+    lists = {key: _items(f, key) for key in ("sinusoids", "steps", "ramps")}
+    given = any(key in f.data for key in ("amplitude", "frequency", "phase"))
+    count = given + sum(len(items) for items in lists.values())
+    if count > MAX_REFERENCE_COMPONENTS:
+        counts = ", ".join(f"{len(items)} {key}" for key, items in lists.items())
+        raise ConfigError(f"{f.source}: field {f.where!r} has {count} components ({counts}"
+                          f"{', 1 sinusoid in its own fields' if given else ''}): at most "
+                          f"{MAX_REFERENCE_COMPONENTS}")
+    omega = f.get("prefilter_omega", float, None)
     f.done()
-    if result.frequency < 0:
-        raise ConfigError(f"{f.source}: field '{f.where}.frequency' must be >= 0")
-    return result
+    if omega is not None and not (math.isfinite(omega) and 0 < omega <= math.pi / step):
+        raise ConfigError(f"{f.source}: field {_field(f, 'prefilter_omega')!r} must be > 0 and "
+                          f"at most pi/step = {math.pi / step!r} rad/s (the sample rate's "
+                          f"Nyquist angular frequency), got {omega!r}")
+    if omega is None and (lists["steps"] or lists["ramps"]):
+        kind = "steps" if lists["steps"] else "ramps"
+        raise ConfigError(f"{f.source}: missing field {_field(f, 'prefilter_omega')!r}: the "
+                          f"{kind} in {_field(f, kind)!r} go through a critically damped "
+                          "second-order prefilter of this natural frequency (rad/s)")
+    sinusoids = [Sinusoid(plain.amplitude, plain.frequency, plain.phase)] if given else []
+    for item in lists["sinusoids"]:
+        sinusoids.append(Sinusoid(_finite(item, "amplitude"),
+                                  _frequency(item, "frequency", nyquist),
+                                  _finite(item, "phase", 0.0)))
+        item.done()
+    steps, ramps = [], []
+    for item in lists["steps"]:
+        steps.append(Step(_finite(item, "time"), _finite(item, "size")))
+        item.done()
+    for item in lists["ramps"]:
+        ramps.append(Ramp(_finite(item, "time"), _finite(item, "slope")))
+        item.done()
+    return Reference(plain.offset, tuple(sinusoids), tuple(steps), tuple(ramps), omega)
 
 
 def _values(f: Fields) -> dict[str, Any]:
     values = {}
     for key, value in f.data.items():
-        if isinstance(value, bool | int | float):
+        if isinstance(value, bool | int | float | str):
             values[key] = value
         else:
-            raise ConfigError(f"{f.source}: field '{f.where}.{key}' must be a number or a "
-                              f"boolean, got {value!r}")
+            raise ConfigError(f"{f.source}: field '{f.where}.{key}' must be a number, a "
+                              f"boolean or a string, got {value!r}")
     return values
 
 
@@ -199,12 +296,13 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         algorithm=f.get("algorithm", str, "gauss-seidel"),
         plant_values=_values(f.table("plant")),
         controller_values=_values(f.table("controller")),
-        reference_theta=_sinusoid(f.table("reference").table("theta")),
-        reference_psi=_sinusoid(f.table("reference").table("psi")),
+        reference_theta=_reference(f.table("reference").table("theta"), f.positive("step", 0.002)),
+        reference_psi=_reference(f.table("reference").table("psi"), f.positive("step", 0.002)),
         disturbance=_disturbance(f.table("disturbance")),
         metrics=_metric_windows(f.table("metrics")),
         source=path,
         controller_for=f.get("gains_for", str, "IPBSMC"),
+        estimator_values=_values(f.table("estimator")),
     )
     reference = f.table("reference")
     for axis in reference.data:
@@ -232,6 +330,7 @@ def _disturbance(f: Fields) -> Disturbance:
     result = Disturbance(
         enabled=f.get("enabled", bool, False),
         scale=f.get("scale", float, 0.10),
+        relative_to=f.get("relative_to", str, "rms"),
         sample_time=f.positive("sample_time", 0.01),
         seed=f.get("seed", int, 1),
         std=tuple(float(v) for v in std) if std is not None else None,
@@ -239,6 +338,9 @@ def _disturbance(f: Fields) -> Disturbance:
     f.done()
     if not (math.isfinite(result.scale) and result.scale >= 0):
         raise ConfigError(f"{f.source}: field 'disturbance.scale' must be >= 0")
+    if result.relative_to not in RELATIVE_TO:
+        raise ConfigError(f"{f.source}: field 'disturbance.relative_to' must be "
+                          f"{' or '.join(map(repr, RELATIVE_TO))}, got {result.relative_to!r}")
     return result
 
 

@@ -27,9 +27,10 @@ from typing import Any
 
 from cosim.exceptions import ConfigError
 from cosim.fmus.lookup import resolve_fmu
-from cosim.master.system import SIGNAL_SOURCE, SystemSpec
+from cosim.master.system import DIRECT_SYSTEM, SIGNAL_SOURCE, SystemSpec
 from cosim.scenarios.scenario import Scenario
 from cosim.studies.plan import check_scenario_values
+from fmu_src.reference import Sinusoid
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -60,21 +61,54 @@ class ExportedComponent:
     """Variables exposed as connectors: the connected ones and every output."""
 
 
+def _internal_sinusoid(reference: Any) -> Sinusoid | None:
+    """``reference`` as the controller's internal reference (one sinusoid plus an offset),
+    or None when it cannot be one (steps, ramps, several sinusoids)."""
+    if isinstance(reference, Sinusoid):
+        return reference
+    as_sinusoid = getattr(reference, "as_sinusoid", None)
+    return as_sinusoid() if as_sinusoid is not None else None
+
+
 def internal_reference_values(scenario: Scenario) -> dict[str, bool | float]:
-    """Controller parameters that make it track the scenario's reference sinusoids itself."""
+    """Controller parameters that make it track the scenario's reference sinusoids itself
+    (see :func:`exportable` for the references that can be expressed so)."""
     values: dict[str, bool | float] = {"internal_reference": True}
     for axis, ref in (("theta", scenario.reference_theta), ("psi", scenario.reference_psi)):
+        plain = _internal_sinusoid(ref)
+        if plain is None:
+            raise ConfigError(_inexpressible(scenario, axis, ref))
         for name in REFERENCE_FIELDS:
-            values[f"{axis}_ref_{name}"] = float(getattr(ref, name))
+            values[f"{axis}_ref_{name}"] = float(getattr(plain, name))
     return values
 
 
+def _inexpressible(scenario: Scenario, axis: str, ref: Any) -> str:
+    where = scenario.source if scenario.source is not None else f"scenario {scenario.name!r}"
+    if getattr(ref, "steps", ()):
+        field, what = "steps", "a prefiltered step"
+    elif getattr(ref, "ramps", ()):
+        field, what = "ramps", "a prefiltered ramp"
+    elif len(getattr(ref, "sinusoids", ())) > 1:
+        field, what = "sinusoids", "a sum of sinusoids"
+    else:
+        field, what = "", f"a {type(ref).__name__}"
+    name = f"reference.{axis}" + (f".{field}" if field else "")
+    return (f"{where}: field {name!r}: {what} cannot be expressed by the controller's internal "
+            "reference (one sinusoid plus an offset), which an SSP or a container FMU uses; "
+            f"export a scenario whose reference.{axis} is one sinusoid")
+
+
 def exportable(scenario: Scenario) -> None:
-    """Raise :class:`ConfigError` if ``scenario`` needs a signal source (its disturbance)."""
+    """Raise :class:`ConfigError` if ``scenario`` needs a signal source: its disturbance, or
+    a reference that is not one sinusoid plus an offset (steps, ramps, several sinusoids)."""
     if scenario.disturbance.enabled:
         raise ConfigError(f"{scenario.source}: field 'disturbance.enabled' is true: the noise on "
                           "dVp/dVy needs a signal source, which an SSP or a container FMU does "
                           "not have; export a scenario without a disturbance")
+    for axis, ref in (("theta", scenario.reference_theta), ("psi", scenario.reference_psi)):
+        if _internal_sinusoid(ref) is None:
+            raise ConfigError(_inexpressible(scenario, axis, ref))
 
 
 def _connected(spec: SystemSpec, name: str) -> list[str]:
@@ -107,6 +141,8 @@ def export_components(scenario: Scenario, spec: SystemSpec,
     # As the runner sets them: the defaults the FMU has, then the scenario's own values.
     settings = {spec.plant: (scenario.plant_start_values(), scenario.plant_values),
                 spec.controller: (scenario.controller_start_values(), scenario.controller_values)}
+    if spec.estimator is not None:
+        settings[spec.estimator] = (scenario.estimator_start_values(), scenario.estimator_values)
     components = []
     for name in spec.order:
         path = paths[name]
@@ -325,6 +361,11 @@ def fmpy_parameter_set(ssp_file: Path):
         for binding in component.parameterBindings:
             for values in binding.parameterValues:
                 for p in values.parameters:
+                    if p.type not in convert:  # fmpy.ssp's setter knows no String
+                        raise ConfigError(
+                            f"{ssp_file}: {component.name}.{p.name} is a {p.type} parameter, "
+                            f"which fmpy.ssp cannot set: export the system without it (e.g. "
+                            f"--system {DIRECT_SYSTEM}) or run the package in libcosim")
                     param = Parameter(name=f"{component.name}.{p.name}")
                     param.type, param.value = p.type, convert[p.type](p.value)
                     result.parameters.append(param)

@@ -20,7 +20,8 @@ from cosim.scenarios.scenario import Scenario
 
 @dataclass(frozen=True)
 class Target:
-    """Where a study parameter goes: ``role`` is ``plant``, ``controller`` or ``disturbance``."""
+    """Where a study parameter goes: ``role`` is ``plant``, ``controller``, ``estimator`` or
+    ``disturbance``."""
 
     name: str
     role: str
@@ -36,7 +37,7 @@ def check_names(names: list[str], plot_metrics: tuple[str, ...], spec: SystemSpe
     from fmpy import read_model_description
 
     parameters = {}
-    for role in ("plant", "controller"):
+    for role in _roles(spec):
         component = getattr(spec, role)
         md = read_model_description(str(fmu_paths[component]), validate=False)
         entry = (role, {v.name: v for v in md.modelVariables if v.causality == "parameter"})
@@ -80,7 +81,8 @@ def check_scenario_values(scenario: Scenario, spec: SystemSpec, fmu_paths: dict[
     checked once before a study, not found wrong by every run."""
     from fmpy import read_model_description
 
-    for role, values in (("plant", scenario.plant_values), ("controller", scenario.controller_values)):
+    for role in _roles(spec):
+        values = _table(scenario, role)
         component = getattr(spec, role)
         md = read_model_description(str(fmu_paths[component]), validate=False)
         known = {v.name for v in md.modelVariables if v.causality in ("parameter", "input")}
@@ -90,16 +92,26 @@ def check_scenario_values(scenario: Scenario, spec: SystemSpec, fmu_paths: dict[
                                   f"({fmu_paths[component].name}) has no parameter {name!r}")
 
 
+def _roles(spec: SystemSpec) -> tuple[str, ...]:
+    return ("plant", "controller") + (("estimator",) if spec.estimator is not None else ())
+
+
+def _table(scenario: Scenario, role: str) -> dict[str, Any]:
+    """The scenario's own values for the component of ``role`` (``[plant]``, ...)."""
+    return getattr(scenario, f"{role}_values")
+
+
 def nominal_values(scenario: Scenario, targets: dict[str, Target]) -> dict[str, float]:
     """The value each parameter has in the scenario (or its FMU start value)."""
-    plant, controller = scenario.plant_start_values(), scenario.controller_start_values()
+    tables = {"plant": scenario.plant_start_values(),
+              "controller": scenario.controller_start_values(),
+              "estimator": scenario.estimator_start_values()}
     values = {}
     for name, t in targets.items():
         if t.role == "disturbance":
             values[name] = float(getattr(scenario.disturbance, t.variable))
         else:
-            table = plant if t.role == "plant" else controller
-            values[name] = _number(table.get(t.variable, t.start), t.type)
+            values[name] = _number(tables[t.role].get(t.variable, t.start), t.type)
     return values
 
 
@@ -115,7 +127,7 @@ def _number(value: Any, kind: str) -> float:
 def scenario_for_run(scenario: Scenario, targets: dict[str, Target], values: dict[str, Any],
                      calm_rms: tuple[float, float] | None) -> tuple[Scenario, tuple[float, float] | None]:
     """The scenario of one run and its noise standard deviation (V, per motor)."""
-    plant, controller = dict(scenario.plant_values), dict(scenario.controller_values)
+    tables = {role: dict(_table(scenario, role)) for role in ("plant", "controller", "estimator")}
     disturbance = scenario.disturbance
     for name, value in values.items():
         t = targets[name]
@@ -123,14 +135,13 @@ def scenario_for_run(scenario: Scenario, targets: dict[str, Target], values: dic
             value = int(round(value))
         elif t.type == "Boolean":
             value = bool(value)
-        if t.role == "plant":
-            plant[t.variable] = value
-        elif t.role == "controller":
-            controller[t.variable] = value
-        else:
+        if t.role == "disturbance":
             disturbance = replace(disturbance, **{t.variable: value})
-    run = scenario.with_changes(plant_values=plant, controller_values=controller,
-                                disturbance=disturbance)
+        else:
+            tables[t.role][t.variable] = value
+    run = scenario.with_changes(plant_values=tables["plant"],
+                                controller_values=tables["controller"],
+                                estimator_values=tables["estimator"], disturbance=disturbance)
     if not disturbance.enabled:
         return run, None
     if disturbance.std is not None:

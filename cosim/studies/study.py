@@ -22,7 +22,7 @@ from cosim.hil.device import declares_device
 from cosim.master.runner import run_scenario
 from cosim.master.system import SystemSpec, load_system
 from cosim.scenarios.scenario import Scenario
-from fmu_src.noise import rms
+from fmu_src.noise import scale_base
 
 from .engine import Engine, make_engine
 from .file import Study
@@ -84,8 +84,9 @@ def prepare(scenario: Scenario, names: list[str], plot_metrics: tuple[str, ...],
 
 
 def calibrate_noise(scenario: Scenario, base: SystemSpec, fmu_dir: Path) -> tuple[float, float] | None:
-    """RMS voltages (V) of the scenario run undisturbed with the system's own controller
-    (IPBSMC): the base of the noise level, the same whichever controller a study runs, so
+    """The voltage statistics (V; RMS or peak/3, :func:`fmu_src.noise.scale_base`) of the
+    scenario run undisturbed with the system's own controller (IPBSMC): the base of the
+    noise level, the same whichever controller a study runs, so
     that every controller meets the same noise. None without a disturbance to scale."""
     d = scenario.disturbance
     if not d.enabled or d.std is not None:
@@ -97,7 +98,8 @@ def calibrate_noise(scenario: Scenario, base: SystemSpec, fmu_dir: Path) -> tupl
     result = run_scenario(calm, base, fmu_dir, progress=False)
     if not result.complete:
         raise FMUError(f"calibration run of the nominal scenario failed: {result.error}")
-    return rms(result.columns["Vp"]), rms(result.columns["Vy"])
+    return (scale_base(result.columns["Vp"], d.relative_to),
+            scale_base(result.columns["Vy"], d.relative_to))
 
 
 class RunBar:

@@ -109,7 +109,8 @@ class Workspace:
             return RunOutcome(task.run_id, task.values, "failed", result.error or "incomplete",
                               stepping_time=result.wall_time)
         metrics = flatten(run_metrics(result.columns, s.step, result.v_max,
-                                      s.metrics.settling_band, s.metrics.steady_state_from))
+                                      s.metrics.settling_band, s.metrics.steady_state_from,
+                                      result.boundary_layer))
         return RunOutcome(task.run_id, task.values, "complete", metrics=metrics,
                           stepping_time=result.wall_time)
 

@@ -1,0 +1,105 @@
+"""Metrics of a run against hand-computed values: judged on the true state, chattering, the
+disturbance's size against gamma, and the noise statistic a disturbance scale refers to."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cosim.master.runner import RunResult
+from cosim.report.metrics import METRIC_NAMES, flatten, power_above, run_metrics, sliding_metrics
+from cosim.report.summary import disturbance_report
+from cosim.scenarios.scenario import load_scenario
+from fmu_src.noise import scale_base
+
+H = 0.002
+
+
+def _times(n: int) -> np.ndarray:
+    return np.arange(n) * H
+
+
+@pytest.mark.parametrize("frequency, expected", [(20.0, 0.5 * 1.5**2), (3.0, 0.0)])
+def test_power_above_10hz_of_a_sinusoid(frequency, expected):
+    """A 1.5 V sinusoid has mean square 1.5^2 / 2 = 1.125 V^2, all of it above 10 Hz at
+    20 Hz and none at 3 Hz (a whole number of periods in 1 s: no leakage)."""
+    v = 1.5 * np.sin(2 * math.pi * frequency * _times(500)) + 2.0  # the mean is below 10 Hz
+    assert power_above(v, H, 10.0) == pytest.approx(expected, abs=1e-12)
+
+
+def test_power_above_counts_the_nyquist_bin_once():
+    """Alternating +-1 V (250 Hz at 2 ms): mean square 1 V^2, all at the Nyquist frequency."""
+    v = np.where(np.arange(100) % 2 == 0, 1.0, -1.0)
+    assert power_above(v, H, 10.0) == pytest.approx(1.0, rel=1e-12)
+
+
+def test_sliding_metrics_by_hand():
+    """s = [0.2, -0.1, -0.3, 0.05, 0.01] over 5 steps of 2 ms: 2 sign changes in 0.01 s is
+    200 per second; |s| < phi = 0.15 in 3 of 5 steps; rate errors 0.3 and -0.4: RMS
+    sqrt((0.09 + 0.16) / 2) = 0.35355."""
+    s = np.array([0.2, -0.1, -0.3, 0.05, 0.01])
+    out = sliding_metrics(s, np.array([0.3, -0.4]), H, 0.15)
+    assert out["s_sign_changes_per_s"] == pytest.approx(200.0)
+    assert out["boundary_layer_fraction"] == pytest.approx(0.6)
+    assert out["rate_error_rms"] == pytest.approx(math.sqrt(0.125))
+    assert math.isnan(sliding_metrics(s, None, H, math.nan)["boundary_layer_fraction"])
+
+
+def _columns(n: int = 1000) -> dict[str, np.ndarray]:
+    t = _times(n)
+    true = 0.01 * np.sin(t)
+    return {"time": t, "theta_ref": np.zeros(n), "psi_ref": np.zeros(n),
+            "theta_true": true, "psi_true": -true,
+            "theta": np.round(true / 0.005) * 0.005, "psi": np.round(-true / 0.005) * 0.005,
+            "theta_dot": 0.01 * np.cos(t) + 0.001, "psi_dot": -0.01 * np.cos(t),
+            "theta_dot_true": 0.01 * np.cos(t), "psi_dot_true": -0.01 * np.cos(t),
+            "s_theta": np.sin(50 * t), "s_psi": np.zeros(n),
+            "Vp": np.ones(n), "Vy": np.zeros(n)}
+
+
+def test_tracking_is_judged_on_the_true_angle_and_the_measured_one_is_beside_it():
+    columns = _columns()
+    m = run_metrics(columns, H, 24.0, 0.05, 0.0, boundary_layer=0.5)
+    true_rmse = float(np.sqrt(np.mean(columns["theta_true"] ** 2)))
+    measured_rmse = float(np.sqrt(np.mean(columns["theta"] ** 2)))
+    assert m["theta"]["rmse"] == pytest.approx(true_rmse, rel=1e-12)
+    assert m["theta_measured"]["rmse"] == pytest.approx(measured_rmse, rel=1e-12)
+    assert m["theta"]["rmse"] != m["theta_measured"]["rmse"]
+    assert m["theta"]["rate_error_rms"] == pytest.approx(0.001, rel=1e-9)
+    assert m["psi"]["rate_error_rms"] == 0.0
+    assert list(flatten(m)) == list(METRIC_NAMES)
+
+
+def test_without_true_outputs_the_measured_angle_is_used():
+    columns = {k: v for k, v in _columns().items() if not k.endswith("_true")}
+    m = run_metrics(columns, H, 24.0, 0.05, 0.0)
+    assert m["theta"]["rmse"] == m["theta_measured"]["rmse"]
+    assert math.isnan(m["theta"]["rate_error_rms"])
+    assert math.isnan(m["theta"]["boundary_layer_fraction"])  # no phi given
+
+
+def test_scale_base_rms_and_peak():
+    v = np.array([3.0, -4.0, 0.0, 0.0])
+    assert scale_base(v, "rms") == pytest.approx(2.5)  # sqrt(25 / 4)
+    assert scale_base(v, "peak") == pytest.approx(4.0 / 3.0)  # 3 sigma = the peak
+    with pytest.raises(ValueError, match="relative_to"):
+        scale_base(v, "mean")
+
+
+def test_disturbance_report_against_gamma():
+    """aero2_hifi (D_t = 0.16743 m, Kpp 0.00321, Kpy 0.00137, Kyp -0.00319, Kyy 0.0061 N/V),
+    4 V on each motor: pitch torque std 0.16743 * 4 * hypot(0.00321, 0.00137) = 2.337e-3
+    N*m, 0.584 of gamma = 0.004; gamma's voltage equivalent 0.004 / (0.16743 * 0.00321) =
+    7.44 V on pitch and 0.004 / (0.16743 * 0.0061) = 3.92 V on yaw."""
+    scenario = load_scenario("strong_disturbance")
+    result = RunResult(scenario, {"time": np.zeros(1)}, {}, True, disturbance_std=(4.0, 4.0),
+                       switching={"gamma_theta": 0.004, "gamma_psi": 0.004})
+    report = disturbance_report(result)
+    assert report["theta"]["torque_std_Nm"] == pytest.approx(2.337e-3, rel=1e-3)
+    assert report["theta"]["torque_std_over_gamma"] == pytest.approx(0.584, rel=2e-3)
+    assert report["theta"]["gamma_voltage_equivalent_V"] == pytest.approx(7.44, rel=1e-3)
+    assert report["psi"]["gamma_voltage_equivalent_V"] == pytest.approx(3.92, rel=2e-3)
+    assert report["given_as"] == "std"
+    no_gamma = RunResult(scenario, {"time": np.zeros(1)}, {}, True, disturbance_std=(4.0, 4.0))
+    assert math.isnan(disturbance_report(no_gamma)["theta"]["torque_std_over_gamma"])
