@@ -21,10 +21,8 @@ from libcosimpy.CosimLogging import CosimLogLevel, log_output_level  # noqa: E40
 from libcosimpy.CosimObserver import CosimObserver  # noqa: E402
 from libcosimpy.CosimSlave import CosimLocalSlave  # noqa: E402
 
-from fmu_src.control import IPBSMCController, IPBSMCGains, IPBSMCLaw  # noqa: E402
-from fmu_src.plant import Aero2Plant, initial_state  # noqa: E402
+from fmu_src.control import IPBSMCGains  # noqa: E402
 from fmu_src.reference import Sinusoid  # noqa: E402
-from fmu_src.sensing import Aero2Sensors  # noqa: E402
 from fmu_src.simulation import ClosedLoopCase, simulate_closed_loop  # noqa: E402
 
 from fmu_helpers import (CONTROLLER_OUTPUTS, PLANT_OUTPUTS, free_loop, jacobi_direct, make_loop,  # noqa: E402
