@@ -149,7 +149,7 @@ def run_study(study: Study, out_dir: Path, args: argparse.Namespace) -> int:
     planned = dict(enumerate(study.runs(prepared.nominal)))
     out_dir.mkdir(parents=True, exist_ok=True)
     plan = {"study": str(study.source), "runs": len(planned), "parameters": study.parameter_names,
-            "nominal": prepared.nominal, "noise_rms_of_nominal_V": prepared.calm_rms,
+            "nominal": prepared.nominal, "noise_base_of_nominal_V": prepared.calm_rms,
             "fingerprint": prepared.fingerprint()}
     plan_path = out_dir / "study.json"
     if args.resume and plan_path.is_file():
