@@ -56,12 +56,12 @@ def per_step_costs(scenario, fmu_dir: Path) -> dict[str, float]:
     slaves[spec.plant].set_start_values(scenario.plant_start_values())
     slaves[spec.controller].set_start_values(scenario.controller_start_values())
     slaves[spec.estimator].set_start_values(scenario.estimator_start_values())
-    for s in slaves.values():
-        s.initialize(0.0, scenario.duration)
+    signals = scenario.signals(None)
+    System(spec, slaves, list(SIGNALS)).initialize(0.0, scenario.duration, signals[0].tolist())
     timed = {n: TimedSlave(s) for n, s in slaves.items()}
     system = System(spec, timed, list(SIGNALS))
-    GaussSeidel("python").run(system, 0.0, scenario.step, scenario.steps,
-                      scenario.signals(None), lambda k, t: None)
+    GaussSeidel("python").run(system, 0.0, scenario.step, scenario.steps, signals,
+                              lambda k, t: None)
     for s in slaves.values():
         s.terminate()
     for s in slaves.values():
@@ -103,6 +103,7 @@ def main() -> None:
           f"({steps} steps), stepping only, median of {args.repeat}")
     labels = {"native": "3 FMUs (estimator), native", "python": "3 FMUs (estimator), Python",
               "two FMUs": "2 FMUs (no estimator), native", "direct": "direct in-process (fmu_src)"}
+    # "direct" is the two-FMU loop in-process (the direct simulation has no estimator)
     for name, label in labels.items():
         print(f"  {label:28s}: {wall[name]:.3f} s  ({wall[name] / steps * 1e6:5.1f} us/step, "
               f"{wall[name] / direct:4.2f}x direct, {scenario.duration / wall[name]:4.0f}x real time)")

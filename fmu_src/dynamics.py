@@ -49,6 +49,7 @@ class Aero2Dynamics:
         self.b_py = params.D_t * params.Kpy
         self.b_yp = params.D_t * params.Kyp
         self.b_yy = params.D_t * params.Kyy
+        self._build_rates()
 
     def inertia(self, theta: float) -> tuple[float, float]:
         """Diagonal of M(q), kg*m^2."""
@@ -63,28 +64,46 @@ class Aero2Dynamics:
         self, theta: float, theta_dot: float, psi_dot: float, tau_p: float, tau_y: float
     ) -> tuple[float, float]:
         """theta'' and psi'' (rad/s^2) under torques ``tau_p``, ``tau_y`` (N*m)."""
-        p = self.params
-        sin_theta = math.sin(theta)
-        cos_theta = math.cos(theta)
-        c_sc = self.coupling_inertia * sin_theta * cos_theta
-        gravity = self.gravity_torque * cos_theta + p.K_sp * sin_theta
-        theta_ddot = (tau_p - c_sc * psi_dot * psi_dot - p.Dp * theta_dot - gravity) / self.pitch_inertia
-        yaw_torque = tau_y + 2.0 * c_sc * psi_dot * theta_dot - p.Dy * psi_dot
-        if p.Fc_yaw > 0.0:
-            yaw_torque -= p.Fc_yaw * math.tanh(psi_dot / p.omega_c_yaw)
-        yaw_inertia = p.Jy + self.coupling_inertia * cos_theta * cos_theta
-        return theta_ddot, yaw_torque / yaw_inertia
+        return self._accelerations(theta, theta_dot, psi_dot, tau_p, tau_y)
 
     def derivatives(self, state: State, u_p: float, u_y: float) -> State:
         """d(state)/dt with rotor input voltages ``u_p = sat(Vp) + dVp``, ``u_y`` (V)."""
-        theta, _psi, theta_dot, psi_dot, w_p, w_y = state
-        tau_rotor = self.params.tau_rotor
-        if tau_rotor > 0.0:
-            dw_p = (u_p - w_p) / tau_rotor
-            dw_y = (u_y - w_y) / tau_rotor
-        else:
-            w_p, w_y, dw_p, dw_y = u_p, u_y, 0.0, 0.0
-        tau_p = self.b_pp * w_p + self.b_py * w_y
-        tau_y = self.b_yp * w_p + self.b_yy * w_y
-        theta_ddot, psi_ddot = self.accelerations(theta, theta_dot, psi_dot, tau_p, tau_y)
-        return theta_dot, psi_dot, theta_ddot, psi_ddot, dw_p, dw_y
+        return self.rates(*state, u_p, u_y)
+
+    def _build_rates(self) -> None:
+        """:attr:`rates` and the accelerations as closures over the constants: the plant's
+        RK4 evaluates them four times a step, and locals cost less than attribute lookups
+        (the arithmetic is the same, so are the results)."""
+        p = self.params
+        sin, cos, tanh = math.sin, math.cos, math.tanh
+        coupling, pitch_inertia, gravity_torque = self.coupling_inertia, self.pitch_inertia, self.gravity_torque
+        k_sp, d_p, d_y, j_y = p.K_sp, p.Dp, p.Dy, p.Jy
+        fc_yaw, omega_c_yaw, tau_rotor = p.Fc_yaw, p.omega_c_yaw, p.tau_rotor
+        b_pp, b_py, b_yp, b_yy = self.b_pp, self.b_py, self.b_yp, self.b_yy
+
+        def accelerations(theta, theta_dot, psi_dot, tau_p, tau_y):
+            sin_theta = sin(theta)
+            cos_theta = cos(theta)
+            c_sc = coupling * sin_theta * cos_theta
+            gravity = gravity_torque * cos_theta + k_sp * sin_theta
+            theta_ddot = (tau_p - c_sc * psi_dot * psi_dot - d_p * theta_dot - gravity) / pitch_inertia
+            yaw_torque = tau_y + 2.0 * c_sc * psi_dot * theta_dot - d_y * psi_dot
+            if fc_yaw > 0.0:
+                yaw_torque -= fc_yaw * tanh(psi_dot / omega_c_yaw)
+            yaw_inertia = j_y + coupling * cos_theta * cos_theta
+            return theta_ddot, yaw_torque / yaw_inertia
+
+        def rates(theta, _psi, theta_dot, psi_dot, w_p, w_y, u_p, u_y):
+            if tau_rotor > 0.0:
+                dw_p = (u_p - w_p) / tau_rotor
+                dw_y = (u_y - w_y) / tau_rotor
+            else:
+                w_p, w_y, dw_p, dw_y = u_p, u_y, 0.0, 0.0
+            theta_ddot, psi_ddot = accelerations(theta, theta_dot, psi_dot,
+                                                 b_pp * w_p + b_py * w_y, b_yp * w_p + b_yy * w_y)
+            return theta_dot, psi_dot, theta_ddot, psi_ddot, dw_p, dw_y
+
+        self._accelerations = accelerations
+        self.rates = rates
+        """rates(theta, psi, theta_dot, psi_dot, w_p, w_y, u_p, u_y): :meth:`derivatives`
+        with the state's six values as arguments."""

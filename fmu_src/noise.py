@@ -29,6 +29,25 @@ def rms(values: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.asarray(values) ** 2)))
 
 
+def lag_std_ratio(sample_time: float, tau: float) -> float:
+    """Standard deviation of held white noise (each sample held for ``sample_time`` s)
+    after a first-order lag of time constant ``tau`` (s), over its input's: the time
+    average of the stationary variance.
+
+    With alpha = exp(-T / tau), the lag's output at the hold instants has variance
+    sigma^2 (1 - alpha) / (1 + alpha); inside a hold y = a y_k + (1 - a) u_k with
+    a = exp(-s / tau), so averaging over s in [0, T] with m1 = mean(a) =
+    tau (1 - alpha) / T and m2 = mean(a^2) = tau (1 - alpha^2) / (2 T) gives
+    var / sigma^2 = m2 (1 - alpha) / (1 + alpha) + 1 - 2 m1 + m2. 1 without a lag.
+    """
+    if tau <= 0.0:
+        return 1.0
+    alpha = math.exp(-sample_time / tau)
+    m1 = tau * (1.0 - alpha) / sample_time
+    m2 = tau * (1.0 - alpha * alpha) / (2.0 * sample_time)
+    return math.sqrt(m2 * (1.0 - alpha) / (1.0 + alpha) + 1.0 - 2.0 * m1 + m2)
+
+
 RELATIVE_TO = ("rms", "peak")
 """What a disturbance given as a ``scale`` is a fraction of (:func:`scale_base`)."""
 PEAK_SIGMAS = 3.0

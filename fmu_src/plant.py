@@ -48,17 +48,17 @@ class Aero2Plant:
         u_p, u_y = self.rotor_inputs(Vp, Vy, dVp, dVy)
         substeps = max(1, math.ceil(h / self.max_substep - 1e-9))
         dt = h / substeps
-        f = self.dynamics.derivatives
+        f = self.dynamics.rates
         x0, x1, x2, x3, x4, x5 = state
         for _ in range(substeps):
-            k1 = f((x0, x1, x2, x3, x4, x5), u_p, u_y)
+            k1 = f(x0, x1, x2, x3, x4, x5, u_p, u_y)
             a = 0.5 * dt
-            k2 = f((x0 + a * k1[0], x1 + a * k1[1], x2 + a * k1[2], x3 + a * k1[3],
-                    x4 + a * k1[4], x5 + a * k1[5]), u_p, u_y)
-            k3 = f((x0 + a * k2[0], x1 + a * k2[1], x2 + a * k2[2], x3 + a * k2[3],
-                    x4 + a * k2[4], x5 + a * k2[5]), u_p, u_y)
-            k4 = f((x0 + dt * k3[0], x1 + dt * k3[1], x2 + dt * k3[2], x3 + dt * k3[3],
-                    x4 + dt * k3[4], x5 + dt * k3[5]), u_p, u_y)
+            k2 = f(x0 + a * k1[0], x1 + a * k1[1], x2 + a * k1[2], x3 + a * k1[3],
+                   x4 + a * k1[4], x5 + a * k1[5], u_p, u_y)
+            k3 = f(x0 + a * k2[0], x1 + a * k2[1], x2 + a * k2[2], x3 + a * k2[3],
+                   x4 + a * k2[4], x5 + a * k2[5], u_p, u_y)
+            k4 = f(x0 + dt * k3[0], x1 + dt * k3[1], x2 + dt * k3[2], x3 + dt * k3[3],
+                   x4 + dt * k3[4], x5 + dt * k3[5], u_p, u_y)
             b = dt / 6.0
             x0 += b * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0])
             x1 += b * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1])

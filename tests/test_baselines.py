@@ -358,6 +358,12 @@ def test_compare_gives_every_controller_the_same_runs(fmu_dir):
 
     for case in ("disturbed", "mismatch"):
         planned = {c: plan_case(case, c, args) for c in ("IPBSMC", *BASELINES)}
+        # a model override in [controller] is IPBSMC's alone; the estimator's model is not
+        override = planned["IPBSMC"][1][0].scenario.with_changes(
+            controller_values={**planned["IPBSMC"][1][0].scenario.controller_values, "Jp": 0.03},
+            estimator_values={"method": "kalman"})
+        assert override.estimator_start_values() == override.for_controller("PID").estimator_start_values()
+        assert override.estimator_start_values()["Jp"] == 0.0232
         plans = {c: tasks for c, (_, tasks) in planned.items()}
         reference = [conditions(t) for t in plans["IPBSMC"]]
         assert len(reference) == 3 and reference[0][1] is not None

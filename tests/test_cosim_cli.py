@@ -110,6 +110,18 @@ def test_undisturbed_verification_tracks_within_bound(verification):
     assert np.max(np.abs(columns["Vp"])) < 24 and np.max(np.abs(columns["Vy"])) < 24
 
 
+def test_true_state_is_recorded_at_the_time_of_its_row(verification):
+    """With exact sensing the controller's angles and rates are the plant's state: the true
+    columns of row k are the state at t_k (the plant's outputs before its step k), equal to
+    them to the bit, and the rate-estimate error is 0."""
+    columns, _ = read_result_csv(verification / "undisturbed" / "results.csv")
+    for name in ("theta", "psi", "theta_dot", "psi_dot"):
+        assert np.array_equal(columns[f"{name}_true"], columns[name]), name
+    metrics = json.loads((verification / "undisturbed" / "metrics.json").read_text())["metrics"]
+    assert metrics["theta"]["rate_error_rms"] == 0 and metrics["psi"]["rate_error_rms"] == 0
+    assert metrics["theta"]["rmse"] == metrics["theta_measured"]["rmse"] < 1e-5
+
+
 @pytest.mark.parametrize("case", ["undisturbed", "disturbed"])
 def test_master_agrees_with_direct_simulation(verification, case):
     """The cosim master's co-simulation of the FMUs (the estimator passing the exact rates
@@ -142,6 +154,20 @@ def _scenario_copy(tmp_path: Path, name: str, old: str, new: str) -> Path:
     path = tmp_path / f"{name}_edited.toml"
     path.write_text(text.replace(old, new))
     return path
+
+
+def test_a_baseline_run_meets_the_noise_of_the_own_controller(fmu_dir, tmp_path):
+    """``run --controller LQR`` calibrates the noise on IPBSMC, as compare does: the same
+    standard deviations as IPBSMC's own run, and metrics.json says on what."""
+    short = _scenario_copy(tmp_path, "disturbed", "duration = 30.0", "duration = 2.0")
+    stds = {}
+    for controller in ("IPBSMC", "LQR"):
+        out = tmp_path / controller
+        assert _run(fmu_dir, out, "--scenario", str(short), "--controller", controller) == 0
+        summary = json.loads((out / "metrics.json").read_text())
+        stds[controller] = summary["disturbance_std_V"]
+        assert summary["disturbance"]["calibrated_on"] == "IPBSMC"
+    assert stds["LQR"] == pytest.approx(stds["IPBSMC"], rel=1e-12)
 
 
 def test_disturbed_reproducible_from_seed(fmu_dir, tmp_path):

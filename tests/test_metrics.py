@@ -11,7 +11,7 @@ from cosim.master.runner import RunResult
 from cosim.report.metrics import METRIC_NAMES, flatten, power_above, run_metrics, sliding_metrics
 from cosim.report.summary import disturbance_report
 from cosim.scenarios.scenario import load_scenario
-from fmu_src.noise import scale_base
+from fmu_src.noise import lag_std_ratio, scale_base
 
 H = 0.002
 
@@ -32,6 +32,22 @@ def test_power_above_counts_the_nyquist_bin_once():
     """Alternating +-1 V (250 Hz at 2 ms): mean square 1 V^2, all at the Nyquist frequency."""
     v = np.where(np.arange(100) % 2 == 0, 1.0, -1.0)
     assert power_above(v, H, 10.0) == pytest.approx(1.0, rel=1e-12)
+
+
+def test_overshoot_is_the_first_lobe_past_the_reference():
+    """e from 0.1 down through 0 to -0.03, back to 0.01, then a late -0.05: the overshoot is
+    the first lobe's 0.03, not the late excursion; an error that never crosses has none."""
+    from cosim.report.metrics import first_overshoot
+
+    e = np.array([0.1, 0.05, 0.0, -0.02, -0.03, -0.01, 0.01, 0.0, -0.05])
+    assert first_overshoot(e) == pytest.approx(0.03)
+    assert first_overshoot(np.array([0.1, 0.05, 0.01])) == 0.0
+    assert first_overshoot(np.array([-0.1, 0.02, -0.01])) == pytest.approx(0.02)
+
+
+def test_sign_changes_through_an_exact_zero_count():
+    s = np.array([0.2, 0.0, -0.1, 0.0, 0.3])
+    assert sliding_metrics(s, None, H, 0.15)["s_sign_changes_per_s"] == pytest.approx(2 / (5 * H))
 
 
 def test_sliding_metrics_by_hand():
@@ -87,19 +103,40 @@ def test_scale_base_rms_and_peak():
         scale_base(v, "mean")
 
 
+def test_lag_std_ratio_against_a_simulation():
+    """Held white noise (0.1 s hold) through the rotors' 0.165 s lag, simulated exactly at
+    1 ms for 20,000 holds: its std over the input's matches the closed form (0.50007) to
+    the sampling spread of the estimate; without a lag the ratio is 1. By hand: alpha = exp(-0.1 / 0.165) = 0.5455, m1 = 0.7501, m2 = 0.5795, var ratio 0.2501."""
+    rng = np.random.default_rng(3)
+    hold, tau, dt = 0.1, 0.165, 0.001
+    u = np.repeat(rng.standard_normal(20_000), int(round(hold / dt)))
+    decay = math.exp(-dt / tau)
+    y = np.empty_like(u)
+    level = 0.0
+    for i, value in enumerate(u):  # the exact discretisation of y' = (u - y) / tau
+        level = decay * level + (1.0 - decay) * value
+        y[i] = level
+    measured = np.std(y[5000:]) / np.std(u[5000:])
+    assert lag_std_ratio(hold, tau) == pytest.approx(0.50007, abs=1e-5)
+    assert measured == pytest.approx(lag_std_ratio(hold, tau), rel=0.02)
+    assert lag_std_ratio(hold, 0.0) == 1.0
+
+
 def test_disturbance_report_against_gamma():
-    """aero2_hifi (D_t = 0.16743 m, Kpp 0.00321, Kpy 0.00137, Kyp -0.00319, Kyy 0.0061 N/V),
-    4 V on each motor: pitch torque std 0.16743 * 4 * hypot(0.00321, 0.00137) = 2.337e-3
-    N*m, 0.584 of gamma = 0.004; gamma's voltage equivalent 0.004 / (0.16743 * 0.00321) =
-    7.44 V on pitch and 0.004 / (0.16743 * 0.0061) = 3.92 V on yaw."""
+    """aero2_hifi (D_t = 0.16743 m, Kpp 0.00321, Kpy 0.00137, Kyp -0.00319, Kyy 0.0061 N/V,
+    rotor lag 0.165 s), 4 V on each motor held 0.1 s: after the lag (x 0.50007) the pitch
+    torque std is 0.50007 * 0.16743 * 4 * hypot(0.00321, 0.00137) = 1.1689e-3 N*m, 0.292 of
+    gamma = 0.004; gamma's voltage equivalent 0.004 / (0.16743 * 0.00321) = 7.44 V on pitch
+    and 0.004 / (0.16743 * 0.0061) = 3.92 V on yaw."""
     scenario = load_scenario("strong_disturbance")
     result = RunResult(scenario, {"time": np.zeros(1)}, {}, True, disturbance_std=(4.0, 4.0),
                        switching={"gamma_theta": 0.004, "gamma_psi": 0.004})
     report = disturbance_report(result)
-    assert report["theta"]["torque_std_Nm"] == pytest.approx(2.337e-3, rel=1e-3)
-    assert report["theta"]["torque_std_over_gamma"] == pytest.approx(0.584, rel=2e-3)
+    assert report["rotor_lag_std_ratio"] == pytest.approx(0.50007, abs=1e-5)
+    assert report["theta"]["torque_std_Nm"] == pytest.approx(1.1689e-3, rel=1e-3)
+    assert report["theta"]["torque_std_over_gamma"] == pytest.approx(0.292, rel=2e-3)
     assert report["theta"]["gamma_voltage_equivalent_V"] == pytest.approx(7.44, rel=1e-3)
     assert report["psi"]["gamma_voltage_equivalent_V"] == pytest.approx(3.92, rel=2e-3)
-    assert report["given_as"] == "std"
+    assert report["given_as"] == "std" and report["calibrated_on"] is None
     no_gamma = RunResult(scenario, {"time": np.zeros(1)}, {}, True, disturbance_std=(4.0, 4.0))
     assert math.isnan(disturbance_report(no_gamma)["theta"]["torque_std_over_gamma"])

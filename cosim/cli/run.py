@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from cosim.exceptions import ConfigError, RunInterrupted
@@ -17,6 +18,7 @@ from cosim.master.system import DEFAULT_SYSTEM, load_system
 from cosim.report.summary import comparison_table, write_run
 from cosim.scenarios.presets import PRESETS, preset_variants
 from cosim.scenarios.scenario import apply_gains, load_scenario, shipped_scenarios
+from cosim.studies.study import calibrate_noise
 
 DEFAULT_OUT = Path("results")
 """Where results go, relative to the working directory."""
@@ -90,6 +92,20 @@ def _system(args):
     return spec
 
 
+def _noise_of_the_own_controller(scenario, own, args):
+    """``scenario`` with the noise level that ``compare`` gives every controller: the one
+    calibrated on the system's own controller with the scenario's gains (``own``), so that a
+    baseline run with ``--controller`` meets the noise IPBSMC meets."""
+    d = scenario.disturbance
+    if not d.enabled or d.std is not None:
+        return scenario
+    base_spec = load_system(args.system)
+    base = calibrate_noise(own, base_spec, args.fmu_dir)
+    return scenario.with_changes(disturbance=replace(
+        d, std=(d.scale * base[0], d.scale * base[1]),
+        calibrated_on=model_identifier(base_spec.components[base_spec.controller], args.fmu_dir)))
+
+
 def run_cases(names: list[str], args) -> int:
     """Run scenarios by name or path with the command-line options; write and report."""
     if args.step is not None and not args.step > 0:
@@ -99,12 +115,15 @@ def run_cases(names: list[str], args) -> int:
                      args.emulator_preset)
     summaries, failed = {}, False
     for name in names:
-        scenario = load_scenario(name).for_controller(
-            model_identifier(spec.components[spec.controller], args.fmu_dir))
+        own = load_scenario(name)
+        if args.step is not None:
+            own = own.with_changes(step=args.step)
+        scenario = own.for_controller(model_identifier(spec.components[spec.controller],
+                                                       args.fmu_dir))
         if args.gains is not None:
             scenario = apply_gains(scenario, args.gains)
-        if args.step is not None:
-            scenario = scenario.with_changes(step=args.step)
+        if args.controller:
+            scenario = _noise_of_the_own_controller(scenario, own, args)
         variants = preset_variants(scenario, args.preset)
         for label, variant, warning in variants:
             if warning:

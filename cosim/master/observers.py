@@ -25,9 +25,13 @@ class Recorder:
     """Record, at every step k, what each slave used and produced in that step.
 
     Columns: every input of every slave (the value it was given for [t_k, t_k + h]), and
-    every output that is not connected to anything (read after the slave's step k).
-    Connected outputs are not repeated: their value is the input they feed. A column is
-    named after its variable, or ``Component.variable`` where two slaves share the name.
+    every output that is not connected to anything. A sampled-data slave's output (a
+    controller's s, e) is read after its step k, which computed it from the inputs at t_k;
+    the plant's outputs after its step k are its state at t_{k+1}, so its unconnected ones
+    (the true state) are recorded as they were before step k, at t_k, like the measurements
+    its connected outputs fed into row k (row 0: the values after initialisation). Connected
+    outputs are not repeated: their value is the input they feed. A column is named after
+    its variable, or ``Component.variable`` where two slaves share the name.
 
     Pass :attr:`raw` as the algorithm's ``record`` and the recorder as (part of) its
     observer: the loop fills the rows, the observer counts them.
@@ -58,6 +62,12 @@ class Recorder:
             self.columns[label] = port_offsets[comp] + local
             self.units[label] = unit
         self.steps_done = 0
+        plant = system.ports[system.spec.plant]
+        plant_outputs = {port_offsets[plant.name] + len(plant.input_names) + i
+                         for i in range(len(plant.output_names))}
+        self._at_step_start = [index for index in self.columns.values() if index in plant_outputs]
+        frame = np.frombuffer(system.frame, dtype=np.float64, count=system.frame_size)
+        self._initial = frame[self._at_step_start].copy()  # recorded after initialisation
 
     def __call__(self, k: int, t: float) -> None:
         self.steps_done = k + 1
@@ -66,8 +76,12 @@ class Recorder:
         """The recorded steps as named columns (``time`` first)."""
         n = self.steps_done
         out = {"time": self.t0 + np.arange(n) * self.h}
+        start_of_step = dict(zip(self._at_step_start, self._initial))
         for label, index in self.columns.items():
-            out[label] = self.raw[:n, index]
+            if index in start_of_step:
+                out[label] = np.concatenate(([start_of_step[index]], self.raw[:n - 1, index]))[:n]
+            else:
+                out[label] = self.raw[:n, index]
         return out
 
     def write_csv(self, path: Path, status: str) -> None:

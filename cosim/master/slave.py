@@ -270,16 +270,16 @@ class FMUSlave(Slave):
             if var.type not in setters:
                 raise FMUError(f"{self.name}.{name}: cannot set a {var.type} variable")
             setter, ctype = setters[var.type]
-            if var.type == "String":
-                value = str(value).encode("utf-8")
+            raw = str(value).encode("utf-8") if var.type == "String" else value
             try:
-                setter(self._component, vr_array([var.value_reference]), 1,
-                       (ctype * 1)(value))
+                setter(self._component, vr_array([var.value_reference]), 1, (ctype * 1)(raw))
             except Exception as exc:
                 raise FMUError(f"{self.name}: setting {name} = {value!r} failed: {exc}"
                                f"{self._last_message()}") from None
             if self._error_logged():
-                raise FMUError(f"{self.name}: {name} = {value!r} was rejected{self._last_message()}")
+                # The FMU's own message names the instance, the value and the rule: say it once.
+                explained = self._last_message().removeprefix(": ")
+                raise FMUError(explained or f"{self.name}: {name} = {value!r} was rejected")
 
     def _error_logged(self) -> bool:
         return any(status in ("error", "fatal") for status, _, _ in self.messages)

@@ -14,8 +14,9 @@ Tracking, per axis (e = angle - reference, rad):
     rmse, iae = sum|e| h, ise = sum e^2 h, itae = sum t|e| h, max_abs_error,
     steady_state_band = max|e| for t >= steady_state_from,
     settling_time = first t after which |e| stays <= settling_band (nan if never),
-    overshoot = max(0, max over one sign of (e * sign of the initial error)) (rad; the
-        largest excursion past the reference, opposite to the initial error).
+    overshoot = the largest excursion past the reference, opposite to the initial error,
+        in the first lobe after the error first changes sign (rad; 0 if it never does: a
+        step response's overshoot, not a late excursion of the steady state).
 Sliding and sensing, per axis (true groups only; nan where a signal is missing):
     s_sign_changes_per_s = sign changes of the controller's s per second of run,
     boundary_layer_fraction = share of steps with |s| < phi (the controller's boundary
@@ -46,8 +47,7 @@ def axis_metrics(t: np.ndarray, e: np.ndarray, h: float, settling_band: float,
     else:
         settling = float(t[outside[-1] + 1])
     steady = abs_e[t >= steady_state_from]
-    initial_sign = np.sign(e[0]) if e[0] != 0 else 1.0
-    overshoot = float(max(0.0, np.max(-initial_sign * e)))
+    overshoot = first_overshoot(e)
     return {
         "rmse": float(np.sqrt(np.mean(e * e))),
         "iae": float(np.sum(abs_e) * h),
@@ -76,6 +76,18 @@ def power_above(v: np.ndarray, h: float, frequency: float) -> float:
     return float(np.sum(weights[above] * np.abs(spectrum[above]) ** 2) / len(v) ** 2)
 
 
+def first_overshoot(e: np.ndarray) -> float:
+    """How far ``e`` goes past 0, opposite to its initial sign, before it turns back."""
+    initial_sign = np.sign(e[0]) if e[0] != 0 else 1.0
+    past = -initial_sign * e  # > 0 once the reference is passed
+    crossed = np.nonzero(past > 0)[0]
+    if len(crossed) == 0:
+        return 0.0
+    lobe = past[crossed[0]:]
+    back = np.nonzero(lobe <= 0)[0]
+    return float(np.max(lobe[:back[0]] if len(back) else lobe))
+
+
 def voltage_metrics(v: np.ndarray, h: float, v_max: float) -> dict[str, float]:
     """Effort and chattering metrics of one motor voltage (see the module docstring)."""
     saturated = (np.abs(v) >= 0.999 * v_max) if math.isfinite(v_max) else np.zeros(len(v), bool)
@@ -94,7 +106,7 @@ def sliding_metrics(s: np.ndarray | None, rate_error: np.ndarray | None, h: floa
     out = {"s_sign_changes_per_s": math.nan, "boundary_layer_fraction": math.nan,
            "rate_error_rms": math.nan}
     if s is not None and len(s) > 1:
-        signs = np.sign(s)
+        signs = np.sign(s[s != 0])  # a crossing through an exact 0 is one sign change
         out["s_sign_changes_per_s"] = float(np.count_nonzero(signs[1:] * signs[:-1] < 0)
                                             / (len(s) * h))
         if math.isfinite(boundary_layer) and boundary_layer > 0:

@@ -10,6 +10,8 @@ from cosim.hil.report import write_hil_report
 from cosim.master.observers import write_result_csv
 from cosim.master.runner import RunResult
 
+from fmu_src.noise import lag_std_ratio
+
 from .metrics import run_metrics
 
 PAPER = {
@@ -24,17 +26,21 @@ def disturbance_report(result: RunResult) -> dict[str, Any] | None:
     """The disturbance against what the controller's switching term can reject.
 
     Per axis: the noise std on each motor (V), the torque std it causes on the plant
-    (N*m, from the plant's D_t Lambda, the motors' noises independent), the controller's
-    gamma (N*m) and their ratio, and gamma's voltage equivalent gamma / (D_t K_axis,axis)
-    (V): the front-motor voltage whose torque is gamma on pitch, the rear one's on yaw.
-    The switching term rejects a matched torque disturbance that stays below gamma.
+    (N*m: the noise passes the rotors' lag first, which with the 0.1 s hold and 0.165 s lag
+    of aero2_hifi halves it, :func:`fmu_src.noise.lag_std_ratio`; then the plant's
+    D_t Lambda, the motors' noises independent), the controller's gamma (N*m) and their
+    ratio, and gamma's voltage equivalent gamma / (D_t K_axis,axis) (V): the front-motor
+    voltage whose torque is gamma on pitch, the rear one's on yaw. The switching term
+    rejects a matched torque disturbance that stays below gamma.
     """
     if result.disturbance_std is None:
         return None
-    p = result.scenario.plant_parameters()
+    s = result.scenario
+    p = s.plant_parameters()
+    lag = lag_std_ratio(s.disturbance.sample_time, p.tau_rotor)
     std_p, std_y = result.disturbance_std
-    torque_std = {"theta": p.D_t * math.hypot(p.Kpp * std_p, p.Kpy * std_y),
-                  "psi": p.D_t * math.hypot(p.Kyp * std_p, p.Kyy * std_y)}
+    torque_std = {"theta": lag * p.D_t * math.hypot(p.Kpp * std_p, p.Kpy * std_y),
+                  "psi": lag * p.D_t * math.hypot(p.Kyp * std_p, p.Kyy * std_y)}
     own_gain = {"theta": p.D_t * p.Kpp, "psi": p.D_t * p.Kyy}
     axes = {}
     for axis in ("theta", "psi"):
@@ -42,9 +48,11 @@ def disturbance_report(result: RunResult) -> dict[str, Any] | None:
         axes[axis] = {"torque_std_Nm": torque_std[axis], "gamma_Nm": gamma,
                       "torque_std_over_gamma": torque_std[axis] / gamma if gamma > 0 else math.nan,
                       "gamma_voltage_equivalent_V": gamma / own_gain[axis]}
-    d = result.scenario.disturbance
+    d = s.disturbance
     return {"std_V": [std_p, std_y],
             "given_as": "std" if d.std is not None else f"{d.scale:g} x {d.relative_to}",
+            "rotor_lag_std_ratio": lag,
+            "calibrated_on": d.calibrated_on if d.std is not None else s.controller_for,
             **axes}
 
 

@@ -40,6 +40,8 @@ class Disturbance:
     enabled: bool = False
     scale: float = 0.10
     relative_to: str = "rms"
+    calibrated_on: str | None = None
+    """The controller whose undisturbed run set ``std``, when a command calibrated it."""
     sample_time: float = 0.01
     seed: int = 1
     std: tuple[float, float] | None = None
@@ -126,10 +128,13 @@ class Scenario:
 
     def estimator_start_values(self) -> dict[str, Any]:
         """Every estimator FMU parameter the scenario decides: its model is the
-        controller's (both run on the controller's side), its sample time the scenario's
-        step, then the ``[estimator]`` values."""
-        return {**self.controller_model().as_dict(), "sample_time": self.step,
-                **self.estimator_values}
+        controller's parameter set (``controller_parameter_set``; both run on the
+        controller's side), with the ``[estimator]`` table's model values over it, not the
+        ``[controller]`` table's (those belong to one controller: every controller must meet
+        the same estimator); its sample time the scenario's step; then the ``[estimator]``
+        values."""
+        model = self._parameters(self.controller_set, self.estimator_values, "estimator")
+        return {**model.as_dict(), "sample_time": self.step, **self.estimator_values}
 
     def closed_loop_case(self, disturbance_std: tuple[float, float] | None = None) -> ClosedLoopCase:
         """The same run for :func:`fmu_src.simulation.simulate_closed_loop` (direct, no FMI)."""
