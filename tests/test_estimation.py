@@ -15,13 +15,10 @@ from fmu_src.estimation import (
     FilteredDifference,
     KalmanFilter,
     LevantDifferentiator,
-    is_schur_stable,
     make_estimator,
-    spectral_radius,
-    steady_state_prior,
-    zoh,
 )
 from fmu_src.exceptions import ParameterError
+from fmu_src.linear2 import is_schur_stable, spectral_radius, steady_state_prior, zoh
 
 H = 0.002                        # s, the Aero 2's 500 Hz
 Q_PITCH = 2 * math.pi / 2880     # rad, one pitch encoder count
