@@ -8,6 +8,10 @@ the time it spans (a frequency measurement). It therefore reads the mean rate ov
 window: a delay of about ``rate_window / 2`` and a resolution of one count per window,
 (2 pi / counts) / rate_window rad/s (0.22 rad/s on pitch, 0.15 rad/s on yaw for 10 ms).
 ``rate_window = 0`` gives the exact rate (the plant's state), as a sensor-free model does.
+A run's first sample has no history in the model, but the board has been counting before
+the run starts: the first reading differences against the encoder one window earlier on
+the state's initial motion (rate held), so a start in motion reads its rate from the first
+sample, to one count per window.
 
 The plant FMU, the emulator and the direct simulation all sample the sensors with
 :class:`Aero2Sensors`, so every one of them reports the same numbers.
@@ -60,9 +64,12 @@ class Aero2Sensors:
         psi = quantize(state[1], self.counts[1])
         if self.window <= 0.0:
             return theta, psi, state[2], state[3]
+        if not self.history:  # the board counted before the run: the initial motion, held
+            self.history = (t - self.window,
+                            quantize(state[0] - state[2] * self.window, self.counts[0]),
+                            quantize(state[1] - state[3] * self.window, self.counts[1]))
         samples = self.history + (t, theta, psi)
-        # The base of the difference: the newest sample at least one window old (the oldest
-        # one while the run is younger than the window; none at the first sample).
+        # The base of the difference: the newest sample at least one window old.
         oldest_base = t - self.window * (1.0 - 1e-9)  # a window of k steps spans k steps
         start = 0
         while start + 3 < len(samples) and samples[start + 3] <= oldest_base:
@@ -70,6 +77,4 @@ class Aero2Sensors:
         self.history = samples[start:]
         t_base, theta_base, psi_base = samples[start:start + 3]
         span = t - t_base
-        if span <= 0.0:
-            return theta, psi, 0.0, 0.0
         return theta, psi, (theta - theta_base) / span, (psi - psi_base) / span

@@ -89,8 +89,7 @@ class Aero2Plant(GuardedSlave):
 
     def initial_outputs(self) -> None:
         # The outputs are InitialUnknowns (theta of theta_0, ...): importers such as
-        # libcosim read them in initialisation mode to seed the connected inputs. The
-        # first sample has no history: the rate channels read 0 unless they are exact.
+        # libcosim read them in initialisation mode to seed the connected inputs.
         params = plant_parameters_of(self)
         sensors = Aero2Sensors(params)
         state = self._initial_state()

@@ -50,7 +50,7 @@ def test_rate_channel_resolution_delay_and_history():
     window, h, accel = 0.01, 0.002, 3.0
     sensors = Aero2Sensors(PlantParameters(rate_window=window))
     first = sensors.measure((0.0, 0.0, 0.0, 0.0, 0.0, 0.0), 0.0)
-    assert first[2:] == (0.0, 0.0)  # no history yet
+    assert first[2:] == (0.0, 0.0)  # at rest before the run
     for k in range(1, 200):
         t = k * h
         theta, rate = 0.5 * accel * t * t, accel * t
@@ -59,11 +59,21 @@ def test_rate_channel_resolution_delay_and_history():
     assert measured[2] == pytest.approx(accel * (t - window / 2), rel=1e-9)
 
 
-def test_rate_channel_before_one_window_uses_the_first_sample():
+def test_rate_channel_before_one_window_uses_the_motion_before_the_run():
+    """At rest at t = 0, moved by 4 and 2 mrad at 4 ms: the base is the board's reading
+    one window before the start (at rest there), so the channel reads 4 mrad / 14 ms."""
     sensors = Aero2Sensors(PlantParameters(rate_window=0.01))
     sensors.measure((0.0, 0.0, 0.0, 0.0, 0.0, 0.0), 0.0)
     measured = sensors.measure((0.004, 0.002, 0.0, 0.0, 0.0, 0.0), 0.004)
-    assert measured[2:] == pytest.approx((1.0, 0.5), rel=1e-12)
+    assert measured[2:] == pytest.approx((0.004 / 0.014, 0.002 / 0.014), rel=1e-12)
+
+
+def test_a_start_in_motion_reads_its_rate_from_the_first_sample():
+    """theta' = 0.5 rad/s at t = 0 (10 ms window, 2880 counts): the board counted before the
+    run, so the first reading is 0.5 rad/s to one count per window (0.218 rad/s)."""
+    sensors = Aero2Sensors(PlantParameters(counts_pitch=2880, counts_yaw=4096, rate_window=0.01))
+    first = sensors.measure((0.1, 0.0, 0.5, -0.3, 0.0, 0.0), 0.0)
+    assert abs(first[2] - 0.5) <= Q_PITCH / 0.01 and abs(first[3] + 0.3) <= Q_YAW / 0.01
 
 
 @pytest.mark.parametrize("window", [-0.01, 1.5, math.inf, math.nan])
@@ -85,7 +95,8 @@ def _stepped_slave(values):
 def test_plant_slave_reports_rate_channels_and_the_true_state(aero2_hifi):
     values = {**aero2_hifi.as_dict(), "theta_dot_0": 0.5, "psi_dot_0": -0.2}
     slave = _stepped_slave(values)
-    assert (slave.theta_dot, slave.psi_dot) == (0.0, 0.0)  # the first sample has no history
+    # the board counted before the run: the first sample reads the initial rates
+    assert abs(slave.theta_dot - 0.5) <= Q_PITCH / 0.01 and abs(slave.psi_dot + 0.2) <= Q_YAW / 0.01
     assert (slave.theta_dot_true, slave.psi_dot_true) == (0.5, -0.2)
     t = 0.0
     for _ in range(20):
