@@ -73,14 +73,17 @@ class Fields:
                 raise ConfigError(f"{self.source}: unknown field {self._name(key)!r}")
 
 
-def resolve_shipped(name_or_path: str | Path, folder: Path, what: str) -> Path:
-    """A ``.toml`` path (or any existing path), else the shipped ``folder/<name>.toml``;
-    an unknown name is a :class:`ConfigError` that lists the shipped ones."""
+def resolve_shipped(name_or_path: str | Path, folder: Path, what: str,
+                    names: list[str] | None = None) -> Path:
+    """A ``.toml`` path (or any existing path), else the shipped ``folder/<name>.toml`` of
+    one of ``names`` (default: every ``.toml`` there); an unknown name is a
+    :class:`ConfigError` that lists the shipped ones."""
     candidate = Path(name_or_path)
     if candidate.suffix == ".toml" or candidate.exists():
         return candidate
+    names = sorted(p.stem for p in folder.glob("*.toml")) if names is None else names
     shipped = folder / f"{name_or_path}.toml"
-    if not shipped.is_file():
-        names = ", ".join(sorted(p.stem for p in folder.glob("*.toml")))
-        raise ConfigError(f"unknown {what} {str(name_or_path)!r}: use one of {names} or a .toml path")
+    if str(name_or_path) not in names or not shipped.is_file():
+        raise ConfigError(f"unknown {what} {str(name_or_path)!r}: use one of "
+                          f"{', '.join(names)} or a .toml path")
     return shipped

@@ -384,7 +384,11 @@ def test_compare_end_to_end(fmu_dir, tmp_path, capsys):
                  "--fmu-dir", str(fmu_dir), "--out", str(out), "--no-progress",
                  "--workers", "2"]) == 0
     printed = capsys.readouterr().out
-    assert "| mismatch | SMC | 2/2 |" in printed
+    table = [line for line in printed.splitlines() if line.startswith(("case", "mismatch"))]
+    assert table[0].split()[:3] == ["case", "controller", "runs"]
+    assert any(line.split()[:3] == ["mismatch", "SMC", "2/2"] for line in table)
+    assert max(len(line) for line in table) <= 100  # a terminal's width
+    assert "| mismatch | SMC | 2/2 |" in (out / "compare.md").read_text()
     rows = (out / "compare.csv").read_text().splitlines()
     assert len(rows) == 1 + 3 * 4
     for case in ("undisturbed", "disturbed", "mismatch"):

@@ -112,9 +112,10 @@ def test_emulator_killed_mid_run(fmu_dir, tmp_path, capsys):
     (("--drop", "0.2", "--seed", "1"), "loss"),
     (("--delay-probability", "0.05", "--delay", "0.004", "--seed", "2"), "spikes"),
 ])
-def test_packet_loss_and_delay_spikes(fmu_dir, tmp_path, faults, check):
+def test_packet_loss_and_delay_spikes(fmu_dir, tmp_path, capsys, faults, check):
     """20 % of the commands dropped, or 5 % of the replies 4 ms late: the soft-deadline run
-    completes, counts what happened, and still tracks within the bound."""
+    completes, counts what happened, warns about the lost share, and still tracks within
+    the bound."""
     out = tmp_path / "out"
     with EmulatorProcess("aero2_hifi", WATCHDOG, faults) as emulator:
         assert main(run_args(fmu_dir, out, short_scenario(tmp_path, 2.0),
@@ -128,6 +129,10 @@ def test_packet_loss_and_delay_spikes(fmu_dir, tmp_path, faults, check):
         injected = status["dropped"]["injected"]
         assert 0.14 < injected / (injected + status["accepted"]) < 0.26, status
         assert report["lost_packets"] >= injected - 5, (report, status)
+        err = capsys.readouterr().err
+        assert "WARNING:" in err and "lost packets" in err, err
+        notes = json.loads((out / "metrics.json").read_text())["notes"]
+        assert any("lost packets" in note for note in notes)
     else:
         assert report["late_packets"] > 0 and report["lost_packets"] >= report["late_packets"], report
     assert_tracks(out)

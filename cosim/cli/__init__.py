@@ -34,12 +34,36 @@ def make_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(title="commands", metavar="COMMAND")
     for module in COMMANDS:
         module.register(subparsers)
+    for command in subparsers.choices.values():
+        # --debug after the command too; SUPPRESS keeps one given before it
+        command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                             help="show tracebacks of errors")
+    parser.command_names = tuple(subparsers.choices)
     return parser
+
+
+def misplaced_option(parser: argparse.ArgumentParser, argv: list[str]) -> str | None:
+    """An option of the default job given before a command, where the command would
+    ignore it (``python -m cosim --out r run``): the one-line error, or None."""
+    for i, token in enumerate(argv):
+        if token in parser.command_names:
+            early = [a for a in argv[:i] if a.startswith("-") and a.split("=")[0] != "--debug"]
+            if early:
+                name = early[0].split("=")[0]
+                return (f"{name} before the command '{token}' would be ignored: give it after "
+                        f"the command (python -m cosim {token} {name} ...)")
+            return None
+    return None
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit status."""
     parser = make_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    problem = misplaced_option(parser, argv)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     # SIGTERM (a scheduler, `kill`) stops like Ctrl-C: devices zeroed, results written.
     try:

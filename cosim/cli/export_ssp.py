@@ -7,7 +7,7 @@ from pathlib import Path
 from cosim.fmus.build import DEFAULT_FMU_DIR
 from cosim.fmus.lookup import model_identifier
 from cosim.master.system import DEFAULT_SYSTEM, load_system
-from cosim.scenarios.scenario import load_scenario
+from cosim.scenarios.scenario import load_scenario, shipped_scenarios
 from cosim.ssp.export import export_ssp
 
 
@@ -21,7 +21,8 @@ def register(subparsers) -> None:
                     "libcosim, FMPy's fmpy.ssp and other SSP tools. A scenario with a "
                     "disturbance cannot be exported (an SSP has no signal source).")
     parser.add_argument("--scenario", default="undisturbed",
-                        help="a shipped scenario name or a .toml file (default: undisturbed)")
+                        help=f"a shipped scenario name ({', '.join(shipped_scenarios())}) or a "
+                             ".toml file (default: undisturbed)")
     parser.add_argument("--out", type=Path, required=True, help="the .ssp file to write")
     parser.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR,
                         help="where the project's FMUs are built and found "

@@ -11,7 +11,7 @@ from cosim.exceptions import ConfigError, RunInterrupted
 from cosim.fmus.build import DEFAULT_FMU_DIR, FMUS
 from cosim.fmus.lookup import model_identifier
 from cosim.hil.options import HILOptions
-from cosim.hil.report import format_hil_report
+from cosim.hil.report import format_hil_report, hil_warnings
 from cosim.master.native.loop import LOOPS
 from cosim.master.runner import run_scenario
 from cosim.master.system import DEFAULT_SYSTEM, load_system
@@ -137,6 +137,8 @@ def run_cases(names: list[str], args) -> int:
                 result, interrupted = stop.result, True
             if warning:
                 result.notes.append(warning)
+            hil_notes = hil_warnings(result.hil) if result.hil is not None else []
+            result.notes.extend(hil_notes)
             summary = write_run(result, out_dir, plots=not (args.no_plots or interrupted))
             summaries[label if len(variants) > 1 else variant.name] = summary
             rtf = summary["real_time_factor"]
@@ -145,6 +147,8 @@ def run_cases(names: list[str], args) -> int:
                   if rtf else f"{label}: {result.status} -> {out_dir}")
             if result.hil is not None:
                 print(format_hil_report(result.hil))
+            for note in hil_notes:
+                print(f"WARNING: {note}", file=sys.stderr)
             if not result.complete:
                 print(f"error: run {label} stopped: {result.error}; the steps before it are in "
                       f"{out_dir / 'results.csv'} (marked incomplete)", file=sys.stderr)

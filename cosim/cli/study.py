@@ -7,7 +7,7 @@ from pathlib import Path
 from cosim.exceptions import ConfigError
 from cosim.fmus.build import DEFAULT_FMU_DIR
 from cosim.master.system import DEFAULT_SYSTEM
-from cosim.studies.file import load_study
+from cosim.studies.file import load_study, shipped_names
 from cosim.studies.study import DEFAULT_STUDY_OUT, run_study
 
 
@@ -29,8 +29,8 @@ def register(subparsers) -> None:
         "study", help="run a parameter study (grid, Monte Carlo)",
         description="Run every run of a study file over the FMUs in parallel; write runs.csv "
                     "as runs finish, summary.json/.csv and plots.")
-    parser.add_argument("file", help="study file (.toml) or shipped name: lambda_gamma_grid, "
-                                      "robustness_mc, noise_seeds")
+    parser.add_argument("file", help="study file (.toml) or shipped name: "
+                                      + ", ".join(shipped_names("study")))
     parser.add_argument("--out", type=Path, help=f"output folder (default: ./{DEFAULT_STUDY_OUT}/<name>)")
     parser.add_argument("--resume", action="store_true", help="run only the runs not yet in runs.csv")
     add_engine_options(parser)

@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from cosim.studies.file import shipped_names
 from cosim.studies.tune import DEFAULT_TUNE_OUT, load_tune, tune
 
 from .study import add_engine_options, check_workers
@@ -15,7 +16,8 @@ def register(subparsers) -> None:
         "tune", help="tune gains against an objective (differential evolution)",
         description="Minimise a weighted sum of IAE, effort and total variation over the "
                     "parameters of a tune file; write the best gains and the history.")
-    parser.add_argument("file", help="tune file (.toml) or shipped name (tune_ipbsmc)")
+    parser.add_argument("file", help="tune file (.toml) or shipped name: "
+                                      + ", ".join(shipped_names("tune")))
     parser.add_argument("--out", type=Path, help=f"output folder (default: ./{DEFAULT_TUNE_OUT}/<name>)")
     add_engine_options(parser)
     parser.set_defaults(handler=tune_command)

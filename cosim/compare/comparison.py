@@ -149,7 +149,8 @@ def compare(args: argparse.Namespace) -> int:
             result = run_scenario(scenario, prepared.spec, args.fmu_dir, progress=False)
             overlays.setdefault(case, {})[controller] = result.columns
     write_tables(rows, out)
-    print(format_table(rows))
+    print(format_brief(rows))
+    print("(means over the runs; compare.md has every column with its standard deviation)")
     if not args.no_plots:
         from .plots import plot_overlays
         for case, by_controller in overlays.items():
@@ -173,6 +174,30 @@ def format_table(rows: list[dict]) -> str:
                  *(_cell(row[label]) for label, _ in COLUMNS)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+BRIEF = (("steady θ", "steady |e| theta (rad)"), ("steady ψ", "steady |e| psi (rad)"),
+         ("RMSE θ", "RMSE theta (rad)"), ("RMSE ψ", "RMSE psi (rad)"),
+         ("peak V", "peak |V| (V)"), ("TV (V)", "total variation (V)"),
+         ("sat", "saturated fraction"))
+"""The columns the terminal table shows (short label, column), means only: it fits 100
+columns; compare.md has every column with its spread."""
+
+
+def format_brief(rows: list[dict]) -> str:
+    """A plain-text table of the means of :data:`BRIEF`, for the terminal."""
+    header = ["case", "controller", "runs", *(label for label, _ in BRIEF)]
+    lines = [header]
+    for row in rows:
+        lines.append([row["scenario"], row["controller"], f"{row['runs'] - row['failed']}/{row['runs']}",
+                      *(_mean(row[column]) for _, column in BRIEF)])
+    widths = [max(len(line[i]) for line in lines) for i in range(len(header))]
+    return "\n".join("  ".join(cell.ljust(w) for cell, w in zip(line, widths)).rstrip()
+                     for line in lines)
+
+
+def _mean(value: tuple[float, float]) -> str:
+    return "n/a" if not math.isfinite(value[0]) else f"{value[0]:.3g}"
 
 
 def write_tables(rows: list[dict], out: Path) -> None:

@@ -192,7 +192,7 @@ class FMUSlave(Slave):
         self.messages: list[tuple[str, str, str]] = []
         self._time = 0.0
         if not self.path.is_file():
-            raise FMUError(f"{self.path}: FMU file not found (build it with 'python -m cosim build')")
+            raise FMUError(f"{self.path}: FMU file not found")
         try:
             md = read_model_description(str(self.path), validate=False)
         except Exception as exc:  # FMPy raises bare exceptions for corrupt archives

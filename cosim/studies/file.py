@@ -184,9 +184,19 @@ def _distribution(f: Fields, key: str) -> Distribution:
     return Distribution(key, kind, relative, low, high, mean, std)
 
 
-def resolve_study_path(name_or_path: str | Path) -> Path:
-    """A path, or the file of a shipped study or tune name."""
-    return resolve_shipped(name_or_path, STUDY_DIR, "study")
+TUNE_PREFIX = "tune_"
+"""Shipped tune files are named tune_<controller>; the other shipped files are studies."""
+
+
+def shipped_names(kind: str) -> list[str]:
+    """The shipped ``study`` or ``tune`` file names."""
+    names = sorted(p.stem for p in STUDY_DIR.glob("*.toml"))
+    return [n for n in names if n.startswith(TUNE_PREFIX) == (kind == "tune")]
+
+
+def resolve_study_path(name_or_path: str | Path, kind: str = "study") -> Path:
+    """A path, or the file of a shipped ``kind`` (``study`` or ``tune``) name."""
+    return resolve_shipped(name_or_path, STUDY_DIR, f"{kind} file", shipped_names(kind))
 
 
 def scenario_field(f: Fields, path: Path) -> Scenario:

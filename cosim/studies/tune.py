@@ -74,7 +74,7 @@ class TuneSpec:
 
 def load_tune(path: Path | str) -> TuneSpec:
     """Read a tune file strictly (see ``cosim/studies/tune_ipbsmc.toml``)."""
-    path = resolve_study_path(path)
+    path = resolve_study_path(path, "tune")
     f = Fields(read_toml(path), path)
     scenario = scenario_field(f, path)
     controller = f.get("controller", str, None)
