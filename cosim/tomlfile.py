@@ -2,11 +2,16 @@
 name the file and the field."""
 from __future__ import annotations
 
+import math
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
 
 from .exceptions import ConfigError
+
+NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
+"""A plain name: what names a file or a component (no path separators, no '..')."""
 
 
 def read_toml(path: Path) -> dict[str, Any]:
@@ -17,6 +22,8 @@ def read_toml(path: Path) -> dict[str, Any]:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: not valid TOML: nested too deeply") from None
 
 
 class Fields:
@@ -55,10 +62,29 @@ class Fields:
         return value
 
     def positive(self, key: str, default: Any = ...) -> float:
-        """A float field that must be > 0."""
+        """A float field that must be finite and > 0."""
         value = self.get(key, float, default)
-        if not value > 0:
-            raise ConfigError(f"{self.source}: field {self._name(key)!r} must be > 0, got {value!r}")
+        if not 0 < value < math.inf:
+            raise ConfigError(f"{self.source}: field {self._name(key)!r} must be finite and > 0, "
+                              f"got {value!r}")
+        return value
+
+    def name(self, key: str, default: str) -> str:
+        """A string field used as a file or folder name: letters, digits, '_', '-', '.',
+        not starting with '.' (nothing can reach outside the folder it names a file in)."""
+        value = self.get(key, str, default)
+        if not NAME.fullmatch(value):
+            raise ConfigError(f"{self.source}: field {self._name(key)!r} must be a plain name "
+                              f"(letters, digits, '_', '-', '.', not starting with '.'), "
+                              f"got {value!r}")
+        return value
+
+    def seed(self, key: str, default: int) -> int:
+        """An integer field that seeds a generator: 0 .. 2**63 - 1."""
+        value = self.get(key, int, default)
+        if not 0 <= value < 2**63:
+            raise ConfigError(f"{self.source}: field {self._name(key)!r} must be an integer "
+                              f"from 0 to 2**63 - 1, got {value!r}")
         return value
 
     def table(self, key: str, required: bool = False) -> "Fields":

@@ -16,6 +16,9 @@ from fmu_src.plant import MAX_SUBSTEP, Aero2Plant as PlantModel, initial_state
 from fmu_src.sensing import Aero2Sensors
 
 
+MIN_SUBSTEP = 1e-6
+"""s. A shorter RK4 substep buys no accuracy (tests/test_plant_accuracy.py: 1e-9 rad at
+2 ms) and a 1e-300 one never finishes its first doStep."""
 INITIAL_PITCH_LIMIT = 1.5707963267948966
 """rad: the beam cannot pitch past vertical on its stand (pi/2; labs keep within 0.45)."""
 INITIAL_YAW_LIMIT = 100.0
@@ -51,7 +54,7 @@ class Aero2Plant(GuardedSlave):
                   check=_within(INITIAL_RATE_LIMIT, "rad/s")),
         parameter("max_substep", MAX_SUBSTEP, "s",
                   "Longest internal RK4 step inside one communication step",
-                  check=(lambda v: 0 < v <= 1.0, "in (0, 1] s")),
+                  check=(lambda v: MIN_SUBSTEP <= v <= 1.0, f"in [{MIN_SUBSTEP:g}, 1] s")),
         real_local("w_p", "V", "Voltage reaching the front rotor (after lag)"),
         real_local("w_y", "V", "Voltage reaching the rear rotor (after lag)"),
     )

@@ -3,6 +3,7 @@ paper's two simulation cases as co-simulations of the FMUs, with files and a tab
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -108,8 +109,8 @@ def _noise_of_the_own_controller(scenario, own, args):
 
 def run_cases(names: list[str], args) -> int:
     """Run scenarios by name or path with the command-line options; write and report."""
-    if args.step is not None and not args.step > 0:
-        raise ConfigError(f"--step {args.step}: the communication step must be > 0")
+    if args.step is not None and not 0 < args.step < math.inf:
+        raise ConfigError(f"--step {args.step}: the communication step must be finite and > 0")
     spec = _system(args)
     hil = HILOptions(args.hil_backend, args.hil_address, args.hil_watchdog, args.hil_deadline,
                      args.emulator_preset)

@@ -127,6 +127,7 @@ def run_scenario(scenario: Scenario, spec: SystemSpec | None = None,
     KeyboardInterrupt
         After Ctrl-C or SIGTERM during the disturbance calibration (nothing to write).
     """
+    scenario.check_size()  # again: --step or code may have changed a checked scenario
     spec = spec or load_system(DEFAULT_SYSTEM)
     fmu_dir = Path(fmu_dir)
     algorithm_name = algorithm or scenario.algorithm

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from cosim.exceptions import ConfigError
-from cosim.tomlfile import Fields, read_toml
+from cosim.tomlfile import NAME, Fields, read_toml
 
 from .slave import Slave, vr_array
 
@@ -87,6 +87,9 @@ def load_system(path: Path | str = DEFAULT_SYSTEM) -> SystemSpec:
     components_table = f.table("components", required=True)
     components = {}
     for name in components_table.data:
+        if not NAME.fullmatch(name):
+            raise ConfigError(f"{path}: component name {name!r} must be a plain name (letters, "
+                              f"digits, '_', '-', '.', not starting with '.')")
         comp = components_table.table(name)
         fmu = comp.get("fmu", str)
         comp.done()
@@ -95,8 +98,13 @@ def load_system(path: Path | str = DEFAULT_SYSTEM) -> SystemSpec:
     components_table.done()
     if SIGNAL_SOURCE in components:
         raise ConfigError(f"{path}: component name {SIGNAL_SOURCE!r} is reserved for scenario signals")
-    connections = [_parse_connection(c, path) for c in f.get("connections", list)]
+    texts = f.get("connections", list)
     order = f.get("order", list, list(components))
+    for key, items in (("connections", texts), ("order", order)):
+        bad = next((item for item in items if not isinstance(item, str)), None)
+        if bad is not None:
+            raise ConfigError(f"{path}: field {key!r} must list strings, got {bad!r}")
+    connections = [_parse_connection(c, path) for c in texts]
     plant = f.get("plant", str)
     controller = f.get("controller", str)
     estimator = f.get("estimator", str, None)
@@ -110,6 +118,11 @@ def load_system(path: Path | str = DEFAULT_SYSTEM) -> SystemSpec:
         for comp in (conn.source, conn.target):
             if comp not in components and comp != SIGNAL_SOURCE:
                 raise ConfigError(f"{path}: connection '{conn}' names unknown component {comp!r}")
+    connected = {c for conn in connections for c in (conn.source, conn.target)}
+    loose = [name for name in components if name not in connected]
+    if loose:
+        raise ConfigError(f"{path}: component {loose[0]!r} is connected to nothing: connect it "
+                          f"or remove it")
     return SystemSpec(components, connections, order, plant, controller, path, description,
                       estimator)
 

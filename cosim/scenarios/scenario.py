@@ -6,6 +6,7 @@ Every key is checked: an unknown key or a wrong type is an error naming file and
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,9 @@ from fmu_src.reference import Ramp, Reference, Sinusoid, Step
 from fmu_src.simulation import ClosedLoopCase
 
 SCENARIO_DIR = Path(__file__).parent
+MAX_STEPS = int(os.environ.get("COSIM_MAX_STEPS", "1000000"))
+"""Steps a run may have (1,000,000: 2,000 s at 2 ms, about 350 MB of recorded values);
+``COSIM_MAX_STEPS`` raises it."""
 SIGNALS = ("theta_ref", "psi_ref", "theta_ref_dot", "psi_ref_dot", "theta_ref_ddot",
            "psi_ref_ddot", "dVp", "dVy")
 """Signals a scenario provides to the system (``scenario.<name>`` in connections)."""
@@ -84,6 +88,27 @@ class Scenario:
     def steps(self) -> int:
         """Number of communication steps."""
         return int(round(self.duration / self.step))
+
+    def check_size(self) -> None:
+        """Raise :class:`ConfigError` unless the run can be held: a finite positive step no
+        longer than the finite duration, at most :data:`MAX_STEPS` steps (the run is kept in
+        memory: a step is a row of every recorded value), a noise hold no shorter than the
+        step. Checked when a scenario is read and again before a run (``--step`` changes it)."""
+        where = f"{self.source or self.name}"
+        if not (0 < self.step < math.inf and 0 < self.duration < math.inf):
+            raise ConfigError(f"{where}: fields 'duration' ({self.duration!r}) and 'step' "
+                              f"({self.step!r}) must be finite and > 0")
+        if self.step > self.duration:
+            raise ConfigError(f"{where}: field 'step' ({self.step}) exceeds 'duration' "
+                              f"({self.duration})")
+        if self.duration / self.step > MAX_STEPS:
+            raise ConfigError(f"{where}: {self.duration / self.step:.3g} steps ('duration' / "
+                              f"'step') exceed the limit of {MAX_STEPS:,} (set the environment "
+                              f"variable COSIM_MAX_STEPS to raise it)")
+        d = self.disturbance
+        if d.enabled and d.sample_time < self.step:
+            raise ConfigError(f"{where}: field 'disturbance.sample_time' ({d.sample_time}) is "
+                              f"shorter than the step ({self.step}): the noise is held per step")
 
     def with_changes(self, **changes: Any) -> "Scenario":
         """A copy with fields replaced."""
@@ -292,7 +317,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     f = Fields(read_toml(path), path)
     plant_set = f.get("parameter_set", str, "aero2")
     scenario = Scenario(
-        name=f.get("name", str, path.stem),
+        name=f.name("name", path.stem),
         description=f.get("description", str, ""),
         plant_set=plant_set,
         controller_set=f.get("controller_parameter_set", str, plant_set),
@@ -317,8 +342,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     if scenario.algorithm not in ("gauss-seidel", "jacobi"):
         raise ConfigError(f"{path}: field 'algorithm' must be 'gauss-seidel' or 'jacobi', "
                           f"got {scenario.algorithm!r}")
-    if scenario.step > scenario.duration:
-        raise ConfigError(f"{path}: field 'step' ({scenario.step}) exceeds 'duration'")
+    scenario.check_size()
     try:
         scenario.plant_parameters()
         scenario.controller_model()
@@ -337,7 +361,7 @@ def _disturbance(f: Fields) -> Disturbance:
         scale=f.get("scale", float, 0.10),
         relative_to=f.get("relative_to", str, "rms"),
         sample_time=f.positive("sample_time", 0.01),
-        seed=f.get("seed", int, 1),
+        seed=f.seed("seed", 1),
         std=tuple(float(v) for v in std) if std is not None else None,
     )
     f.done()
@@ -352,4 +376,7 @@ def _disturbance(f: Fields) -> Disturbance:
 def _metric_windows(f: Fields) -> MetricWindows:
     result = MetricWindows(f.positive("settling_band", 0.05), f.get("steady_state_from", float, 10.0))
     f.done()
+    if not 0 <= result.steady_state_from < math.inf:
+        raise ConfigError(f"{f.source}: field 'metrics.steady_state_from' must be finite and "
+                          f">= 0, got {result.steady_state_from!r}")
     return result

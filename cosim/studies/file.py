@@ -139,16 +139,22 @@ def _grid_values(f: Fields, key: str) -> tuple[Any, ...]:
     sub.done()
     if (num is None) == (step is None):
         raise ConfigError(f"{where()}: give exactly one of 'num' or 'step'")
+    for name, value in (("start", start), ("stop", stop), ("step", step)):
+        if value is not None and not math.isfinite(value):
+            raise ConfigError(f"{where('.' + name)}: must be finite, got {value}")
     if num is not None:
-        if num < 1:
-            raise ConfigError(f"{where('.num')}: must be >= 1, got {num}")
+        if not 1 <= num <= MAX_RUNS:
+            raise ConfigError(f"{where('.num')}: must be from 1 to {MAX_RUNS:,}, got {num}")
         values = np.linspace(start, stop, num) if num > 1 else np.array([start])
     else:
         if not step > 0:
             raise ConfigError(f"{where('.step')}: must be > 0, got {step}")
         if stop < start:
             raise ConfigError(f"{where()}: empty range, stop {stop} < start {start}")
-        count = int(math.floor((stop - start) / step + 1e-9)) + 1
+        count = math.floor((stop - start) / step + 1e-9) + 1  # counted before allocating
+        if not count <= MAX_RUNS:
+            raise ConfigError(f"{where()}: {count:.3g} values, more than the {MAX_RUNS:,} runs a "
+                              f"study may have: use a larger step")
         values = start + step * np.arange(count)
     integral = all(isinstance(sub.data[k], int) for k in ("start", "stop") if k in sub.data) and \
         (step is None or float(step).is_integer())
@@ -172,6 +178,9 @@ def _distribution(f: Fields, key: str) -> Distribution:
         mean, std = sub.get("mean", float, None), sub.get("std", float, None)
         low = high = None
     sub.done()
+    for name, value in (("low", low), ("high", high), ("mean", mean), ("std", std)):
+        if value is not None and not math.isfinite(value):
+            raise ConfigError(f"{where('.' + name)}: must be finite, got {value}")
     if relative is not None:
         if not (relative >= 0 and math.isfinite(relative)):
             raise ConfigError(f"{where('.relative')}: must be >= 0, got {relative}")
@@ -232,16 +241,17 @@ def load_study(path: Path | str) -> Study:
     count = seed = 0
     if mc.data:
         count = mc.get("count", int)
-        seed = mc.get("seed", int, 0)
+        seed = mc.seed("seed", 0)
         params = mc.table("parameters", required=True)
         distributions = tuple(_distribution(params, key) for key in params.data)
         params.done()
         mc.done()
-        if count < 1:
-            raise ConfigError(f"{path}: field 'monte_carlo.count' must be >= 1, got {count}")
+        if not 1 <= count <= MAX_RUNS:
+            raise ConfigError(f"{path}: field 'monte_carlo.count' must be from 1 to "
+                              f"{MAX_RUNS:,}, got {count}")
         if not distributions:
             raise ConfigError(f"{path}: field 'monte_carlo.parameters' is empty")
-    study = Study(name=f.get("name", str, path.stem), description=f.get("description", str, ""),
+    study = Study(name=f.name("name", path.stem), description=f.get("description", str, ""),
                   scenario=scenario, grid=grid, distributions=distributions, count=count,
                   seed=seed, plot_metrics=tuple(f.get("plot_metrics", list, ["theta.iae", "psi.iae"])),
                   source=path, controller=controller)

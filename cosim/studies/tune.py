@@ -100,13 +100,13 @@ def load_tune(path: Path | str) -> TuneSpec:
             raise ConfigError(f"{path}: field 'objective.{name}' must be >= 0")
     opt = f.table("optimizer")
     maxiter, population = opt.get("maxiter", int, 10), opt.get("population", int, 24)
-    seed = opt.get("seed", int, 1)
+    seed = opt.seed("seed", 1)
     opt.done()
     if maxiter < 1:
         raise ConfigError(f"{path}: field 'optimizer.maxiter' must be >= 1, got {maxiter}")
     if population < 5:
         raise ConfigError(f"{path}: field 'optimizer.population' must be >= 5, got {population}")
-    spec = TuneSpec(f.get("name", str, path.stem), scenario, bounds, objective, maxiter,
+    spec = TuneSpec(f.name("name", path.stem), scenario, bounds, objective, maxiter,
                     population, seed, path, controller)
     f.done()
     return spec

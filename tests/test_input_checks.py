@@ -1,0 +1,117 @@
+"""Input that used to crash, hang or compute garbage is refused before anything runs, with
+one line naming the file and the field (or option) and exit 2 (issue 16's probes)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from cosim.cli import main
+from cosim.exceptions import ConfigError
+from cosim.master.system import DEFAULT_SYSTEM, load_system
+from cosim.scenarios.scenario import SCENARIO_DIR
+from cosim.studies.file import load_study
+
+
+def _copy(tmp_path: Path, name: str, old: str, new: str) -> Path:
+    text = (SCENARIO_DIR / f"{name}.toml").read_text()
+    assert old in text
+    path = tmp_path / f"{name}_edited.toml"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+def _refused(capsys, argv: list[str], *needles: str) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err
+    line = err.splitlines()[-1]
+    assert line.startswith("error:")
+    for needle in needles:
+        assert needle in line, line
+    return line
+
+
+@pytest.mark.parametrize("name, old, new, needle", [
+    ("verify_undisturbed", "duration = 30.0", "duration = inf", "duration"),
+    ("verify_undisturbed", "duration = 30.0", "duration = 2e6", "COSIM_MAX_STEPS"),
+    ("verify_undisturbed", "step = 0.002", "step = 5e-324", "COSIM_MAX_STEPS"),
+    ("verify_undisturbed", "step = 0.002", "step = 1e-12", "COSIM_MAX_STEPS"),
+    ("verify_undisturbed", "steady_state_from = 10.0", "steady_state_from = nan", "steady_state_from"),
+    ("verify_undisturbed", 'name = "verify_undisturbed"', 'name = "../.."', "'name'"),
+    ("verify_disturbed", "seed = 1", "seed = -1", "disturbance.seed"),
+    ("verify_disturbed", "sample_time = 0.1 ", "sample_time = 1e-300 ", "sample_time"),
+    ("verify_undisturbed", "[plant]", "[plant]\nmax_substep = 1e-300", "max_substep"),
+    ("verify_undisturbed", "[plant]", "[plant]\ncounts_pitch = 4294967296", "counts_pitch"),
+    ("verify_undisturbed", "[plant]", "[plant]\ntheta_0 = 1e308", "theta_0"),
+])
+def test_bad_scenario_values_are_refused(fmu_dir, tmp_path, capsys, name, old, new, needle):
+    scenario = _copy(tmp_path, name, old, new)
+    out = tmp_path / "out"
+    _refused(capsys, ["run", "--scenario", str(scenario), "--fmu-dir", str(fmu_dir), "--out",
+                      str(out), "--no-progress", "--no-plots"], needle)
+    assert not (out / "results.csv").exists()
+
+
+@pytest.mark.parametrize("step", ["inf", "100", "1e-9"])
+def test_bad_step_option_is_refused(fmu_dir, tmp_path, capsys, step):
+    _refused(capsys, ["run", "--scenario", "verify_undisturbed", "--step", step, "--fmu-dir",
+                      str(fmu_dir), "--out", str(tmp_path), "--no-progress"], "step")
+
+
+def test_toml_nested_too_deep_is_one_line(tmp_path, capsys):
+    path = tmp_path / "deep.toml"
+    path.write_text("a = " + "[" * 100_000 + "]" * 100_000 + "\n")
+    _refused(capsys, ["run", "--scenario", str(path)], str(path), "nested too deeply")
+
+
+@pytest.mark.parametrize("grid, needle", [
+    ("{ start = 1.0, stop = inf, step = 1.0 }", ".stop"),
+    ("{ start = nan, stop = 2.0, step = 1.0 }", ".start"),
+    ("{ start = 1.0, stop = 2.0, step = 1e-300 }", "more than the 1,000,000 runs"),
+    ("{ start = 1.0, stop = 2.0, num = 1000000000000 }", ".num"),
+])
+def test_bad_grid_is_refused_before_anything_is_allocated(tmp_path, grid, needle):
+    path = tmp_path / "study.toml"
+    path.write_text(f'name = "g"\nscenario = "verify_disturbed"\n[grid]\n"IPBSMC.phi" = {grid}\n')
+    with pytest.raises(ConfigError, match=needle.replace("(", r"\(").replace(".", r"\.")):
+        load_study(path)
+
+
+@pytest.mark.parametrize("body, needle", [
+    ('[monte_carlo]\ncount = 2\nseed = -1\n[monte_carlo.parameters]\n'
+     '"IPBSMC.phi" = { distribution = "uniform", low = 0.1, high = 0.2 }\n', "monte_carlo.seed"),
+    ('[monte_carlo]\ncount = 2\n[monte_carlo.parameters]\n'
+     '"IPBSMC.phi" = { distribution = "uniform", low = 0.1, high = inf }\n', ".high"),
+])
+def test_bad_monte_carlo_is_refused(tmp_path, body, needle):
+    path = tmp_path / "study.toml"
+    path.write_text(f'name = "m"\nscenario = "verify_disturbed"\n{body}')
+    with pytest.raises(ConfigError, match=needle.replace(".", r"\.")):
+        load_study(path)
+
+
+@pytest.mark.parametrize("old, new, needle", [
+    ('order = ["Aero2Estimator", "IPBSMC", "Aero2Plant"]', 'order = ["IPBSMC", 2]', "'order'"),
+    ('connections = [\n', 'connections = [\n    1,\n', "'connections'"),
+    ('order = ["Aero2Estimator", "IPBSMC", "Aero2Plant"]',
+     'order = ["Aero2Estimator", "IPBSMC", "Aero2Plant", "Extra"]', "connected to nothing"),
+    ('[components.IPBSMC]', '[components."/some/absolute/path"]\nfmu = "PID"\n\n[components.IPBSMC]',
+     "plain name"),
+])
+def test_bad_system_file_is_refused(tmp_path, old, new, needle):
+    text = DEFAULT_SYSTEM.read_text()
+    assert old in text
+    path = tmp_path / "system.toml"
+    extra = '\n[components.Extra]\nfmu = "PID"\n' if '"Extra"' in new else ""
+    path.write_text(text.replace(old, new, 1) + extra)
+    with pytest.raises(ConfigError, match=needle):
+        load_system(path)
+
+
+def test_a_system_with_no_connections_is_refused(tmp_path):
+    path = tmp_path / "system.toml"
+    path.write_text('plant = "P"\ncontroller = "C"\nconnections = []\n'
+                    '[components.P]\nfmu = "Aero2Plant"\n[components.C]\nfmu = "IPBSMC"\n')
+    with pytest.raises(ConfigError, match="connected to nothing"):
+        load_system(path)
