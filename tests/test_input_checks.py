@@ -115,3 +115,40 @@ def test_a_system_with_no_connections_is_refused(tmp_path):
                     '[components.P]\nfmu = "Aero2Plant"\n[components.C]\nfmu = "IPBSMC"\n')
     with pytest.raises(ConfigError, match="connected to nothing"):
         load_system(path)
+
+
+def test_a_failed_write_leaves_the_old_file_and_no_partial_one(tmp_path):
+    from cosim.master.observers import replace_atomically
+
+    path = tmp_path / "results.csv"
+    path.write_text("# status: complete\nold\n")
+
+    def half_then_fail(handle):
+        handle.write("# status: complete\nnew, cut short")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        replace_atomically(path, half_then_fail)
+    assert path.read_text() == "# status: complete\nold\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["results.csv"]
+
+
+def test_an_earlier_runs_files_are_gone_before_a_run_that_fails(fmu_dir, tmp_path, capsys):
+    """The out folder held an older run's "complete" files; this run fails at initialisation
+    (an unstable observer): none of the old files is left to be taken for this run's."""
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in ("results.csv", "metrics.json", "tracking.png"):
+        (out / name).write_text("# status: complete\n" if name.endswith(".csv") else "{}")
+    scenario = _copy(tmp_path, "undisturbed", 'method = "levant"',
+                     'method = "kalman"\nKyp = 0.0\nKyy = 0.0')
+    _refused(capsys, ["run", "--scenario", str(scenario), "--fmu-dir", str(fmu_dir), "--out",
+                      str(out), "--no-progress"], "unstable")
+    assert sorted(p.name for p in out.iterdir()) == []
+
+
+def test_an_unwritable_out_is_found_before_the_first_step(fmu_dir, tmp_path, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    _refused(capsys, ["run", "--scenario", "verify_undisturbed", "--fmu-dir", str(fmu_dir),
+                      "--out", str(blocker / "out"), "--no-progress"], "a_file")

@@ -16,7 +16,7 @@ from cosim.hil.report import format_hil_report, hil_warnings
 from cosim.master.native.loop import LOOPS
 from cosim.master.runner import run_scenario
 from cosim.master.system import DEFAULT_SYSTEM, load_system
-from cosim.report.summary import comparison_table, write_run
+from cosim.report.summary import comparison_table, prepare_out_dir, write_run
 from cosim.scenarios.presets import PRESETS, preset_variants
 from cosim.scenarios.scenario import apply_gains, load_scenario, shipped_scenarios
 from cosim.studies.study import calibrate_noise
@@ -130,6 +130,7 @@ def run_cases(names: list[str], args) -> int:
             if warning:
                 print(f"WARNING: {warning}", file=sys.stderr)
             out_dir = args.out / label if len(names) > 1 or len(variants) > 1 else args.out
+            prepare_out_dir(out_dir)  # writable, and no earlier run's files left in it
             interrupted = False
             try:
                 result = run_scenario(variant, spec, args.fmu_dir, progress=not args.no_progress,

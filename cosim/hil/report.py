@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 from typing import Any
 
 from .device import COUNTERS
@@ -44,9 +43,6 @@ def format_hil_report(report: dict[str, Any]) -> str:
             f"  {stats('lateness')}\n  {stats('round_trip')}\n{counts}")
 
 
-def write_hil_report(report: dict[str, Any], out_dir: Path) -> Path:
-    """hil_report.json in ``out_dir``."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / "hil_report.json"
-    path.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
-    return path
+def hil_report_json(report: dict[str, Any]) -> str:
+    """The text of hil_report.json."""
+    return json.dumps(report, indent=2) + "\n"

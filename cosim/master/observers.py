@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import csv
 import math
+import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -84,23 +86,39 @@ class Recorder:
                 out[label] = self.raw[:n, index]
         return out
 
-    def write_csv(self, path: Path, status: str) -> None:
-        """Write the recorded steps; the first line is ``# status: <status>``."""
-        write_result_csv(path, self.result(), {"time": "s", **self.units}, status)
+
+def replace_atomically(path: Path, write: Callable[[TextIO], None]) -> Path:
+    """Write ``path`` through ``write(handle)`` under a private name in the same folder,
+    push it to disk, then rename it over ``path``: a kill, a full disk or an error while
+    writing leaves the old file or none, never a cut-short one under the real name."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(f".{path.name}.partial-{os.getpid()}")
+    try:
+        with partial.open("w", newline="", encoding="utf-8") as handle:
+            write(handle)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(partial, path)
+    finally:
+        partial.unlink(missing_ok=True)
+    return path
 
 
 def write_result_csv(path: Path, columns: dict[str, np.ndarray],
                      units: dict[str, str | None], status: str) -> None:
-    """A CSV of ``columns`` with units in the header (``theta [rad]``) after a status line."""
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """A CSV of ``columns`` with units in the header (``theta [rad]``) after a status line,
+    put in place only once every row is on disk (:func:`replace_atomically`)."""
     names = list(columns)
     data = np.column_stack([columns[n] for n in names]) if names else np.zeros((0, 0))
-    with path.open("w", newline="", encoding="utf-8") as handle:
+
+    def write(handle: TextIO) -> None:
         handle.write(f"# status: {status}\n")
         writer = csv.writer(handle)
         writer.writerow([f"{n} [{units.get(n) or '1'}]" for n in names])
         for row in data:
             writer.writerow([repr(float(v)) if math.isfinite(v) else str(v) for v in row])
+
+    replace_atomically(path, write)
 
 
 def read_result_csv(path: Path) -> tuple[dict[str, np.ndarray], str]:

@@ -1,6 +1,7 @@
 """PNG plots of a run in the style of the paper's figures 2-6."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import matplotlib
@@ -89,6 +90,12 @@ def plot_sensing(result: RunResult, path: Path, window: tuple[float, float] = (0
 
 
 def _save(fig, path: Path) -> Path:
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    # Under a private name, then renamed: a stopped run leaves no cut-short plot.
+    partial = path.with_name(f".{path.name}.partial-{os.getpid()}")
+    try:
+        fig.savefig(partial, dpi=110, format="png")
+        os.replace(partial, path)
+    finally:
+        plt.close(fig)
+        partial.unlink(missing_ok=True)
     return path

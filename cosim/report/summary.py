@@ -3,11 +3,12 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
-from cosim.hil.report import write_hil_report
-from cosim.master.observers import write_result_csv
+from cosim.hil.report import hil_report_json
+from cosim.master.observers import replace_atomically, write_result_csv
 from cosim.master.runner import RunResult
 
 from fmu_src.noise import lag_std_ratio
@@ -96,15 +97,40 @@ def summarize(result: RunResult) -> dict[str, Any]:
     }
 
 
+RUN_FILES = ("results.csv", "metrics.json", "hil_report.json", "tracking.png", "errors.png",
+             "voltages.png", "disturbances.png", "sensing.png")
+"""What a run writes into its folder."""
+
+
+def prepare_out_dir(out_dir: Path) -> None:
+    """Before a run: make ``out_dir``, check that it takes files, and remove an earlier
+    run's files from it, so that a run stopped before it writes leaves nothing that could
+    be taken for its own results.
+
+    Raises
+    ------
+    OSError
+        If the folder cannot be made or written (the command line reports it in one line).
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    probe = out_dir / f".write-test-{os.getpid()}"
+    probe.write_bytes(b"")
+    probe.unlink()
+    for name in RUN_FILES:
+        (out_dir / name).unlink(missing_ok=True)
+
+
 def write_run(result: RunResult, out_dir: Path, plots: bool = True) -> dict[str, Any]:
-    """Write results.csv, metrics.json and (optionally) the PNG plots into ``out_dir``."""
+    """Write results.csv, metrics.json and (optionally) the PNG plots into ``out_dir``,
+    each put in place whole (:func:`cosim.master.observers.replace_atomically`)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     write_result_csv(out_dir / "results.csv", result.columns, result.units, result.status)
     summary = summarize(result)
-    (out_dir / "metrics.json").write_text(json.dumps(summary, indent=2, allow_nan=True) + "\n",
-                                          encoding="utf-8")
+    text = json.dumps(summary, indent=2, allow_nan=True) + "\n"
+    replace_atomically(out_dir / "metrics.json", lambda handle: handle.write(text))
     if result.hil is not None:
-        write_hil_report(result.hil, out_dir)
+        report = hil_report_json(result.hil)
+        replace_atomically(out_dir / "hil_report.json", lambda handle: handle.write(report))
     if plots and len(result.columns["time"]) > 1:
         from .plots import plot_run
         plot_run(result, out_dir)
