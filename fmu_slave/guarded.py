@@ -27,7 +27,7 @@ from functools import partial
 from typing import Any, ClassVar
 from xml.etree.ElementTree import Element, SubElement
 
-from pythonfmu import Fmi2Slave
+from pythonfmu import DefaultExperiment, Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
 from .variables import FINITE, UNIT_BASE, Var
@@ -55,6 +55,10 @@ class GuardedSlave(Fmi2Slave):
     """Output name -> the inputs it depends on directly (default: none, no feedthrough)."""
     INITIAL_DEPENDENCIES: ClassVar[dict[str, tuple[str, ...]]] = {}
     """Output name -> what its initial value depends on (absent: everything)."""
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=30.0, step_size=0.002)
+    """Written to every FMU's model description: the shipped scenarios' 30 s at the Aero 2's
+    2 ms (500 Hz), which a tool takes when it is not told otherwise (the controllers'
+    behaviour depends on the step; OMSimulator's default is 1 ms, fmpy's stop time 1 s)."""
     EXTRA_STATE: ClassVar[tuple[str, ...]] = ("_time",)
     """Attributes that are not FMU variables but belong in a saved FMU state."""
 

@@ -67,6 +67,18 @@ def test_plant_outputs_have_no_direct_feedthrough(plant_fmu, controller_fmu):
         assert unknown.dependencies == [], unknown.variable.name
 
 
+def test_every_fmu_declares_its_default_experiment(built_fmus):
+    """Start 0, stop 30 s, step 2 ms in every model description: what a tool runs when it
+    is told nothing (the controllers' behaviour depends on the step)."""
+    from fmpy import read_model_description
+
+    for name, fmu in built_fmus.items():
+        experiment = read_model_description(str(fmu.path)).defaultExperiment
+        assert experiment is not None, name
+        assert (float(experiment.startTime), float(experiment.stopTime),
+                float(experiment.stepSize)) == (0.0, 30.0, 0.002), name
+
+
 def test_bundled_libraries_are_renamed(built_fmus):
     """Each FMU carries its own renamed copy of the model library (two FMUs in one process
     must not import each other's modules)."""
