@@ -375,3 +375,28 @@ def test_plant_outputs_in_initialization_mode():
     slave.exit_initialization_mode()
     assert slave.get_real([vr["theta"]]) == [round(0.2 / res) * res]
     assert errors(slave) == []
+
+
+@pytest.mark.parametrize("foreign", [
+    {"a": 1},
+    "not a dict",
+    "the controller's",
+    "theta as text",
+])
+def test_a_state_that_is_not_this_fmus_is_refused_and_the_instance_stays_usable(foreign):
+    """A deserialized state of another FMU, of another layout or with wrong types is
+    refused with an error, before anything changes; the instance keeps stepping."""
+    plant, _ = initialized(Aero2Plant, "p", reals={"theta_dot_0": 0.5})
+    plant.do_step(0.0, 0.002)
+    own = plant._get_fmu_state()
+    if foreign == "the controller's":
+        foreign = initialized(IPBSMC, "c")[0]._get_fmu_state()
+    elif foreign == "theta as text":
+        foreign = {**own, "theta": "x"}
+    before = plant._get_fmu_state()
+    plant._set_fmu_state(foreign)
+    assert any("setFMUstate refused" in m for m in errors(plant))
+    assert plant._get_fmu_state() == before
+    assert plant.do_step(0.002, 0.002)  # still usable: no fault recorded
+    plant._set_fmu_state(own)  # its own state is still taken
+    assert plant._get_fmu_state()["theta_true"] == own["theta_true"]
