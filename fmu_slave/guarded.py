@@ -20,7 +20,6 @@ does that), which clears a fault.
 from __future__ import annotations
 
 import functools
-import hashlib
 import math
 import traceback
 import weakref
@@ -31,6 +30,7 @@ from xml.etree.ElementTree import Element, SubElement
 from pythonfmu import DefaultExperiment, Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
+from .state import STATE_TAG, state_problem, state_tag
 from .variables import FINITE, UNIT_BASE, Var
 
 _isfinite = math.isfinite  # a module global: set_real looks it up once per value
@@ -45,10 +45,6 @@ def _get_attribute(owner: weakref.ref, name: str) -> Any:
 
 def _set_attribute(owner: weakref.ref, name: str, value: Any) -> None:
     setattr(owner(), name, value)
-
-
-STATE_TAG = "__fmu_state_of__"
-"""Key of a saved FMU state that says whose it is (:meth:`GuardedSlave._state_tag`)."""
 
 
 class GuardedSlave(Fmi2Slave):
@@ -291,39 +287,17 @@ class GuardedSlave(Fmi2Slave):
         self._set("String", vrs, values)
 
     # --- FMU state ------------------------------------------------------------------------
-    def _state_tag(self) -> str:
-        """What a saved state must carry to be restored here: this FMU, its version and the
-        names of what it saves (another FMU's state, or an older layout, is refused)."""
-        names = ",".join(sorted(v.name for v in self.VARIABLES) + sorted(self.EXTRA_STATE))
-        digest = hashlib.sha256(names.encode()).hexdigest()[:16]
-        return f"{type(self).__name__} {self.version} {digest}"
-
     def _get_fmu_state(self) -> dict[str, Any]:
         state = super()._get_fmu_state()
         for name in self.EXTRA_STATE:
             state[name] = getattr(self, name)
-        state[STATE_TAG] = self._state_tag()
+        state[STATE_TAG] = state_tag(self)
         return state
-
-    def _state_problem(self, state: Any) -> str | None:
-        if not isinstance(state, dict):
-            return "not a saved state of this FMU"
-        if state.get(STATE_TAG) != self._state_tag():
-            return f"saved by {state.get(STATE_TAG)!r}, not by {self._state_tag()!r}"
-        kinds = {"Real": (int, float), "Integer": (int,), "Boolean": (bool,), "String": (str,)}
-        for var in self.VARIABLES:
-            if var.name not in state:
-                return f"{var.name} is missing"
-            value = state[var.name]
-            if not isinstance(value, kinds[var.kind]) or (var.kind != "Boolean" and isinstance(value, bool)):
-                return f"{var.name} = {value!r} is not a {var.kind}"
-        missing = [name for name in self.EXTRA_STATE if name not in state]
-        return f"{missing[0]} is missing" if missing else None
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
         # A state that is not this FMU's is refused before anything changes: the instance
         # keeps its own state and stays usable (no fault is recorded).
-        problem = self._state_problem(state)
+        problem = state_problem(self, state)
         if problem:
             self.log(f"{self.instance_name}: setFMUstate refused, the state is unchanged: "
                      f"{problem}", Fmi2Status.error)

@@ -371,3 +371,14 @@ def build_stub_controller(folder: Path, name: str, doc: str, do_step_body: str,
     fmu = FmuBuilder.build_FMU(script, dest=folder / module)
     sys.modules.pop(module, None)
     return Path(fmu)
+
+
+def assert_one_line_error(capsys, *needles: str) -> str:
+    """The last ``error:`` line on stderr, which must hold every needle; no traceback."""
+    err = capsys.readouterr().err.strip()
+    lines = [line for line in err.splitlines() if line.startswith("error:")]
+    assert lines, err
+    assert "Traceback" not in err
+    for needle in needles:
+        assert needle in lines[-1], lines[-1]
+    return lines[-1]

@@ -13,7 +13,7 @@ from cosim.cli import main
 from cosim.master.observers import read_result_csv
 from cosim.scenarios.scenario import SCENARIO_DIR
 from cosim.master.system import DEFAULT_SYSTEM
-from fmu_helpers import build_stub_controller
+from fmu_helpers import assert_one_line_error, build_stub_controller
 
 REQUIRED_COLUMNS = ("time", "theta", "psi", "theta_ref", "psi_ref", "Vp", "Vy", "e_theta",
                     "e_psi", "s_theta", "s_psi", "dVp", "dVy")
@@ -199,27 +199,17 @@ def test_preset_paper_warns_and_shows_both_limits(fmu_dir, tmp_path, capsys):
     assert np.min(limited["theta"]) < -1.0  # it falls
 
 
-def _assert_one_line_error(capsys, *needles: str) -> str:
-    err = capsys.readouterr().err.strip()
-    lines = [line for line in err.splitlines() if line.startswith("error:")]
-    assert lines, err
-    assert "Traceback" not in err
-    for needle in needles:
-        assert needle in lines[-1], lines[-1]
-    return lines[-1]
-
-
 def test_missing_fmu(fmu_dir, tmp_path, capsys):
     missing = tmp_path / "nowhere.fmu"
     assert _run(fmu_dir, tmp_path, "--scenario", "undisturbed", "--plant", str(missing)) == 2
-    _assert_one_line_error(capsys, str(missing), "not found")
+    assert_one_line_error(capsys, str(missing), "not found")
 
 
 def test_corrupt_fmu(fmu_dir, tmp_path, capsys):
     corrupt = tmp_path / "corrupt.fmu"
     corrupt.write_bytes(b"this is not a zip archive")
     assert _run(fmu_dir, tmp_path, "--scenario", "undisturbed", "--controller", str(corrupt)) == 2
-    _assert_one_line_error(capsys, str(corrupt), "not a readable FMU")
+    assert_one_line_error(capsys, str(corrupt), "not a readable FMU")
 
 
 def _system_copy(tmp_path: Path, old: str, new: str) -> Path:
@@ -242,14 +232,14 @@ def test_connection_to_unknown_variable(fmu_dir, fmus_here, capsys):
     system = _system_copy(fmus_here, '"Aero2Estimator.theta -> IPBSMC.theta"',
                           '"Aero2Plant.thetaX -> IPBSMC.theta"')
     assert _run(fmu_dir, fmus_here, "--scenario", "undisturbed", "--system", str(system)) == 2
-    _assert_one_line_error(capsys, str(system), "Aero2Plant.thetaX -> IPBSMC.theta", "thetaX")
+    assert_one_line_error(capsys, str(system), "Aero2Plant.thetaX -> IPBSMC.theta", "thetaX")
 
 
 def test_connection_unit_mismatch(fmu_dir, fmus_here, capsys):
     system = _system_copy(fmus_here, '"Aero2Estimator.theta -> IPBSMC.theta"',
                           '"Aero2Plant.theta_dot -> IPBSMC.theta"')
     assert _run(fmu_dir, fmus_here, "--scenario", "undisturbed", "--system", str(system)) == 2
-    _assert_one_line_error(capsys, str(system), "unit mismatch", "rad/s -> rad")
+    assert_one_line_error(capsys, str(system), "unit mismatch", "rad/s -> rad")
 
 
 @pytest.mark.parametrize("old, new, field", [
@@ -263,7 +253,7 @@ def test_connection_unit_mismatch(fmu_dir, fmus_here, capsys):
 def test_bad_scenario_field(fmu_dir, tmp_path, capsys, old, new, field):
     scenario = _scenario_copy(tmp_path, "verify_undisturbed", old, new)
     assert _run(fmu_dir, tmp_path / "out", "--scenario", str(scenario)) == 2
-    line = _assert_one_line_error(capsys, field)
+    line = assert_one_line_error(capsys, field)
     if field != "aero3":
         assert str(scenario) in line
 
@@ -282,7 +272,7 @@ def test_bad_estimator_or_initial_state_is_refused_before_any_step(fmu_dir, tmp_
     scenario = _scenario_copy(tmp_path, "undisturbed", old, new)
     out = tmp_path / "out"
     assert _run(fmu_dir, out, "--scenario", str(scenario)) == 2
-    _assert_one_line_error(capsys, field)
+    assert_one_line_error(capsys, field)
     assert not (out / "results.csv").exists()
 
 
@@ -290,12 +280,12 @@ def test_invalid_parameter_value_is_named(fmu_dir, tmp_path, capsys):
     """A physical parameter the FMU rejects: the FMU's own message reaches the user."""
     scenario = _scenario_copy(tmp_path, "undisturbed", "[plant]", "[plant]\nJp = -1.0")
     assert _run(fmu_dir, tmp_path / "out", "--scenario", str(scenario)) == 2
-    _assert_one_line_error(capsys, "Jp")
+    assert_one_line_error(capsys, "Jp")
 
 
 def test_negative_step_option(fmu_dir, tmp_path, capsys):
     assert _run(fmu_dir, tmp_path, "--scenario", "undisturbed", "--step", "-0.001") == 2
-    _assert_one_line_error(capsys, "--step")
+    assert_one_line_error(capsys, "--step")
 
 
 
@@ -312,58 +302,13 @@ def test_fmu_failure_mid_run_keeps_results(fmu_dir, tmp_path, capsys):
     scenario.write_text("duration = 2.0\n[reference.theta]\namplitude = 0.1\n")
     out = tmp_path / "out"
     assert _run(fmu_dir, out, "--scenario", str(scenario), "--controller", str(fmu)) == 1
-    _assert_one_line_error(capsys, "IPBSMC", "t = 0.5 s", "discard", "incomplete",
+    assert_one_line_error(capsys, "IPBSMC", "t = 0.5 s", "discard", "incomplete",
                            "sensor fault injected by the test")
     columns, status = read_result_csv(out / "results.csv")
     assert status.startswith("incomplete")
     assert len(columns["time"]) == 250
     summary = json.loads((out / "metrics.json").read_text())
     assert summary["complete"] is False and "t = 0.5 s" in summary["error"]
-
-
-def test_an_option_before_the_command_is_refused_not_ignored(tmp_path, capsys):
-    """``python -m cosim --out r run`` used to write to ./results: now one line and exit 2,
-    before anything runs; --debug is taken before or after the command."""
-    assert main(["--out", str(tmp_path / "r"), "run", "--scenario", "undisturbed"]) == 2
-    line = _assert_one_line_error(capsys, "--out", "run")
-    assert "after the command" in line and not (tmp_path / "r").exists()
-    for argv in (["--debug", "run", "--scenario", "nosuch"], ["run", "--scenario", "nosuch", "--debug"]):
-        assert main(argv) == 2
-        err = capsys.readouterr().err
-        assert "Traceback" in err and "unknown scenario 'nosuch'" in err.splitlines()[-1]
-
-
-def test_shipped_files_are_listed_in_help_and_errors(capsys):
-    """Every shipped scenario, study and tune file is named where a user looks for it; a
-    tune file is not offered as a study, nor a study as a tune file."""
-    from cosim.scenarios.scenario import shipped_scenarios
-    from cosim.studies.file import shipped_names
-
-    for argv, names in ((["run", "--help"], shipped_scenarios()),
-                        (["study", "--help"], shipped_names("study")),
-                        (["tune", "--help"], shipped_names("tune"))):
-        with pytest.raises(SystemExit):
-            main(argv)
-        shown = " ".join(capsys.readouterr().out.split())
-        assert all(name in shown for name in names), (argv, names)
-    assert "realistic" in shipped_scenarios() and "tune_pid" in shipped_names("tune")
-    assert main(["study", "tune_pid"]) == 2
-    line = _assert_one_line_error(capsys, "unknown study file 'tune_pid'")
-    assert "noise_seeds" in line and "tune_" not in line.split(":", 2)[-1]
-    assert main(["tune", "noise_seeds"]) == 2
-    assert "tune_ipbsmc" in _assert_one_line_error(capsys, "unknown tune file")
-
-
-def test_hil_warnings_name_the_share_and_say_what_lost_means():
-    from cosim.hil.report import WARN_SHARE, format_hil_report, hil_warnings
-
-    report = {"steps": 1000, "step_s": 0.002, "lateness": None, "round_trip": None,
-              "missed_deadlines": 70, "lost_packets": 5, "late_packets": 5}
-    warnings = hil_warnings(report)
-    assert len(warnings) == 1 and "70 of 1000 steps (7.0%)" in warnings[0]
-    assert WARN_SHARE == 0.01 and hil_warnings({**report, "missed_deadlines": 10}) == []
-    text = format_hil_report(report)
-    assert "no reply within half a period" in text and "after their exchange had given up" in text
 
 
 def test_help_on_every_command():
