@@ -316,12 +316,12 @@ def test_each_controller_tracks_the_undisturbed_scenario(fmu_dir, tmp_path, cont
     out = tmp_path / controller
     assert main(["run", "--scenario", "verify_undisturbed", "--controller", controller, "--fmu-dir",
                  str(fmu_dir), "--out", str(out), "--no-progress", "--no-plots"]) == 0
-    columns, status = read_result_csv(out / "results.csv")
+    columns, status = read_result_csv(out / "verify_undisturbed" / "results.csv")
     assert status == "complete"
     for axis in ("theta", "psi"):
         error = np.max(np.abs(columns[axis] - columns[f"{axis}_ref"]))
         assert error < TRACKING_BOUND[controller], (controller, axis, error)
-    values = json.loads((out / "metrics.json").read_text())["controller_values"]
+    values = json.loads((out / "verify_undisturbed" / "metrics.json").read_text())["controller_values"]
     # The scenario's [controller] gains are IPBSMC's: a baseline runs with its own defaults.
     assert (values.get("lambda_theta") == 3.0) if controller == "IPBSMC" else values == {}
 
@@ -333,7 +333,8 @@ def test_gains_file_for_a_baseline(fmu_dir, tmp_path):
     assert main(["run", "--scenario", "undisturbed", "--controller", "PID", "--gains", str(gains),
                  "--fmu-dir", str(fmu_dir), "--out", str(out), "--no-progress", "--no-plots",
                  "--step", "0.002"]) == 0
-    assert json.loads((out / "metrics.json").read_text())["controller_values"] == {"kp_theta": 0.2}
+    summary = json.loads((out / "undisturbed" / "metrics.json").read_text())
+    assert summary["controller_values"] == {"kp_theta": 0.2}
     bad = tmp_path / "bad.toml"
     bad.write_text("[controller]\nlambda_theta = 3.0\n")  # an IPBSMC gain: PID has none
     assert main(["run", "--scenario", "undisturbed", "--controller", "PID", "--gains", str(bad),

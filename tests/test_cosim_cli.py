@@ -30,10 +30,10 @@ def paper_study(fmu_dir, tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def verification(fmu_dir, tmp_path_factory) -> Path:
     """The verification scenarios (exact model, exact sensing, on the surface) run once:
-    ``<out>/undisturbed`` and ``<out>/disturbed``."""
+    ``<out>/verify_undisturbed`` and ``<out>/verify_disturbed``."""
     out = tmp_path_factory.mktemp("verification")
     for case in ("undisturbed", "disturbed"):
-        assert _run(fmu_dir, out / case, "--scenario", f"verify_{case}") == 0
+        assert _run(fmu_dir, out, "--scenario", f"verify_{case}") == 0
     return out
 
 
@@ -103,7 +103,7 @@ def test_undisturbed_verification_tracks_within_bound(verification):
     """On the aero2 set with a perfect controller model, starting on s = 0, tracking is exact
     up to the 2 ms sample-and-hold: |e| stays below 1e-4 rad (measured 1.1e-6), 100 times
     inside the paper's 0.05 rad, without saturating and with pitch inside +-0.45 rad."""
-    columns, _ = read_result_csv(verification / "undisturbed" / "results.csv")
+    columns, _ = read_result_csv(verification / "verify_undisturbed" / "results.csv")
     for axis in ("theta", "psi"):
         assert np.max(np.abs(columns[axis] - columns[f"{axis}_ref"])) < 1e-4
     assert np.max(np.abs(columns["theta"])) < 0.45
@@ -114,10 +114,10 @@ def test_true_state_is_recorded_at_the_time_of_its_row(verification):
     """With exact sensing the controller's angles and rates are the plant's state: the true
     columns of row k are the state at t_k (the plant's outputs before its step k), equal to
     them to the bit, and the rate-estimate error is 0."""
-    columns, _ = read_result_csv(verification / "undisturbed" / "results.csv")
+    columns, _ = read_result_csv(verification / "verify_undisturbed" / "results.csv")
     for name in ("theta", "psi", "theta_dot", "psi_dot"):
         assert np.array_equal(columns[f"{name}_true"], columns[name]), name
-    metrics = json.loads((verification / "undisturbed" / "metrics.json").read_text())["metrics"]
+    metrics = json.loads((verification / "verify_undisturbed" / "metrics.json").read_text())["metrics"]
     assert metrics["theta"]["rate_error_rms"] == 0 and metrics["psi"]["rate_error_rms"] == 0
     assert metrics["theta"]["rmse"] == metrics["theta_measured"]["rmse"] < 1e-5
 
@@ -130,8 +130,8 @@ def test_master_agrees_with_direct_simulation(verification, case):
     from cosim.scenarios.scenario import load_scenario
     from fmu_src.simulation import simulate_closed_loop
 
-    columns, _ = read_result_csv(verification / case / "results.csv")
-    summary = json.loads((verification / case / "metrics.json").read_text())
+    columns, _ = read_result_csv(verification / f"verify_{case}" / "results.csv")
+    summary = json.loads((verification / f"verify_{case}" / "metrics.json").read_text())
     std = tuple(summary["disturbance_std_V"]) if summary["disturbance_std_V"] else None
     direct = simulate_closed_loop(load_scenario(f"verify_{case}").closed_loop_case(std))
     for name in ("theta", "psi", "theta_dot", "psi_dot", "Vp", "Vy", "s_theta", "e_psi", "dVp"):
@@ -140,11 +140,11 @@ def test_master_agrees_with_direct_simulation(verification, case):
 
 def test_verification_noise_is_ten_percent_of_undisturbed_rms(verification):
     """The disturbance std is 10% of the RMS of the undisturbed voltage of each axis."""
-    calm, _ = read_result_csv(verification / "undisturbed" / "results.csv")
-    summary = json.loads((verification / "disturbed" / "metrics.json").read_text())
+    calm, _ = read_result_csv(verification / "verify_undisturbed" / "results.csv")
+    summary = json.loads((verification / "verify_disturbed" / "metrics.json").read_text())
     for std, volt in zip(summary["disturbance_std_V"], ("Vp", "Vy")):
         assert std == pytest.approx(0.1 * np.sqrt(np.mean(calm[volt] ** 2)), rel=1e-12)
-    noisy, _ = read_result_csv(verification / "disturbed" / "results.csv")
+    noisy, _ = read_result_csv(verification / "verify_disturbed" / "results.csv")
     assert np.std(noisy["dVp"]) == pytest.approx(summary["disturbance_std_V"][0], rel=0.25)
 
 
@@ -164,7 +164,7 @@ def test_a_baseline_run_meets_the_noise_of_the_own_controller(fmu_dir, tmp_path)
     for controller in ("IPBSMC", "LQR"):
         out = tmp_path / controller
         assert _run(fmu_dir, out, "--scenario", str(short), "--controller", controller) == 0
-        summary = json.loads((out / "metrics.json").read_text())
+        summary = json.loads((out / "disturbed" / "metrics.json").read_text())
         stds[controller] = summary["disturbance_std_V"]
         assert summary["disturbance"]["calibrated_on"] == "IPBSMC"
     assert stds["LQR"] == pytest.approx(stds["IPBSMC"], rel=1e-12)
@@ -178,7 +178,7 @@ def test_disturbed_reproducible_from_seed(fmu_dir, tmp_path):
     runs = []
     for i, scenario in enumerate((short, short, other)):
         assert _run(fmu_dir, tmp_path / f"r{i}", "--scenario", str(scenario)) == 0
-        runs.append(read_result_csv(tmp_path / f"r{i}" / "results.csv")[0])
+        runs.append(read_result_csv(tmp_path / f"r{i}" / "disturbed" / "results.csv")[0])
     assert np.array_equal(runs[0]["dVp"], runs[1]["dVp"])
     assert np.array_equal(runs[0]["theta"], runs[1]["theta"])
     assert not np.array_equal(runs[0]["dVp"], runs[2]["dVp"])
@@ -273,7 +273,7 @@ def test_bad_estimator_or_initial_state_is_refused_before_any_step(fmu_dir, tmp_
     out = tmp_path / "out"
     assert _run(fmu_dir, out, "--scenario", str(scenario)) == 2
     assert_one_line_error(capsys, field)
-    assert not (out / "results.csv").exists()
+    assert not list(out.rglob("results.csv"))
 
 
 def test_invalid_parameter_value_is_named(fmu_dir, tmp_path, capsys):
@@ -304,10 +304,10 @@ def test_fmu_failure_mid_run_keeps_results(fmu_dir, tmp_path, capsys):
     assert _run(fmu_dir, out, "--scenario", str(scenario), "--controller", str(fmu)) == 1
     assert_one_line_error(capsys, "IPBSMC", "t = 0.5 s", "discard", "incomplete",
                            "sensor fault injected by the test")
-    columns, status = read_result_csv(out / "results.csv")
+    columns, status = read_result_csv(out / "plain" / "results.csv")
     assert status.startswith("incomplete")
     assert len(columns["time"]) == 250
-    summary = json.loads((out / "metrics.json").read_text())
+    summary = json.loads((out / "plain" / "metrics.json").read_text())
     assert summary["complete"] is False and "t = 0.5 s" in summary["error"]
 
 

@@ -49,14 +49,14 @@ def run_args(fmu_dir: Path, out: Path, scenario: Path, *extra: str) -> list[str]
 
 
 def max_errors(out: Path) -> tuple[float, float]:
-    columns, _ = read_result_csv(out / "results.csv")
+    columns, _ = read_result_csv(out / "undisturbed" / "results.csv")
     return tuple(float(np.max(np.abs(columns[a] - columns[f"{a}_ref"]))) for a in ("theta", "psi"))
 
 
 def assert_tracks(out: Path) -> None:
     """Each axis, started 0.1 rad off its reference, within TRACKING_BOUND once settled:
     a loop that did nothing stays 0.1 rad off and fails."""
-    columns, _ = read_result_csv(out / "results.csv")
+    columns, _ = read_result_csv(out / "undisturbed" / "results.csv")
     settled = columns["time"] >= SETTLED_AFTER
     for axis in ("theta", "psi"):
         error = np.abs(columns[f"{axis}_true"] - columns[f"{axis}_ref"])
@@ -70,21 +70,21 @@ def test_closed_loop_against_a_started_emulator(fmu_dir, tmp_path, capsys):
     assert main(run_args(fmu_dir, out, short_scenario(tmp_path, 3.0))) == 0
     printed = capsys.readouterr().out
     assert "HIL report: 1500 steps" in printed and "lateness: median" in printed
-    columns, status = read_result_csv(out / "results.csv")
+    columns, status = read_result_csv(out / "undisturbed" / "results.csv")
     assert status == "complete" and len(columns["time"]) == 1500
     e_theta, e_psi = max_errors(out)
     print(f"max |e| theta {e_theta:.4f} rad, psi {e_psi:.4f} rad")
     assert_tracks(out)
-    report = json.loads((out / "hil_report.json").read_text())
+    report = json.loads((out / "undisturbed" / "hil_report.json").read_text())
     # Replies come within half a period on a quiet machine; a loaded one loses some (38 of
     # 1500 with the suite running, 113 with two suites at once on 2 cores): most must come.
     assert report["steps"] == 1500 and report["lost_packets"] <= 300
     # Paced in real time: never faster than the clock, and no drift beyond start-up.
-    wall = json.loads((out / "metrics.json").read_text())["wall_time_s"]
+    wall = json.loads((out / "undisturbed" / "metrics.json").read_text())["wall_time_s"]
     assert 3.0 - 0.002 <= wall < 3.0 + 0.5
     for key in ("median_s", "p99_s", "max_s"):
         assert report["lateness"][key] >= 0 and report["round_trip"][key] > 0
-    assert json.loads((out / "metrics.json").read_text())["hil"]["steps"] == 1500
+    assert json.loads((out / "undisturbed" / "metrics.json").read_text())["hil"]["steps"] == 1500
 
 
 def test_emulator_killed_mid_run(fmu_dir, tmp_path, capsys):
@@ -100,12 +100,12 @@ def test_emulator_killed_mid_run(fmu_dir, tmp_path, capsys):
     assert code == 1
     err = capsys.readouterr().err
     assert "lost contact with the emulator" in err and "incomplete" in err
-    columns, status = read_result_csv(out / "results.csv")
+    columns, status = read_result_csv(out / "undisturbed" / "results.csv")
     assert status.startswith("incomplete")
     stopped_at = columns["time"][-1]
     print(f"device killed at about 1.0 s, run stopped at t = {stopped_at:.3f} s")
     assert 0.8 < stopped_at < 1.0 + WATCHDOG + 0.3
-    assert (out / "hil_report.json").is_file()
+    assert (out / "undisturbed" / "hil_report.json").is_file()
 
 
 @pytest.mark.parametrize("faults, check", [
@@ -121,7 +121,7 @@ def test_packet_loss_and_delay_spikes(fmu_dir, tmp_path, capsys, faults, check):
         assert main(run_args(fmu_dir, out, short_scenario(tmp_path, 2.0),
                              "--hil-address", emulator.address)) == 0
         status = query_status(emulator.address)
-    report = json.loads((out / "hil_report.json").read_text())
+    report = json.loads((out / "undisturbed" / "hil_report.json").read_text())
     if check == "loss":
         # The emulator dropped about a fifth of the commands; each is a lost exchange for the
         # slave (which may lose a few more replies to a busy machine), except drops among the
@@ -131,7 +131,7 @@ def test_packet_loss_and_delay_spikes(fmu_dir, tmp_path, capsys, faults, check):
         assert report["lost_packets"] >= injected - 5, (report, status)
         err = capsys.readouterr().err
         assert "WARNING:" in err and "lost packets" in err, err
-        notes = json.loads((out / "metrics.json").read_text())["notes"]
+        notes = json.loads((out / "undisturbed" / "metrics.json").read_text())["notes"]
         assert any("lost packets" in note for note in notes)
     else:
         assert report["late_packets"] > 0 and report["lost_packets"] >= report["late_packets"], report
@@ -227,8 +227,8 @@ def test_ctrl_c_zeroes_the_motors_then_writes_results(fmu_dir, tmp_path, signum)
         status = query_status(emulator.address)
     assert master.returncode != 0
     assert status["applied_V"] == [0.0, 0.0] and status["watchdog_trips"] == 0
-    assert (out / "results.csv").is_file(), (master.returncode, err)
-    columns, state = read_result_csv(out / "results.csv")
+    assert (out / "undisturbed" / "results.csv").is_file(), (master.returncode, err)
+    columns, state = read_result_csv(out / "undisturbed" / "results.csv")
     assert state.startswith("incomplete") and 0 < len(columns["time"]) < 10000
     if not err:
         # Seen once in about eight full runs on this VM, not reproduced alone: the master

@@ -50,7 +50,7 @@ def test_bad_scenario_values_are_refused(fmu_dir, tmp_path, capsys, name, old, n
     out = tmp_path / "out"
     _refused(capsys, ["run", "--scenario", str(scenario), "--fmu-dir", str(fmu_dir), "--out",
                       str(out), "--no-progress", "--no-plots"], needle)
-    assert not (out / "results.csv").exists()
+    assert not list(out.rglob("results.csv"))
 
 
 @pytest.mark.parametrize("step", ["inf", "100", "1e-9"])
@@ -136,14 +136,14 @@ def test_a_failed_write_leaves_the_old_file_and_no_partial_one(tmp_path):
 def test_an_earlier_runs_files_are_gone_before_a_run_that_fails(fmu_dir, tmp_path, capsys):
     """The out folder held an older run's "complete" files; this run fails at initialisation
     (an unstable observer): none of the old files is left to be taken for this run's."""
-    out = tmp_path / "out"
-    out.mkdir()
+    out = tmp_path / "out" / "undisturbed"  # where this scenario's run writes
+    out.mkdir(parents=True)
     for name in ("results.csv", "metrics.json", "tracking.png"):
         (out / name).write_text("# status: complete\n" if name.endswith(".csv") else "{}")
     scenario = _copy(tmp_path, "undisturbed", 'method = "levant"',
                      'method = "kalman"\nKyp = 0.0\nKyy = 0.0')
     _refused(capsys, ["run", "--scenario", str(scenario), "--fmu-dir", str(fmu_dir), "--out",
-                      str(out), "--no-progress"], "unstable")
+                      str(out.parent), "--no-progress"], "unstable")
     assert sorted(p.name for p in out.iterdir()) == []
 
 

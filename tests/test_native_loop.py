@@ -167,3 +167,23 @@ def test_speed_benchmarks_run(script, args, expected):
     assert run.returncode == 0, f"exit {run.returncode}\n{run.stdout}\n{run.stderr[-3000:]}"
     for text in expected:
         assert text in run.stdout, (text, run.stdout)
+
+
+@pytest.mark.parametrize("unsafe", ["folder writable by others", "library writable by others"])
+def test_a_library_others_could_have_replaced_is_not_loaded(tmp_path, monkeypatch, unsafe):
+    """The cache's library is loaded only if this user owns it and no one else can write
+    it or its folder: a planted one is refused, and the loop says why."""
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("COSIM_CACHE_DIR", str(cache))
+    monkeypatch.setattr(native_build, "_library", None)
+    monkeypatch.setattr(native_build, "_unavailable", None)
+    assert native_build.load_library() is not None  # compiled into a private folder
+    (library,) = cache.glob("step_loop-*.so")
+    if unsafe.startswith("folder"):
+        cache.chmod(0o777)
+    else:
+        library.chmod(0o666)
+    monkeypatch.setattr(native_build, "_library", None)
+    monkeypatch.setattr(native_build, "_unavailable", None)
+    assert native_build.load_library() is None
+    assert "writable by others" in native_build.unavailable_reason()

@@ -385,5 +385,5 @@ seed = 3
     assert main(["run", "--scenario", "realistic", "--gains", str(out / "best_gains.toml"),
                  "--fmu-dir", str(fmu_dir), "--out", str(run_out), "--no-progress",
                  "--no-plots", "--step", "0.002"]) == 0
-    values = json.loads((run_out / "metrics.json").read_text())["controller_values"]
+    values = json.loads((run_out / "realistic" / "metrics.json").read_text())["controller_values"]
     assert values["lambda_theta"] == pytest.approx(result["best"]["IPBSMC.lambda_theta"])

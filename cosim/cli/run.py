@@ -129,7 +129,7 @@ def run_cases(names: list[str], args) -> int:
         for label, variant, warning in variants:
             if warning:
                 print(f"WARNING: {warning}", file=sys.stderr)
-            out_dir = args.out / label if len(names) > 1 or len(variants) > 1 else args.out
+            out_dir = args.out / label  # <out>/<scenario>/, for run and the default job alike
             prepare_out_dir(out_dir)  # writable, and no earlier run's files left in it
             interrupted = False
             try:

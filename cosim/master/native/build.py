@@ -19,6 +19,7 @@ import os
 import platform
 import shlex
 import shutil
+import stat
 import subprocess
 import tempfile
 from pathlib import Path
@@ -72,6 +73,18 @@ def _compile(target: Path) -> None:
         os.replace(built, target)
 
 
+def _check_trusted(path: Path) -> None:
+    """Raise OSError unless ``path`` is owned by this user and writable by no one else: a
+    library someone else could have planted or replaced is never loaded (and the folder it
+    is in must not let anyone else replace it)."""
+    info = path.stat()
+    if info.st_uid != os.getuid():
+        raise OSError(f"{path} is owned by user {info.st_uid}, not by this user: not loaded")
+    if info.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        raise OSError(f"{path} is writable by others (mode {stat.filemode(info.st_mode)}): "
+                      f"not loaded")
+
+
 def load_library() -> ctypes.PyDLL | None:
     """The compiled loop (compiling it if needed), or None; :func:`unavailable_reason` says
     why not."""
@@ -84,6 +97,8 @@ def load_library() -> ctypes.PyDLL | None:
         target = cache_dir() / f"step_loop-{key}.so"  # Path.home() may raise RuntimeError
         if not target.exists():
             _compile(target)
+        for trusted in (target.parent, target):
+            _check_trusted(trusted)
         try:
             library = ctypes.PyDLL(str(target))
         except OSError:  # a damaged cache entry (a full disk, say): build it once more
