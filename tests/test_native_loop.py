@@ -154,6 +154,7 @@ def test_a_compile_error_is_reported_not_raised(tmp_path, monkeypatch):
 @pytest.mark.parametrize("script, args, expected", [
     ("pythonfmu_floor.py", ["--steps", "500", "--repeat", "1"],
      ("native loop:", "python loop:", "direct in-process", "times the direct simulation")),
+    ("instance_leak.py", ["--cycles", "3"], ("KB per cycle", "classes alive", "sys.path entries")),
     ("cosim_speed.py", ["--repeat", "1"],
      ("3 FMUs (estimator), native", "2 FMUs (no estimator), native", "direct in-process")),
 ])
