@@ -134,7 +134,7 @@ def test_release_lets_another_client_in(emulator, client):
             other.recv(protocol.MAX_PACKET)
         client.send(protocol.encode_command(2, 0.0, 0.0, False, release=True))
         time.sleep(0.02)
-        assert query_status(emulator.address)["client"] is None
+        assert query_status(emulator.address)["session_active"] is False
         assert command(other, 2, 5.0, 5.0)[6:8] == (5.0, 5.0)
         command(other, 3, 0.0, 0.0, enable=False)
 
@@ -165,3 +165,41 @@ def test_emulator_rejects_bad_options(tmp_path):
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "--rate" in proc.stderr
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--watchdog", "inf"], "--watchdog"),
+    (["--watchdog", "5"], "--watchdog"),
+    (["--host", "0.0.0.0"], "--allow-remote"),
+])
+def test_unsafe_emulator_options_are_refused(args, needle):
+    """No watchdog (inf) or a long one, and a bind beyond loopback without --allow-remote,
+    are refused with one line before the emulator listens."""
+    import subprocess
+    import sys
+    proc = subprocess.run([sys.executable, "-m", "cosim", "emulator", "--port", "0", *args],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stdout
+    assert proc.stderr.strip().count("\n") == 0 and needle in proc.stderr
+    assert "listening" not in proc.stdout
+
+
+def test_status_tells_no_one_the_clients_address_and_state_per_address_is_bounded(emulator, client):
+    """A status reply says whether a session is held, never by whom; and stale-sequence
+    state for many source ports stays bounded (the oldest forgotten first)."""
+    from cosim.hil.emulator import MAX_REMEMBERED, Emulator, EmulatorConfig
+
+    command(client, 1, 1.0, 1.0)
+    status = query_status(emulator.address)
+    assert status["session_active"] is True and "client" not in status
+    assert not any(":" in str(v) for v in status.values() if isinstance(v, str))
+    command(client, 2, 0.0, 0.0, enable=False)
+    local = Emulator(EmulatorConfig(port=0))
+    try:
+        for port in range(MAX_REMEMBERED + 500):
+            local._handle(protocol.encode_command(1, 0.0, 0.0, False, release=True),
+                          ("127.0.0.1", 20000 + port), 0.0)
+        assert len(local._last_seq) == MAX_REMEMBERED
+        assert ("127.0.0.1", 20000) not in local._last_seq  # the oldest went first
+    finally:
+        local.sock.close()

@@ -5,7 +5,7 @@ import math
 import signal
 import sys
 
-from cosim.hil.emulator import Emulator, EmulatorConfig
+from cosim.hil.emulator import LOOPBACK, Emulator, EmulatorConfig
 
 
 def register(subparsers) -> None:
@@ -15,7 +15,10 @@ def register(subparsers) -> None:
         "emulator", help="run the real-time Aero 2 emulator (UDP)",
         description="A virtual Aero 2 that runs the plant model in real time and answers the "
                     "HIL protocol over UDP (see fmu_src/device/protocol.py).")
-    p.add_argument("--host", default=d.host, help=f"address to bind (default {d.host}, loopback)")
+    p.add_argument("--host", default=d.host,
+                   help=f"address to bind (default {d.host}, loopback; another needs --allow-remote)")
+    p.add_argument("--allow-remote", action="store_true",
+                   help="allow a --host beyond loopback: anyone who reaches it can send commands")
     p.add_argument("--port", type=int, default=d.port, help=f"UDP port (default {d.port}; 0: any free)")
     p.add_argument("--preset", default=d.preset, help=f"parameter set name or .toml (default {d.preset})")
     p.add_argument("--rate", type=float, default=d.rate, help=f"model and sensor rate, Hz (default {d.rate:g})")
@@ -41,11 +44,12 @@ def emulator_command(args) -> int:
     config = EmulatorConfig(args.host, args.port, args.preset, args.rate, args.watchdog,
                             args.speed, args.rate_noise, args.drop, args.delay_probability,
                             args.delay, args.silent_after, args.duration, args.seed,
-                            args.parent_pid)
+                            args.parent_pid, args.allow_remote)
     emulator = Emulator(config)
     host, port = emulator.address
-    if host not in ("127.0.0.1", "::1", "localhost"):
-        print(f"WARNING: the emulator listens on {host}, not loopback", file=sys.stderr)
+    if host not in LOOPBACK:
+        print(f"WARNING: the emulator listens on {host}, not loopback (--allow-remote)",
+              file=sys.stderr)
     signal.signal(signal.SIGTERM, emulator.stop)
     signal.signal(signal.SIGINT, emulator.stop)
     print(f"emulator listening on {host}:{port} (preset {config.preset}, {config.rate:g} Hz, "

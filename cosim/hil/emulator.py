@@ -27,6 +27,7 @@ import random
 import select
 import socket
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 from cosim.exceptions import ConfigError
@@ -39,6 +40,12 @@ from fmu_src.plant import Aero2Plant, initial_state
 from fmu_src.sensing import Aero2Sensors
 
 DROP_REASONS = (*protocol.REASONS, "stale", "other_client", "not_finite", "injected", "error")
+LOOPBACK = ("127.0.0.1", "::1", "localhost")
+MAX_WATCHDOG = 2.0
+"""s: the longest a lost client may keep the motors driven."""
+MAX_REMEMBERED = 1024
+"""Client addresses whose last sequence number is remembered (the oldest is forgotten
+first): per-address state stays bounded whatever a flood of ports sends."""
 PARENT_CHECK_TICKS = 100
 """Ticks between checks that the parent (``--parent-pid``) still lives."""
 
@@ -71,11 +78,17 @@ class EmulatorConfig:
     seed: int = 0
     parent_pid: int = 0
     """Exit when this process is no longer the parent (0: never)."""
+    allow_remote: bool = False
+    """Bind an address other than loopback (only when asked, ``--allow-remote``)."""
 
     def check(self) -> None:
         """Raise :class:`ConfigError` naming the first bad option."""
+        if not self.allow_remote and self.host not in LOOPBACK:
+            raise ConfigError(f"--host {self.host}: not a loopback address; anyone who reaches "
+                              f"it could drive the motors: add --allow-remote to bind it")
         rules = (("rate", self.rate > 0 and math.isfinite(self.rate), "> 0"),
-                 ("watchdog", self.watchdog > 0, "> 0"),
+                 ("watchdog", 0 < self.watchdog <= MAX_WATCHDOG,
+                  f"> 0 and at most {MAX_WATCHDOG:g} s (the motors must stop when contact is lost)"),
                  ("speed", self.speed > 0 and math.isfinite(self.speed), "> 0"),
                  ("rate-noise", self.rate_noise >= 0, ">= 0"),
                  ("drop", 0 <= self.drop < 1, "in [0, 1)"),
@@ -142,7 +155,7 @@ class Emulator:
         self._held: list[tuple[float, tuple[str, int], bytes]] = []
         self._running = False
         self._ticks = 0
-        self._last_seq: dict[tuple[str, int], int] = {}
+        self._last_seq: OrderedDict[tuple[str, int], int] = OrderedDict()
         self._tripped: set[tuple[str, int]] = set()
         self._started = time.perf_counter()
         self._sample = self._measure(0.0)
@@ -179,8 +192,9 @@ class Emulator:
         return {"model_time": self.model_time, "accepted": st.accepted, "dropped": st.dropped,
                 "watchdog_trips": st.watchdog_trips, "last_trip_after_s": st.last_trip_after,
                 "max_tick_lateness_s": st.max_tick_lateness, "enabled": s.enabled,
-                "applied_V": list(s.applied), "client": None if s.address is None else
-                f"{s.address[0]}:{s.address[1]}", "state": list(self.state[:4])}
+                # whether a client holds the session, never who: the reply goes to anyone
+                "applied_V": list(s.applied), "session_active": s.address is not None,
+                "state": list(self.state[:4])}
 
     def _reply(self, packet: bytes, address, now: float) -> None:
         c = self.config
@@ -225,6 +239,9 @@ class Emulator:
             self._drop("injected")
             return
         self._last_seq[address] = seq
+        self._last_seq.move_to_end(address)
+        if len(self._last_seq) > MAX_REMEMBERED:
+            self._last_seq.popitem(last=False)
         release = bool(flags & protocol.FLAG_RELEASE)
         enabled = bool(flags & protocol.FLAG_ENABLE) and not release
         if flags & protocol.FLAG_ZERO_ENCODERS:
