@@ -28,7 +28,7 @@ def measure(rate: float, seconds: float, fmu_dir: Path) -> dict:
     spec.replace_fmu("plant", "Aero2HIL")
     with EmulatorProcess("aero2_hifi", 0.1, ("--rate", f"{rate:g}")) as emulator:
         result = run_scenario(scenario, spec, fmu_dir, progress=False,
-                              hil=HILOptions(address=emulator.address))
+                              hil=HILOptions(address=emulator.address, token=emulator.token.hex()))
     return {"status": result.status, **result.hil}
 
 

@@ -44,12 +44,15 @@ atexit.register(_stop_all_devices)
 
 
 def make_backend(kind: str, address: str, watchdog_timeout: float, v_max: float,
-                 zero_encoders: bool, period: float) -> Backend:
-    """The backend of ``kind`` (imported lazily: the Quanser one needs the Quanser SDK)."""
+                 zero_encoders: bool, period: float, token: str = "") -> Backend:
+    """The backend of ``kind`` (imported lazily: the Quanser one needs the Quanser SDK);
+    ``token`` is the emulator's session secret in hex ("": found by
+    :func:`fmu_src.device.udp.find_token`)."""
     if kind == "emulator":
-        from fmu_src.device.udp import EmulatorBackend
+        from fmu_src.device.udp import EmulatorBackend, find_token
         return EmulatorBackend(address, watchdog_timeout, v_max, zero_encoders,
-                               reply_timeout=REPLY_FRACTION * period)
+                               reply_timeout=REPLY_FRACTION * period,
+                               token=find_token(address, token))
     from fmu_src.device.quanser import QuanserBackend
     return QuanserBackend(address, watchdog_timeout, v_max, zero_encoders)
 
@@ -81,6 +84,9 @@ class Aero2HIL(GuardedSlave):
         *PLANT_OUTPUTS,
         *true_outputs("on a device, its measurements (its true state cannot be observed)"),
         choice_parameter("backend", "emulator", BACKENDS, "Device to drive"),
+        string_parameter("token", "",
+                         "Emulator's session secret, hex (empty: $COSIM_EMULATOR_TOKEN, else "
+                         "the token file the emulator wrote for its port)"),
         string_parameter("address", "",
                          "Device address: emulator host:port (default 127.0.0.1:18960); "
                          "Quanser board id (default '0', QLabs: '0@tcpip://localhost:18950')"),
@@ -136,7 +142,7 @@ class Aero2HIL(GuardedSlave):
             # The real period is known at the first doStep; until then a 2 ms guess bounds the
             # reply wait of the first sample.
             device = make_backend(self.backend, self.address, self.watchdog_timeout,
-                                  self.V_max, self.zero_encoders, 0.002)
+                                  self.V_max, self.zero_encoders, 0.002, self.token)
             device.open()
         except DeviceError as exc:
             return f"{self.backend} device: {exc}"

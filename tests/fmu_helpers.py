@@ -382,3 +382,23 @@ def assert_one_line_error(capsys, *needles: str) -> str:
     for needle in needles:
         assert needle in lines[-1], lines[-1]
     return lines[-1]
+
+
+def trust(monkeypatch, emulator) -> bytes:
+    """Give this process the session secret of an emulator the test started (as a user who
+    started it by hand exports it): the HIL slave and :func:`emulator_token` find it in
+    ``$COSIM_EMULATOR_TOKEN``."""
+    from fmu_src.device.udp import TOKEN_ENV
+
+    monkeypatch.setenv(TOKEN_ENV, emulator.token.hex())
+    return emulator.token
+
+
+def emulator_token() -> bytes:
+    """The session secret :func:`trust` gave this process."""
+    import os
+
+    from fmu_src.device.udp import TOKEN_ENV
+
+    return bytes.fromhex(os.environ[TOKEN_ENV])
+

@@ -15,10 +15,11 @@ from fmu_src.device.udp import DeviceError, parse_address
 
 
 def test_command_round_trip():
-    packet = protocol.encode_command(7, 1.5, -2.25, enable=True, zero_encoders=True)
-    assert len(packet) == 10 + 17 + 4
-    kind, seq, (vp, vy, flags) = protocol.decode(packet)
-    assert (kind, seq, vp, vy) == (protocol.COMMAND, 7, 1.5, -2.25)
+    token = bytes(range(16))
+    packet = protocol.encode_command(7, 1.5, -2.25, enable=True, zero_encoders=True, token=token)
+    assert len(packet) == 10 + 33 + 4
+    kind, seq, (sent, vp, vy, flags) = protocol.decode(packet)
+    assert (kind, seq, sent, vp, vy) == (protocol.COMMAND, 7, token, 1.5, -2.25)
     assert flags == protocol.FLAG_ENABLE | protocol.FLAG_ZERO_ENCODERS
 
 
@@ -43,7 +44,7 @@ GOOD = protocol.encode_command(1, 1.0, 1.0, True)
     (b"x" * (protocol.MAX_PACKET + 1), "oversized"),
     (b"A2\x01", "short"),
     (_resealed(b"ZZ" + GOOD[2:-4]), "foreign"),
-    (_resealed(GOOD[:2] + b"\x02" + GOOD[3:-4]), "version"),
+    (_resealed(GOOD[:2] + b"\x07" + GOOD[3:-4]), "version"),
     (GOOD[:-5] + GOOD[-4:], "length"),
     (GOOD[:-1] + bytes([GOOD[-1] ^ 0xFF]), "checksum"),
     (_resealed(GOOD[:3] + b"\x09" + GOOD[4:-4]), "type"),

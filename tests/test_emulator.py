@@ -12,13 +12,15 @@ from cosim.hil.process import EmulatorProcess
 from fmu_src.device import protocol
 from fmu_src.device.udp import parse_address, query_status
 
-from fmu_helpers import SCHEDULING_SLACK, WATCHDOG
+from fmu_helpers import SCHEDULING_SLACK, WATCHDOG, emulator_token, trust
 
 
 @pytest.fixture
-def emulator():
-    """A fresh emulator process (aero2_hifi, 500 Hz), ended by its id after the test."""
+def emulator(monkeypatch):
+    """A fresh emulator process (aero2_hifi, 500 Hz), ended by its id after the test; its
+    session secret is this test's (:func:`fmu_helpers.trust`)."""
     with EmulatorProcess("aero2_hifi", WATCHDOG) as process:
+        trust(monkeypatch, process)
         yield process
 
 
@@ -33,8 +35,8 @@ def client(emulator):
 
 
 def command(sock, seq, vp, vy, enable=True):
-    """Send a command and return the decoded sensor payload answering it."""
-    sock.send(protocol.encode_command(seq, vp, vy, enable))
+    """Send a command (with the session secret) and return the sensor payload answering it."""
+    sock.send(protocol.encode_command(seq, vp, vy, enable, token=emulator_token()))
     while True:
         kind, _, payload = protocol.decode(sock.recv(protocol.MAX_PACKET))
         if kind == protocol.SENSORS and payload[0] == seq:
@@ -68,33 +70,37 @@ def test_malformed_packets_are_dropped_and_counted(emulator, client):
     """Oversized, short, foreign, bad checksum, unknown type, stale, NaN voltages and a
     second client: each dropped and counted; no voltage applied; the emulator still answers."""
     command(client, 10, 1.0, 1.0)
-    good = protocol.encode_command(11, 20.0, 20.0, True)
+    good = protocol.encode_command(11, 20.0, 20.0, True, token=emulator_token())
     bad = [b"\x00" * (protocol.MAX_PACKET + 100), b"A2", b"XX" + good[2:],
-           good[:-1] + bytes([good[-1] ^ 1]), protocol.encode_command(5, 20.0, 20.0, True),
-           protocol.encode_command(12, math.nan, 20.0, True),
+           good[:-1] + bytes([good[-1] ^ 1]), protocol.encode_command(5, 20.0, 20.0, True, token=emulator_token()),
+           protocol.encode_command(12, math.nan, 20.0, True, token=emulator_token()),
            protocol.encode_sensors(13, 1, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, True, False)]
     for packet in bad:
         client.send(packet)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as intruder:
-        intruder.sendto(protocol.encode_command(100, 20.0, 20.0, True), parse_address(emulator.address))
+        intruder.sendto(protocol.encode_command(100, 20.0, 20.0, True, token=emulator_token()),
+                        parse_address(emulator.address))
+        intruder.sendto(protocol.encode_command(101, 20.0, 20.0, True),  # no secret
+                        parse_address(emulator.address))
     time.sleep(0.05)
     status = query_status(emulator.address)
     dropped = status["dropped"]
     for reason in ("oversized", "short", "foreign", "checksum", "stale", "not_finite", "type",
-                   "other_client"):
+                   "other_client", "unauthorized"):
         assert dropped[reason] == 1, (reason, dropped)
     assert status["applied_V"] == [1.0, 1.0]  # still the last valid command
     assert status["accepted"] == 1
     assert command(client, 14, 0.0, 0.0, enable=False)[0] == 14
 
 
-def test_watchdog_zeroes_motors_within_its_timeout():
+def test_watchdog_zeroes_motors_within_its_timeout(monkeypatch):
     """One command at 10 V, then silence: the motors go to 0 V between the watchdog timeout
     and the timeout plus one tick and scheduling jitter (measured by the emulator itself);
     the next command says the watchdog expired; a command delayed past the trip is stale."""
     watchdog = 0.3  # long enough to see the 10 V before it trips, on a busy machine
     with EmulatorProcess("aero2_hifi", watchdog) as emulator, \
             socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as client:
+        trust(monkeypatch, emulator)
         client.connect(parse_address(emulator.address))
         client.settimeout(1.0)
         _watchdog_trip(emulator, client, watchdog)
@@ -114,7 +120,7 @@ def _watchdog_trip(emulator, client, watchdog):
     trip_after = status["last_trip_after_s"]
     print(f"watchdog zeroed the motors {trip_after * 1e3:.1f} ms after the last command")
     assert watchdog <= trip_after <= watchdog + SCHEDULING_SLACK
-    client.send(protocol.encode_command(1, 9.0, 9.0, True))  # older than the last command
+    client.send(protocol.encode_command(1, 9.0, 9.0, True, token=emulator_token()))  # older than the last command
     time.sleep(0.05)
     assert query_status(emulator.address)["dropped"]["stale"] == 1
     payload = command(client, 3, 3.0, 3.0)  # commands resume, told of the trip once
@@ -129,25 +135,26 @@ def test_release_lets_another_client_in(emulator, client):
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other:
         other.connect(parse_address(emulator.address))
         other.settimeout(0.2)
-        other.send(protocol.encode_command(1, 5.0, 5.0, True))
+        other.send(protocol.encode_command(1, 5.0, 5.0, True, token=emulator_token()))
         with pytest.raises(TimeoutError):
             other.recv(protocol.MAX_PACKET)
-        client.send(protocol.encode_command(2, 0.0, 0.0, False, release=True))
+        client.send(protocol.encode_command(2, 0.0, 0.0, False, release=True, token=emulator_token()))
         time.sleep(0.02)
         assert query_status(emulator.address)["session_active"] is False
         assert command(other, 2, 5.0, 5.0)[6:8] == (5.0, 5.0)
         command(other, 3, 0.0, 0.0, enable=False)
 
 
-def test_fault_injection_drop_everything_answers_nothing():
+def test_fault_injection_drop_everything_answers_nothing(monkeypatch):
     """--drop close to 1 drops commands unanswered (and never applies them)."""
     with EmulatorProcess("aero2", WATCHDOG, ("--drop", "0.999", "--seed", "3")) as emulator:
+        trust(monkeypatch, emulator)
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
             sock.connect(parse_address(emulator.address))
             sock.settimeout(0.02)
             answered = 0
             for seq in range(1, 51):
-                sock.send(protocol.encode_command(seq, 5.0, 5.0, True))
+                sock.send(protocol.encode_command(seq, 5.0, 5.0, True, token=emulator_token()))
                 try:
                     sock.recv(protocol.MAX_PACKET)
                     answered += 1
@@ -197,9 +204,85 @@ def test_status_tells_no_one_the_clients_address_and_state_per_address_is_bounde
     local = Emulator(EmulatorConfig(port=0))
     try:
         for port in range(MAX_REMEMBERED + 500):
-            local._handle(protocol.encode_command(1, 0.0, 0.0, False, release=True),
+            local._handle(protocol.encode_command(1, 0.0, 0.0, False, release=True, token=local.token),
                           ("127.0.0.1", 20000 + port), 0.0)
         assert len(local._last_seq) == MAX_REMEMBERED
         assert ("127.0.0.1", 20000) not in local._last_seq  # the oldest went first
     finally:
         local.sock.close()
+
+
+def test_no_command_without_the_session_secret_moves_a_motor(emulator, client):
+    """A local process without the secret (none, or a guessed one) is dropped during a
+    session, after it is released and while the watchdog holds the motors at 0 V; the
+    session itself is never taken."""
+    address = parse_address(emulator.address)
+    command(client, 1, 2.0, 2.0)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as hostile:
+        for seq, token in enumerate((bytes(16), b"\xff" * 16, bytes(range(16))), start=1):
+            hostile.sendto(protocol.encode_command(seq, 24.0, 24.0, True, token=token), address)
+        time.sleep(0.05)
+        assert query_status(emulator.address)["applied_V"] == [2.0, 2.0]
+        command(client, 2, 0.0, 0.0, enable=False)
+        client.send(protocol.encode_command(3, 0.0, 0.0, False, release=True, token=emulator_token()))
+        time.sleep(0.05)
+        for seq in range(10, 60):  # the session is free now: still not the hostile's
+            hostile.sendto(protocol.encode_command(seq, 24.0, 24.0, True), address)
+        time.sleep(0.05)
+    status = query_status(emulator.address)
+    assert status["applied_V"] == [0.0, 0.0] and status["session_active"] is False
+    assert status["dropped"]["unauthorized"] == 53
+
+
+def test_status_requests_are_rate_limited(emulator):
+    """A flood of status requests is drained and counted, and answered at most
+    STATUS_PER_SECOND times a second (plus the bucket's start)."""
+    from cosim.hil.emulator import STATUS_PER_SECOND
+
+    address = parse_address(emulator.address)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as flooder:
+        flooder.settimeout(0.0)
+        start = time.monotonic()
+        for seq in range(3000):
+            flooder.sendto(protocol.encode_status_request(seq + 1), address)
+        elapsed = time.monotonic() - start
+        time.sleep(0.2)
+        answered = 0
+        while True:
+            try:
+                flooder.recv(protocol.MAX_PACKET)
+                answered += 1
+            except BlockingIOError:
+                break
+    status = query_status(emulator.address)  # answered: the bucket refilled meanwhile
+    # Of the requests that reached it (the kernel drops some of a flood, and some replies),
+    # it answered at most its rate allows, and dropped the rest as status_rate.
+    replied = status["status_requests"] - status["dropped"]["status_rate"] - 1
+    limit = STATUS_PER_SECOND * (1.0 + elapsed + 0.2) + 1
+    assert answered <= replied <= limit, (answered, replied, limit)
+    assert status["dropped"]["status_rate"] > replied
+
+
+def test_an_emulator_started_by_hand_keeps_its_secret_private(tmp_path):
+    """It writes its secret to a file only its user can read, and removes it at exit."""
+    import os
+    import stat
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "COSIM_EMULATOR_TOKEN"}
+    env["COSIM_CACHE_DIR"] = str(tmp_path)
+    proc = subprocess.Popen([sys.executable, "-m", "cosim", "emulator", "--port", "0",
+                             "--duration", "3"], stdout=subprocess.PIPE, text=True, env=env)
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("emulator listening on "), line
+        port = int(line.split()[3].rsplit(":", 1)[1])
+        path = tmp_path / f"emulator-{port}.token"
+        assert f"session secret in {path}" in line
+        assert stat.S_IMODE(path.stat().st_mode) == 0o600
+        assert len(bytes.fromhex(path.read_text().strip())) == protocol.TOKEN_SIZE
+    finally:
+        proc.wait(timeout=30)
+        proc.stdout.close()
+    assert proc.returncode == 0 and not path.exists()

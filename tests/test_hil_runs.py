@@ -20,9 +20,10 @@ from cosim.cli import main
 from cosim.hil.process import EmulatorProcess
 from cosim.master.observers import read_result_csv
 from cosim.scenarios.scenario import SCENARIO_DIR
+from fmu_src.device import protocol
 from fmu_src.device.udp import parse_address, query_status
 
-from fmu_helpers import SCHEDULING_SLACK, WATCHDOG
+from fmu_helpers import SCHEDULING_SLACK, WATCHDOG, trust
 
 TRACKING_BOUND = 0.05
 """rad. The paper's steady-state band, after the start's transient (SETTLED_AFTER). Against
@@ -87,11 +88,12 @@ def test_closed_loop_against_a_started_emulator(fmu_dir, tmp_path, capsys):
     assert json.loads((out / "undisturbed" / "metrics.json").read_text())["hil"]["steps"] == 1500
 
 
-def test_emulator_killed_mid_run(fmu_dir, tmp_path, capsys):
+def test_emulator_killed_mid_run(fmu_dir, tmp_path, capsys, monkeypatch):
     """The device dies at about 1 s: the master stops with a clear message, the steps
     before are on disk marked incomplete, and the HIL report is written."""
     out = tmp_path / "out"
     with EmulatorProcess("aero2_hifi", WATCHDOG) as emulator:
+        trust(monkeypatch, emulator)
         killer = threading.Timer(1.0, os.kill, (emulator.process.pid, signal.SIGKILL))
         killer.start()
         code = main(run_args(fmu_dir, out, short_scenario(tmp_path, 5.0),
@@ -112,12 +114,13 @@ def test_emulator_killed_mid_run(fmu_dir, tmp_path, capsys):
     (("--drop", "0.2", "--seed", "1"), "loss"),
     (("--delay-probability", "0.05", "--delay", "0.004", "--seed", "2"), "spikes"),
 ])
-def test_packet_loss_and_delay_spikes(fmu_dir, tmp_path, capsys, faults, check):
+def test_packet_loss_and_delay_spikes(fmu_dir, tmp_path, capsys, faults, check, monkeypatch):
     """20 % of the commands dropped, or 5 % of the replies 4 ms late: the soft-deadline run
     completes, counts what happened, warns about the lost share, and still tracks within
     the bound."""
     out = tmp_path / "out"
     with EmulatorProcess("aero2_hifi", WATCHDOG, faults) as emulator:
+        trust(monkeypatch, emulator)
         assert main(run_args(fmu_dir, out, short_scenario(tmp_path, 2.0),
                              "--hil-address", emulator.address)) == 0
         status = query_status(emulator.address)
@@ -138,29 +141,68 @@ def test_packet_loss_and_delay_spikes(fmu_dir, tmp_path, capsys, faults, check):
     assert_tracks(out)
 
 
-def test_malformed_packets_during_a_run(fmu_dir, tmp_path):
+def _run_beside(sender, stop: threading.Event, fmu_dir: Path, out: Path, tmp_path: Path,
+                address: str) -> None:
+    """A 2.5 s HIL run against ``address`` (which must succeed) while ``sender`` runs in a
+    thread until ``stop`` is set."""
+    thread = threading.Thread(target=sender)
+    thread.start()
+    try:
+        assert main(run_args(fmu_dir, out, short_scenario(tmp_path, 2.5),
+                             "--hil-address", address)) == 0
+    finally:
+        stop.set()
+        thread.join()
+
+
+def test_malformed_packets_during_a_run(fmu_dir, tmp_path, monkeypatch):
     """Garbage sent to the emulator during a run is dropped and counted; the run completes."""
     out = tmp_path / "out"
     with EmulatorProcess("aero2_hifi", WATCHDOG) as emulator:
+        trust(monkeypatch, emulator)
         stop = threading.Event()
 
         def spam():
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
                 while not stop.is_set():
-                    for packet in (b"\xff" * 40, b"A2\x01\x01" + b"\x00" * 30, b"x" * 2000):
+                    for packet in (b"\xff" * 40, b"A2\x02\x01" + b"\x00" * 30, b"x" * 2000):
                         sock.sendto(packet, parse_address(emulator.address))
                     time.sleep(0.005)
 
-        thread = threading.Thread(target=spam)
-        thread.start()
-        try:
-            assert main(run_args(fmu_dir, out, short_scenario(tmp_path, 2.5),
-                                 "--hil-address", emulator.address)) == 0
-        finally:
-            stop.set()
-            thread.join()
+        _run_beside(spam, stop, fmu_dir, out, tmp_path, emulator.address)
         dropped = query_status(emulator.address)["dropped"]
     assert dropped["foreign"] > 10 and dropped["oversized"] > 10 and dropped["length"] > 10
+    assert_tracks(out)
+
+
+def test_a_hostile_local_process_cannot_take_or_starve_a_run(fmu_dir, tmp_path, monkeypatch):
+    """During a run a local process without the session secret floods valid-format 24 V
+    commands from many ports and status requests: the commands are dropped and counted,
+    the status replies are limited, and the run completes and tracks."""
+    out = tmp_path / "out"
+    with EmulatorProcess("aero2_hifi", WATCHDOG) as emulator:
+        trust(monkeypatch, emulator)
+        address = parse_address(emulator.address)
+        stop = threading.Event()
+
+        def flood():
+            sockets = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(20)]
+            try:
+                seq = 0
+                while not stop.is_set():
+                    for sock in sockets:  # many source ports, increasing sequence numbers
+                        seq += 1
+                        sock.sendto(protocol.encode_command(seq, 24.0, 24.0, True), address)
+                        sock.sendto(protocol.encode_status_request(seq), address)
+                    time.sleep(0.002)
+            finally:
+                for sock in sockets:
+                    sock.close()
+
+        _run_beside(flood, stop, fmu_dir, out, tmp_path, emulator.address)
+        status = query_status(emulator.address)
+    assert status["dropped"]["unauthorized"] > 100, status["dropped"]
+    assert status["dropped"]["status_rate"] > 0, status["dropped"]
     assert_tracks(out)
 
 
@@ -180,10 +222,11 @@ def _wait_driven(address: str, timeout: float = 60.0) -> None:
     raise AssertionError("the master never drove the emulator")
 
 
-def test_master_killed_without_terminate(fmu_dir, tmp_path):
+def test_master_killed_without_terminate(fmu_dir, tmp_path, monkeypatch):
     """SIGKILL to the master while the motors are driven: nothing can run in it, so the
     emulator's watchdog zeroes the motors; measured from the emulator's own clock."""
     with EmulatorProcess("aero2_hifi", WATCHDOG) as emulator:
+        trust(monkeypatch, emulator)
         master = _master(fmu_dir, tmp_path / "out", short_scenario(tmp_path, 20.0), emulator.address)
         try:
             _wait_driven(emulator.address)
@@ -209,11 +252,12 @@ def test_master_killed_without_terminate(fmu_dir, tmp_path):
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_ctrl_c_zeroes_the_motors_then_writes_results(fmu_dir, tmp_path, signum):
+def test_ctrl_c_zeroes_the_motors_then_writes_results(fmu_dir, tmp_path, signum, monkeypatch):
     """SIGINT (Ctrl-C) or SIGTERM mid-run: the device is stopped at once (no watchdog trip),
     the master writes the steps so far marked incomplete, and exits non-zero."""
     out = tmp_path / "out"
     with EmulatorProcess("aero2_hifi", WATCHDOG) as emulator:
+        trust(monkeypatch, emulator)
         master = _master(fmu_dir, out, short_scenario(tmp_path, 20.0), emulator.address)
         try:
             _wait_driven(emulator.address)

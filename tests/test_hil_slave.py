@@ -21,14 +21,15 @@ from cosim.master.slave import FMUSlave, real_array, vr_array
 from fmu_slave.guarded import GuardedSlave
 from fmu_src.device.udp import query_status
 
-from fmu_helpers import SCHEDULING_SLACK, WATCHDOG
+from fmu_helpers import SCHEDULING_SLACK, WATCHDOG, trust
 
 H = 0.002
 
 
 @pytest.fixture
-def emulator():
+def emulator(monkeypatch):
     with EmulatorProcess("aero2_hifi", WATCHDOG) as process:
+        trust(monkeypatch, process)
         yield process
 
 
@@ -184,10 +185,11 @@ def test_a_second_run_can_start_right_after_a_clean_stop(emulator):
     assert all(steps(second, vr, 5, Vp=1.0))
 
 
-def test_lost_emulator_is_reported_within_the_watchdog_timeout():
+def test_lost_emulator_is_reported_within_the_watchdog_timeout(monkeypatch):
     """The emulator killed mid-run: a doStep fails with "lost contact" no later than the
     watchdog timeout (plus one period) after the kill."""
     with EmulatorProcess("aero2_hifi", WATCHDOG) as emulator:
+        trust(monkeypatch, emulator)
         slave, vr = hil(emulator.address)
         assert all(steps(slave, vr, 50, Vp=3.0))
         os.kill(emulator.process.pid, signal.SIGKILL)
@@ -208,12 +210,27 @@ def test_no_device_is_a_clear_initialisation_error():
     """Nothing listens on the port: initialisation reports it, naming the address."""
     slave = Aero2HIL(instance_name="hil")
     vr = vrs(slave)
-    slave.set_string([vr["address"]], ["127.0.0.1:9"])
+    slave.set_string([vr["address"], vr["token"]], ["127.0.0.1:9", "ab" * 16])
     slave.set_real([vr["watchdog_timeout"]], [0.05])
     slave.setup_experiment(0.0)
     slave.enter_initialization_mode()
     slave.exit_initialization_mode()
     assert any("no answer from the emulator at 127.0.0.1:9" in m for m in errors(slave))
+    assert not slave.do_step(0.0, H)
+
+
+def test_no_session_secret_is_a_clear_initialisation_error(monkeypatch, tmp_path):
+    """No token given, none in the environment, no token file for the port: initialisation
+    says where it looked, and no command is sent."""
+    monkeypatch.delenv("COSIM_EMULATOR_TOKEN", raising=False)
+    monkeypatch.setenv("COSIM_CACHE_DIR", str(tmp_path))
+    slave = Aero2HIL(instance_name="hil")
+    vr = vrs(slave)
+    slave.set_string([vr["address"]], ["127.0.0.1:9"])
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    assert any("no session secret" in m and "emulator-9.token" in m for m in errors(slave))
     assert not slave.do_step(0.0, H)
 
 

@@ -2,10 +2,24 @@
 from __future__ import annotations
 
 import math
+import os
 import signal
 import sys
+from pathlib import Path
 
+from cosim.exceptions import ConfigError
 from cosim.hil.emulator import LOOPBACK, Emulator, EmulatorConfig
+from fmu_src.device.udp import TOKEN_ENV, token_path
+
+
+def write_private(path: Path, text: str) -> None:
+    """``text`` into ``path``, readable and writable by this user only (0600 from the start,
+    never world-readable for a moment)."""
+    path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+    path.unlink(missing_ok=True)
+    descriptor = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(descriptor, "w", encoding="ascii") as handle:
+        handle.write(text)
 
 
 def register(subparsers) -> None:
@@ -41,20 +55,34 @@ def register(subparsers) -> None:
 
 def emulator_command(args) -> int:
     """``python -m cosim emulator``."""
+    given = os.environ.pop(TOKEN_ENV, "")  # from the master that started us, if one did
+    try:
+        token = bytes.fromhex(given) if given else b""
+    except ValueError:
+        raise ConfigError(f"${TOKEN_ENV}: not hex") from None
     config = EmulatorConfig(args.host, args.port, args.preset, args.rate, args.watchdog,
                             args.speed, args.rate_noise, args.drop, args.delay_probability,
                             args.delay, args.silent_after, args.duration, args.seed,
-                            args.parent_pid, args.allow_remote)
+                            args.parent_pid, args.allow_remote, token)
     emulator = Emulator(config)
     host, port = emulator.address
+    secret = "given by the process that started it"
+    if not given:  # started by hand: the secret goes where only this user can read it
+        path = token_path(port)
+        write_private(path, emulator.token.hex() + "\n")
+        secret = f"in {path}"
     if host not in LOOPBACK:
         print(f"WARNING: the emulator listens on {host}, not loopback (--allow-remote)",
               file=sys.stderr)
     signal.signal(signal.SIGTERM, emulator.stop)
     signal.signal(signal.SIGINT, emulator.stop)
     print(f"emulator listening on {host}:{port} (preset {config.preset}, {config.rate:g} Hz, "
-          f"watchdog {config.watchdog:g} s)", flush=True)
-    emulator.serve()
+          f"watchdog {config.watchdog:g} s, session secret {secret})", flush=True)
+    try:
+        emulator.serve()
+    finally:
+        if not given:
+            token_path(port).unlink(missing_ok=True)
     st = emulator.stats
     dropped = sum(st.dropped.values())
     print(f"emulator stopped: {st.accepted} commands, {dropped} dropped, "

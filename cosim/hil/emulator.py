@@ -11,16 +11,22 @@ hardware it has
 - encoders (pitch 2880, yaw 4096 counts/rev) and rate channels in counts/s derived from
   them over the preset's ``rate_window`` (:mod:`fmu_src.sensing`), optional rate noise, and one sample of I/O delay (a command is answered with the sample of the last
   tick, and applied from the next tick on);
+- a session secret: only commands that carry the emulator's own 16-byte token are acted on
+  (a master that starts the emulator passes it in ``$COSIM_EMULATOR_TOKEN``; one started by
+  hand writes it to a file only its user can read, ``fmu_src.device.udp.token_path``), so
+  another local process cannot drive the motors, during a session or after it;
 - one client at a time: while a client is active (until it releases the device or the
   watchdog trips), commands from any other address are dropped; so are stale (not
   increasing, per address) sequence numbers, NaN voltages and every malformed datagram.
-  Each drop is counted by reason, and the counters are in the status packet.
+  Each drop is counted by reason, and the counters are in the status packet; status
+  requests are answered at most :data:`STATUS_PER_SECOND` times a second.
 
 Fault injection for tests: drop a fraction of the commands, delay some replies, stop
 answering after some time.
 """
 from __future__ import annotations
 
+import hmac
 import math
 import os
 import random
@@ -39,10 +45,14 @@ from fmu_src.parameters import load_parameter_set
 from fmu_src.plant import Aero2Plant, initial_state
 from fmu_src.sensing import Aero2Sensors
 
-DROP_REASONS = (*protocol.REASONS, "stale", "other_client", "not_finite", "injected", "error")
+DROP_REASONS = (*protocol.REASONS, "unauthorized", "stale", "other_client", "not_finite",
+                "injected", "status_rate", "error")
 LOOPBACK = ("127.0.0.1", "::1", "localhost")
 MAX_WATCHDOG = 2.0
 """s: the longest a lost client may keep the motors driven."""
+STATUS_PER_SECOND = 200.0
+"""Status replies the emulator sends at most per second (a token bucket of this many, refilled
+at this rate): a flood of status requests is drained and counted, never answered in full."""
 MAX_REMEMBERED = 1024
 """Client addresses whose last sequence number is remembered (the oldest is forgotten
 first): per-address state stays bounded whatever a flood of ports sends."""
@@ -80,6 +90,9 @@ class EmulatorConfig:
     """Exit when this process is no longer the parent (0: never)."""
     allow_remote: bool = False
     """Bind an address other than loopback (only when asked, ``--allow-remote``)."""
+    token: bytes = b""
+    """The session secret commands must carry (empty: a fresh random one, see
+    :attr:`Emulator.token`)."""
 
     def check(self) -> None:
         """Raise :class:`ConfigError` naming the first bad option."""
@@ -135,6 +148,11 @@ class Emulator:
         except ValueError as exc:
             raise ConfigError(f"--preset {config.preset!r}: {exc}") from None
         self.plant = Aero2Plant(params)
+        self.token = config.token or os.urandom(protocol.TOKEN_SIZE)
+        """Only commands that carry it are acted on: another process that can send to the
+        port, even while no session is held, cannot drive the motors."""
+        self._status_budget = STATUS_PER_SECOND
+        self._status_time = time.perf_counter()
         # The protocol carries counts: the encoders are the hardware's, whatever the preset.
         self.sensors = Aero2Sensors(params.with_values(counts_pitch=PITCH_COUNTS_PER_REV,
                                                        counts_yaw=YAW_COUNTS_PER_REV))
@@ -190,6 +208,7 @@ class Emulator:
         """The counters and the state, as sent in a status packet."""
         s, st = self.session, self.stats
         return {"model_time": self.model_time, "accepted": st.accepted, "dropped": st.dropped,
+                "status_requests": st.status_requests,
                 "watchdog_trips": st.watchdog_trips, "last_trip_after_s": st.last_trip_after,
                 "max_tick_lateness_s": st.max_tick_lateness, "enabled": s.enabled,
                 # whether a client holds the session, never who: the reply goes to anyone
@@ -217,10 +236,21 @@ class Emulator:
         self._seq += 1
         if kind == protocol.STATUS_REQUEST:
             self.stats.status_requests += 1
+            self._status_budget = min(STATUS_PER_SECOND, self._status_budget
+                                      + (now - self._status_time) * STATUS_PER_SECOND)
+            self._status_time = now
+            if self._status_budget < 1.0:
+                self._drop("status_rate")
+                return
+            self._status_budget -= 1.0
             self._reply(protocol.encode_status(self._seq, self.status()), address, now)
             return
         if kind != protocol.COMMAND:
             self._drop("type")
+            return
+        token, vp, vy, flags = payload
+        if not hmac.compare_digest(token, self.token):
+            self._drop("unauthorized")
             return
         s = self.session
         if s.address is not None and address != s.address:
@@ -231,7 +261,6 @@ class Emulator:
         if seq <= self._last_seq.get(address, 0):
             self._drop("stale")
             return
-        vp, vy, flags = payload
         if not (math.isfinite(vp) and math.isfinite(vy)):
             self._drop("not_finite")
             return

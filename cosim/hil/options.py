@@ -1,7 +1,7 @@
 """How a run drives a device in the loop: the ``--hil-*`` options and their check."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from cosim.exceptions import ConfigError
@@ -23,6 +23,9 @@ class HILOptions:
         ``soft`` (count misses) or ``hard`` (stop at the first).
     emulator_preset : str
         Parameter set of a started emulator.
+    token : str
+        The emulator's session secret, hex ("": the one the run's own emulator has, else
+        ``$COSIM_EMULATOR_TOKEN`` or the token file of an emulator started by hand).
     """
 
     backend: str = "emulator"
@@ -30,12 +33,14 @@ class HILOptions:
     watchdog_timeout: float = 0.1
     deadline_policy: str = "soft"
     emulator_preset: str = "aero2_hifi"
+    token: str = field(default="", repr=False)
 
-    def plant_values(self, address: str) -> dict[str, Any]:
-        """Start values of the HIL slave."""
+    def plant_values(self, address: str, token: str = "") -> dict[str, Any]:
+        """Start values of the HIL slave (``token``: the secret of the emulator the run
+        started, over :attr:`token`)."""
         return {"backend": self.backend, "address": address,
                 "watchdog_timeout": self.watchdog_timeout,
-                "deadline_policy": self.deadline_policy}
+                "deadline_policy": self.deadline_policy, "token": token or self.token}
 
 
 def check_hil_options(options: HILOptions) -> None:

@@ -9,6 +9,8 @@ import sys
 import time
 
 from cosim.exceptions import FMUError
+from fmu_src.device.protocol import TOKEN_SIZE
+from fmu_src.device.udp import TOKEN_ENV
 
 EMULATOR_START_TIMEOUT = 30.0
 """s to wait for a started emulator to say it listens."""
@@ -30,11 +32,15 @@ class EmulatorProcess:
                      "--parent-pid", str(os.getpid()), *extra_args]
         self.process: subprocess.Popen | None = None
         self.address = ""
+        self.token = os.urandom(TOKEN_SIZE)
+        """The session secret, given to the emulator privately (its environment) and to the
+        run's HIL slave (a parameter): no other process learns it."""
         self.output: list[str] = []
 
     def __enter__(self) -> "EmulatorProcess":
         self.process = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                        text=True, start_new_session=True)
+                                        text=True, start_new_session=True,
+                                        env={**os.environ, TOKEN_ENV: self.token.hex()})
         selector = selectors.DefaultSelector()
         selector.register(self.process.stdout, selectors.EVENT_READ)
         end = time.monotonic() + EMULATOR_START_TIMEOUT

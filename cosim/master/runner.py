@@ -151,8 +151,8 @@ def run_scenario(scenario: Scenario, spec: SystemSpec | None = None,
         pace = ("--rate", f"{1.0 / scenario.step:g}",
                 "--speed", repr(float(scenario.plant_values.get("real_time_factor", 1.0))))
         with EmulatorProcess(hil.emulator_preset, hil.watchdog_timeout, pace) as emulator:
-            return _run_loaded(scenario, spec, paths, std, algorithm_name, progress,
-                               hil.plant_values(emulator.address), loop)
+            device = hil.plant_values(emulator.address, emulator.token.hex())
+            return _run_loaded(scenario, spec, paths, std, algorithm_name, progress, device, loop)
     return _run_loaded(scenario, spec, paths, std, algorithm_name, progress,
                        hil.plant_values(hil.address), loop)
 

@@ -4,7 +4,7 @@ Every packet is one datagram, little-endian::
 
     offset size field
     0      2    magic b"A2"
-    2      1    version (1)
+    2      1    version (2)
     3      1    type: 1 command, 2 sensors, 3 status request, 4 status
     4      4    sequence number, uint32 (the sender's; starts at 1, increases by 1)
     8      2    payload length, bytes
@@ -13,9 +13,10 @@ Every packet is one datagram, little-endian::
 
 Payloads:
 
-- command (17 bytes) ``<ddB``: front and rear motor voltage (V, float64), flags (bit 0:
-  motors enabled, bit 1: set the encoders to zero before this command, bit 2: release, the
-  client is done: 0 V, and another client may connect at once).
+- command (33 bytes) ``<16sddB``: the session secret (16 bytes: the emulator acts only on
+  commands that carry its own, see ``cosim/hil/emulator.py``), front and rear motor voltage
+  (V, float64), flags (bit 0: motors enabled, bit 1: set the encoders to zero before this
+  command, bit 2: release, the client is done: 0 V, and another client may connect at once).
 - sensors (57 bytes) ``<IiidddddB``: sequence number of the command answered, pitch and yaw
   encoder counts (int32; 2880 and 4096 per revolution), pitch and yaw rate (counts/s,
   float64), device time of the sample (s), voltages applied to the front and rear motors
@@ -36,7 +37,10 @@ import zlib
 from typing import Any
 
 MAGIC = b"A2"
-VERSION = 1
+VERSION = 2
+"""2: commands carry the session secret."""
+TOKEN_SIZE = 16
+"""Bytes of the session secret."""
 COMMAND, SENSORS, STATUS_REQUEST, STATUS = 1, 2, 3, 4
 MAX_PACKET = 1024
 """Longest datagram either side accepts, bytes."""
@@ -47,7 +51,7 @@ FLAG_WATCHDOG_EXPIRED = 0x02
 
 _HEADER = struct.Struct("<2sBBIH")
 _CRC = struct.Struct("<I")
-_COMMAND = struct.Struct("<ddB")
+_COMMAND = struct.Struct("<16sddB")
 _SENSORS = struct.Struct("<IiidddddB")
 _PAYLOADS = {COMMAND: _COMMAND, SENSORS: _SENSORS}
 REASONS = ("oversized", "short", "foreign", "version", "length", "checksum", "type")
@@ -68,11 +72,13 @@ def _pack(kind: int, seq: int, payload: bytes) -> bytes:
 
 
 def encode_command(seq: int, Vp: float, Vy: float, enable: bool,
-                   zero_encoders: bool = False, release: bool = False) -> bytes:
-    """A command packet: apply (Vp, Vy) V, motors enabled or not."""
+                   zero_encoders: bool = False, release: bool = False,
+                   token: bytes = bytes(TOKEN_SIZE)) -> bytes:
+    """A command packet: apply (Vp, Vy) V, motors enabled or not, under the session secret
+    ``token`` (TOKEN_SIZE bytes; the default, all zeros, is no emulator's)."""
     flags = ((FLAG_ENABLE if enable else 0) | (FLAG_ZERO_ENCODERS if zero_encoders else 0)
              | (FLAG_RELEASE if release else 0))
-    return _pack(COMMAND, seq, _COMMAND.pack(Vp, Vy, flags))
+    return _pack(COMMAND, seq, _COMMAND.pack(token, Vp, Vy, flags))
 
 
 def encode_sensors(seq: int, answered: int, pitch_counts: int, yaw_counts: int,

@@ -10,9 +10,12 @@ device is reported lost. The socket is connected, so a dead emulator shows as
 from __future__ import annotations
 
 import math
+import os
 import socket
 import time
+from pathlib import Path
 
+from ..paths import cache_dir
 from . import protocol
 from .backend import Backend, DeviceError, SensorReading, clamp_voltage
 
@@ -21,6 +24,45 @@ DEFAULT_PORT = 18960
 """Port of ``python -m cosim emulator`` when none is given."""
 _STOP_PACKETS = 3
 """0 V commands sent on stop: UDP may drop one; the emulator's watchdog covers the rest."""
+STATUS_RETRY_S = 0.05
+"""How long :func:`query_status` waits for a reply before it asks again (s)."""
+TOKEN_ENV = "COSIM_EMULATOR_TOKEN"
+"""Environment variable with an emulator's session secret (hex): how a master passes it to
+the emulator it starts, and how a user may pass it to a master."""
+
+
+def token_path(port: int) -> Path:
+    """Where an emulator started by hand on ``port`` writes its session secret (readable by
+    its user only)."""
+    return cache_dir() / f"emulator-{port}.token"
+
+
+def find_token(address: str, given: str = "") -> bytes:
+    """The session secret of the emulator at ``address``: ``given`` (hex), else
+    ``$COSIM_EMULATOR_TOKEN``, else the token file of its port.
+
+    Raises
+    ------
+    DeviceError
+        If there is none, or it is not TOKEN_SIZE bytes of hex.
+    """
+    text = given or os.environ.get(TOKEN_ENV, "")
+    source = "the token parameter" if given else f"${TOKEN_ENV}"
+    if not text:
+        path = token_path(parse_address(address)[1])
+        try:
+            text, source = path.read_text(encoding="ascii").strip(), str(path)
+        except (OSError, RuntimeError, UnicodeDecodeError):
+            raise DeviceError(f"no session secret for the emulator at {address}: not in "
+                              f"${TOKEN_ENV} nor in {path} (the emulator writes it there when "
+                              f"started by hand)") from None
+    try:
+        token = bytes.fromhex(text)
+    except ValueError:
+        token = b""
+    if len(token) != protocol.TOKEN_SIZE:
+        raise DeviceError(f"the session secret in {source} is not {protocol.TOKEN_SIZE} bytes of hex")
+    return token
 
 
 def parse_address(address: str) -> tuple[str, int]:
@@ -54,14 +96,18 @@ class EmulatorBackend(Backend):
         Ask the emulator to zero its encoders on open.
     reply_timeout : float
         s to wait for the reply to one command before counting it lost.
+    token : bytes
+        The emulator's session secret, sent with every command (:func:`find_token`).
     """
 
     name = "emulator"
 
     def __init__(self, address: str, watchdog_timeout: float, v_max: float,
-                 zero_encoders: bool = True, reply_timeout: float = 0.001) -> None:
+                 zero_encoders: bool = True, reply_timeout: float = 0.001,
+                 token: bytes = bytes(protocol.TOKEN_SIZE)) -> None:
         super().__init__(address, watchdog_timeout, v_max, zero_encoders)
         self.host, self.port = parse_address(address)
+        self.token = token
         self.reply_timeout = reply_timeout
         self._sock: socket.socket | None = None
         self._seq = 0
@@ -92,11 +138,14 @@ class EmulatorBackend(Backend):
 
     def _why_silent(self) -> str:
         try:
-            client = query_status(f"{self.host}:{self.port}", timeout=0.2).get("client")
+            status = query_status(f"{self.host}:{self.port}", timeout=0.2)
         except DeviceError:
             return "is 'python -m cosim emulator' running there?"
-        return (f"it is driven by another client, {client}" if client
-                else "it answers status requests but not commands")
+        if status.get("session_active"):
+            return "it is driven by another client"
+        if status.get("dropped", {}).get("unauthorized"):
+            return "it drops commands without its session secret: is the token the right one?"
+        return "it answers status requests but not commands"
 
     def exchange(self, Vp: float, Vy: float, enable: bool = True) -> SensorReading | None:
         if self._sock is None:
@@ -123,7 +172,7 @@ class EmulatorBackend(Backend):
         seq = self._seq
         sent = time.perf_counter()
         try:
-            sock.send(protocol.encode_command(seq, Vp, Vy, enable, zero))
+            sock.send(protocol.encode_command(seq, Vp, Vy, enable, zero, token=self.token))
         except OSError:
             return None  # refused (no emulator) or no buffer: silence, judged by the watchdog
         end = sent + timeout
@@ -166,7 +215,8 @@ class EmulatorBackend(Backend):
         for _ in range(_STOP_PACKETS):
             self._seq += 1
             try:
-                sock.send(protocol.encode_command(self._seq, 0.0, 0.0, False, release=True))
+                sock.send(protocol.encode_command(self._seq, 0.0, 0.0, False, release=True,
+                                                  token=self.token))
             except OSError:
                 break
         try:
@@ -186,12 +236,21 @@ def query_status(address: str, timeout: float = 1.0) -> dict:
         If no status comes within ``timeout`` s.
     """
     host, port = parse_address(address)
+    deadline = time.monotonic() + timeout
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.settimeout(timeout)
         try:
-            sock.sendto(protocol.encode_status_request(1), (host, port))
+            # UDP may lose the request, and the emulator answers a limited number a second
+            # (a flood can use them up): ask again until the timeout.
             while True:
-                kind, _, payload = protocol.decode(sock.recv(protocol.MAX_PACKET))
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise socket.timeout("timed out")
+                sock.sendto(protocol.encode_status_request(1), (host, port))
+                sock.settimeout(min(left, STATUS_RETRY_S))
+                try:
+                    kind, _, payload = protocol.decode(sock.recv(protocol.MAX_PACKET))
+                except socket.timeout:
+                    continue
                 if kind == protocol.STATUS:
                     return payload
         except (OSError, protocol.ProtocolError) as exc:

@@ -24,6 +24,8 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+from fmu_src.paths import cache_dir
+
 SOURCE = Path(__file__).parent / "step_loop.c"
 FLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off")
 """No fused multiply-add: t_k = t0 + k*h and every copy must round as Python's do."""
@@ -31,15 +33,6 @@ FLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off")
 
 _library: ctypes.PyDLL | None = None
 _unavailable: str | None = None
-
-
-def cache_dir() -> Path:
-    """Where the compiled loop is kept."""
-    configured = os.environ.get("COSIM_CACHE_DIR")
-    if configured:
-        return Path(configured)
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "ipbsmc-aero2"
 
 
 def _compiler() -> list[str]:
