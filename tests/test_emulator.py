@@ -234,6 +234,25 @@ def test_no_command_without_the_session_secret_moves_a_motor(emulator, client):
     assert status["dropped"]["unauthorized"] == 53
 
 
+def test_stale_sequence_numbers_from_many_ports_lock_no_one_out():
+    """A hostile process that sends the largest sequence number from many ports (every
+    port a later master might get) leaves no trace: without the secret nothing is
+    remembered, and a master on one of those ports starts at sequence 1."""
+    from cosim.hil.emulator import Emulator, EmulatorConfig
+
+    local = Emulator(EmulatorConfig(port=0))
+    try:
+        for port in range(20000, 22000):
+            local._handle(protocol.encode_command(0xFFFFFFFF, 24.0, 24.0, True),
+                          ("127.0.0.1", port), 0.0)
+        assert local.stats.dropped["unauthorized"] == 2000 and not local._last_seq
+        local._handle(protocol.encode_command(1, 1.0, 1.0, True, token=local.token),
+                      ("127.0.0.1", 20500), 0.0)
+        assert local.stats.accepted == 1 and local.session.address == ("127.0.0.1", 20500)
+    finally:
+        local.sock.close()
+
+
 def test_status_requests_are_rate_limited(emulator):
     """A flood of status requests is drained and counted, and answered at most
     STATUS_PER_SECOND times a second (plus the bucket's start)."""
