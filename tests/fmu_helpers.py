@@ -18,6 +18,7 @@ unloading one pythonfmu library while other pythonfmu instances live is unsafe
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,6 +30,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
 from fmu_src.control import GAIN_NAMES, IPBSMCController, IPBSMCGains, IPBSMCLaw
+from fmu_src.device.udp import TOKEN_ENV
 from fmu_src.parameters import PlantParameters
 from fmu_src.plant import Aero2Plant, initial_state
 from fmu_src.reference import Sinusoid
@@ -388,17 +390,10 @@ def trust(monkeypatch, emulator) -> bytes:
     """Give this process the session secret of an emulator the test started (as a user who
     started it by hand exports it): the HIL slave and :func:`emulator_token` find it in
     ``$COSIM_EMULATOR_TOKEN``."""
-    from fmu_src.device.udp import TOKEN_ENV
-
     monkeypatch.setenv(TOKEN_ENV, emulator.token.hex())
     return emulator.token
 
 
 def emulator_token() -> bytes:
     """The session secret :func:`trust` gave this process."""
-    import os
-
-    from fmu_src.device.udp import TOKEN_ENV
-
     return bytes.fromhex(os.environ[TOKEN_ENV])
-

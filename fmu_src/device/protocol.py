@@ -24,13 +24,13 @@ Payloads:
   client's previous command).
 - status request: empty. It needs no secret, does not feed the watchdog, and is answered
   at most 200 times a second (the rest are dropped and counted).
+- status: UTF-8 JSON object of the device's counters (see ``cosim/hil/emulator.py``).
 
 The emulator acts on a command only if its secret matches (else "unauthorized"), it comes
 from the session's address while a session is held (else "other_client"), and its sequence
 number is above the last one accepted from that address (else "stale"); per-address state
 is kept for the last 1,024 addresses only. A status reply says whether a session is held,
 never by which address.
-- status: UTF-8 JSON object of the device's counters (see ``cosim/hil/emulator.py``).
 
 A datagram longer than :data:`MAX_PACKET`, with another magic, version, length or checksum,
 or of an unknown type is rejected by :func:`decode` with a :class:`ProtocolError` whose
