@@ -56,8 +56,8 @@ def per_step_costs(scenario, fmu_dir: Path) -> dict[str, float]:
     slaves[spec.plant].set_start_values(scenario.plant_start_values())
     slaves[spec.controller].set_start_values(scenario.controller_start_values())
     slaves[spec.estimator].set_start_values(scenario.estimator_start_values())
-    signals = scenario.signals(None)
-    System(spec, slaves, list(SIGNALS)).initialize(0.0, scenario.duration, signals[0].tolist())
+    signals = scenario.signal_rows(None)
+    System(spec, slaves, list(SIGNALS)).initialize(0.0, scenario.duration, signals(0, 1)[0].tolist())
     timed = {n: TimedSlave(s) for n, s in slaves.items()}
     system = System(spec, timed, list(SIGNALS))
     GaussSeidel("python").run(system, 0.0, scenario.step, scenario.steps, signals,

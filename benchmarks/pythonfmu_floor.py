@@ -78,9 +78,9 @@ def loop_time(plant: Path, controller: Path, steps: int, loop: str) -> float:
         system = System(spec, slaves, ["s"])
         for slave in slaves.values():
             slave.initialize(0.0, None)
-        signals = np.zeros((steps, 1))
         start = time.perf_counter()
-        GaussSeidel(loop).run(system, 0.0, 0.002, steps, signals, lambda k, t: None)
+        GaussSeidel(loop).run(system, 0.0, 0.002, steps, lambda begin, end: np.zeros((end - begin, 1)),
+                              lambda k, t: None)
         return time.perf_counter() - start
     finally:
         for slave in slaves.values():

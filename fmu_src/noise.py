@@ -24,11 +24,6 @@ def noise_power(std: float, sample_time: float) -> float:
     return std * std * sample_time
 
 
-def rms(values: np.ndarray) -> float:
-    """Root mean square of a signal."""
-    return float(np.sqrt(np.mean(np.asarray(values) ** 2)))
-
-
 def lag_std_ratio(sample_time: float, tau: float) -> float:
     """Standard deviation of held white noise (each sample held for ``sample_time`` s)
     after a first-order lag of time constant ``tau`` (s), over its input's: the time
@@ -63,10 +58,17 @@ def scale_base(voltage: np.ndarray, relative_to: str) -> float:
     ``peak``: the noise's amplitude (:data:`PEAK_SIGMAS` standard deviations) is ``scale``
     times the voltage's peak |V|.
     """
+    v = np.asarray(voltage, dtype=float)
+    return scale_from_statistics(float(np.mean(v * v)), float(np.max(np.abs(v))), relative_to)
+
+
+def scale_from_statistics(mean_square: float, peak_abs: float, relative_to: str) -> float:
+    """:func:`scale_base` from the voltage's mean square (V^2) and peak |V| (V), which a
+    run can sum as it goes."""
     if relative_to == "rms":
-        return rms(voltage)
+        return math.sqrt(mean_square)
     if relative_to == "peak":
-        return float(np.max(np.abs(voltage))) / PEAK_SIGMAS
+        return peak_abs / PEAK_SIGMAS
     raise ParameterError(f"disturbance relative_to = {relative_to!r}: choose "
                          f"{' or '.join(RELATIVE_TO)}")
 

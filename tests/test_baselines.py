@@ -13,7 +13,7 @@ import pytest
 from fmpy.validation import validate_fmu
 
 from cosim.cli import main
-from cosim.master.observers import read_result_csv
+from cosim.master.results_file import read_result_csv
 from cosim.master.slave import FMUSlave
 from fmu_src.baselines import (LQRController, LQRWeights, PIDController, PIDGains, SMCController,
                                SMCGains, lqr_gain)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from cosim.cli import main
-from cosim.master.observers import read_result_csv
+from cosim.master.results_file import read_result_csv
 from cosim.scenarios.scenario import SCENARIO_DIR
 from cosim.master.system import DEFAULT_SYSTEM
 from fmu_helpers import assert_one_line_error, build_stub_controller

@@ -18,7 +18,7 @@ import pytest
 
 from cosim.cli import main
 from cosim.hil.process import EmulatorProcess
-from cosim.master.observers import read_result_csv
+from cosim.master.results_file import read_result_csv
 from cosim.scenarios.scenario import SCENARIO_DIR
 from fmu_src.device import protocol
 from fmu_src.device.udp import parse_address, query_status
@@ -80,8 +80,10 @@ def test_closed_loop_against_a_started_emulator(fmu_dir, tmp_path, capsys):
     # Replies come within half a period on a quiet machine; a loaded one loses some (38 of
     # 1500 with the suite running, 113 with two suites at once on 2 cores): most must come.
     assert report["steps"] == 1500 and report["lost_packets"] <= 300
+    assert report["status"] == "complete"
     # Paced in real time: never faster than the clock, and no drift beyond start-up.
-    wall = json.loads((out / "undisturbed" / "metrics.json").read_text())["wall_time_s"]
+    summary = json.loads((out / "undisturbed" / "metrics.json").read_text())
+    wall = summary["wall_time_s"] + summary["write_time_s"]  # stepping, and writing between steps
     assert 3.0 - 0.002 <= wall < 3.0 + 0.5
     for key in ("median_s", "p99_s", "max_s"):
         assert report["lateness"][key] >= 0 and report["round_trip"][key] > 0
@@ -224,13 +226,20 @@ def _wait_driven(address: str, timeout: float = 60.0) -> None:
 
 def test_master_killed_without_terminate(fmu_dir, tmp_path, monkeypatch):
     """SIGKILL to the master while the motors are driven: nothing can run in it, so the
-    emulator's watchdog zeroes the motors; measured from the emulator's own clock."""
+    emulator's watchdog zeroes the motors; measured from the emulator's own clock. The kill
+    comes once the run has refreshed its hil_report.json (every 2 s): the report and
+    results.csv it leaves say incomplete, and results.csv holds at least the steps the
+    report counted."""
+    out = tmp_path / "out" / "undisturbed"
     with EmulatorProcess("aero2_hifi", WATCHDOG) as emulator:
         trust(monkeypatch, emulator)
         master = _master(fmu_dir, tmp_path / "out", short_scenario(tmp_path, 20.0), emulator.address)
         try:
             _wait_driven(emulator.address)
-            time.sleep(0.5)
+            end = time.monotonic() + 60  # a bound on a hung run; the wait is on the file
+            while not (out / "hil_report.json").exists() and time.monotonic() < end:
+                assert master.poll() is None, master.communicate()
+                time.sleep(0.01)
             os.kill(master.pid, signal.SIGKILL)
             killed = time.monotonic()
             master.wait(timeout=10)
@@ -249,6 +258,12 @@ def test_master_killed_without_terminate(fmu_dir, tmp_path, monkeypatch):
     assert status["applied_V"] == [0.0, 0.0] and status["watchdog_trips"] == 1
     # One 2 ms tick, plus what a busy 2-core VM may delay the emulator's tick by.
     assert WATCHDOG <= status["last_trip_after_s"] <= WATCHDOG + SCHEDULING_SLACK
+    report = json.loads((out / "hil_report.json").read_text())
+    columns, state = read_result_csv(out / "results.csv")
+    assert report["status"].startswith("incomplete") and state.startswith("incomplete")
+    assert 1000 <= report["steps"] <= len(columns["time"]) < 10000
+    assert report["lateness"]["max_s"] >= report["lateness"]["median_s"] >= 0
+    assert not (out / "metrics.json").exists()
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])

@@ -118,7 +118,7 @@ def test_a_system_with_no_connections_is_refused(tmp_path):
 
 
 def test_a_failed_write_leaves_the_old_file_and_no_partial_one(tmp_path):
-    from cosim.master.observers import replace_atomically
+    from cosim.master.results_file import replace_atomically
 
     path = tmp_path / "results.csv"
     path.write_text("# status: complete\nold\n")

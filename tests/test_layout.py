@@ -17,7 +17,7 @@ LAYERS = {
     "cosim.scenarios": set(),
     "cosim.hil": set(),
     "cosim.master": {"cosim.fmus", "cosim.scenarios", "cosim.hil"},
-    "cosim.report": {"cosim.master", "cosim.hil"},
+    "cosim.report": {"cosim.master", "cosim.hil", "cosim.scenarios"},
     "cosim.studies": {"cosim.master", "cosim.fmus", "cosim.scenarios", "cosim.hil",
                       "cosim.report"},
     "cosim.compare": {"cosim.studies", "cosim.master", "cosim.scenarios"},

@@ -20,18 +20,31 @@ def _times(n: int) -> np.ndarray:
     return np.arange(n) * H
 
 
-@pytest.mark.parametrize("frequency, expected", [(20.0, 0.5 * 1.5**2), (3.0, 0.0)])
-def test_power_above_10hz_of_a_sinusoid(frequency, expected):
-    """A 1.5 V sinusoid has mean square 1.5^2 / 2 = 1.125 V^2, all of it above 10 Hz at
-    20 Hz and none at 3 Hz (a whole number of periods in 1 s: no leakage)."""
-    v = 1.5 * np.sin(2 * math.pi * frequency * _times(500)) + 2.0  # the mean is below 10 Hz
-    assert power_above(v, H, 10.0) == pytest.approx(expected, abs=1e-12)
+def _butterworth_gain_squared(frequency: float, h: float, cutoff: float = 10.0, order: int = 4):
+    """|H|^2 of a digital Butterworth high-pass made by the bilinear transform, by hand:
+    1 / (1 + (tan(pi fc h) / tan(pi f h))^(2 order))."""
+    return 1.0 / (1.0 + (math.tan(math.pi * cutoff * h) / math.tan(math.pi * frequency * h)) ** (2 * order))
 
 
-def test_power_above_counts_the_nyquist_bin_once():
-    """Alternating +-1 V (250 Hz at 2 ms): mean square 1 V^2, all at the Nyquist frequency."""
-    v = np.where(np.arange(100) % 2 == 0, 1.0, -1.0)
-    assert power_above(v, H, 10.0) == pytest.approx(1.0, rel=1e-12)
+@pytest.mark.parametrize("frequency", [50.0, 20.0, 3.0])
+def test_power_above_10hz_of_a_sinusoid(frequency):
+    """A 1.5 V sinusoid on a 2 V mean has mean square 1.5^2 / 2 = 1.125 V^2 around its mean:
+    after the 10 Hz high-pass, 1.125 |H(f)|^2 (0.999998 at 50 Hz, 0.952 at 20 Hz, 1.3e-10 at
+    3 Hz). The mean gives nothing (the filter starts at rest on the first sample); the
+    start-up transient is under 1 % of 20 s."""
+    v = 1.5 * np.sin(2 * math.pi * frequency * _times(10_000)) + 2.0
+    expected = 1.125 * _butterworth_gain_squared(frequency, H)
+    assert power_above(v, H, 10.0) == pytest.approx(expected, rel=1e-2, abs=1e-4)
+
+
+def test_power_above_of_a_constant_is_zero_and_of_the_nyquist_alternation_is_its_power():
+    """The gain is 0 at DC and exactly 1 at the Nyquist frequency (250 Hz at 2 ms), where
+    alternating +-1 V has mean square 1 V^2; above a Nyquist below 10 Hz there is nothing
+    to measure (nan)."""
+    assert power_above(np.full(500, 3.0), H, 10.0) == pytest.approx(0.0, abs=1e-20)
+    v = np.where(np.arange(5000) % 2 == 0, 1.0, -1.0)
+    assert power_above(v, H, 10.0) == pytest.approx(1.0, rel=1e-2)
+    assert math.isnan(power_above(v, 0.06, 10.0))
 
 
 def test_overshoot_is_the_first_lobe_past_the_reference():
@@ -140,3 +153,41 @@ def test_disturbance_report_against_gamma():
     assert report["given_as"] == "std" and report["calibrated_on"] is None
     no_gamma = RunResult(scenario, {"time": np.zeros(1)}, {}, True, disturbance_std=(4.0, 4.0))
     assert math.isnan(disturbance_report(no_gamma)["theta"]["torque_std_over_gamma"])
+
+
+def _run_like_columns(n: int = 3001) -> dict[str, np.ndarray]:
+    """A run's columns with every feature the summed metrics carry across a chunk's end:
+    an error that leaves and re-enters the settling band, overshoots, s crossing zero
+    through exact zeros, saturation, noise."""
+    rng = np.random.default_rng(7)
+    t = _times(n)
+    e = 0.2 * np.exp(-t) * np.cos(3 * t) + 0.002 * rng.standard_normal(n)
+    s = np.round(np.sin(40 * t), 1)
+    v = np.clip(30 * np.sin(2 * t) + rng.standard_normal(n), -24, 24)
+    return {"time": t, "theta_ref": np.zeros(n), "psi_ref": 0.1 * t,
+            "theta_true": e, "psi_true": 0.1 * t - e, "theta": e + 0.001, "psi": 0.1 * t - e,
+            "theta_dot": np.gradient(e, H), "psi_dot": -np.gradient(e, H),
+            "theta_dot_true": np.gradient(e, H) + 0.01, "psi_dot_true": -np.gradient(e, H),
+            "s_theta": s, "s_psi": -s, "Vp": v, "Vy": -0.5 * v}
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 250, 1000])
+def test_metrics_summed_chunk_by_chunk_equal_those_of_the_whole_run(chunk):
+    """The sink sums as the run goes; fed in chunks of any size it gives the whole run's
+    metrics (to the rounding of sums taken in another order)."""
+    from cosim.master.recording import Layout
+    from cosim.report.metrics import RunMetrics
+
+    columns = _run_like_columns()
+    whole = run_metrics(columns, H, 24.0, 0.05, 2.0, boundary_layer=0.35)
+    summed = RunMetrics(H, 24.0, 0.05, 2.0, late_from=4.0)
+    summed.start(Layout(list(columns), {}, len(columns["time"]), 0.0, H, {"phi": 0.35}))
+    for begin in range(0, len(columns["time"]), chunk):
+        summed.add({k: v[begin:begin + chunk] for k, v in columns.items()})
+    got = summed.result()
+    for name, value in flatten(whole).items():
+        group, key = name.split(".", 1)
+        assert got[group][key] == pytest.approx(value, rel=1e-10, abs=1e-15, nan_ok=True), name
+    assert 0 < whole["theta"]["settling_time"] < 6.0 and whole["theta"]["overshoot"] > 0
+    e = columns["theta_true"]
+    assert summed.late_error()["theta"] == pytest.approx(np.max(np.abs(e[columns["time"] >= 4.0])))

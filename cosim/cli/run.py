@@ -16,7 +16,7 @@ from cosim.hil.report import format_hil_report, hil_warnings
 from cosim.master.native.loop import LOOPS
 from cosim.master.runner import run_scenario
 from cosim.master.system import DEFAULT_SYSTEM, load_system
-from cosim.report.summary import comparison_table, prepare_out_dir, write_run
+from cosim.report.summary import RunFiles, comparison_table, prepare_out_dir
 from cosim.scenarios.presets import PRESETS, preset_variants
 from cosim.scenarios.scenario import apply_gains, load_scenario, shipped_scenarios
 from cosim.studies.study import calibrate_noise
@@ -131,17 +131,19 @@ def run_cases(names: list[str], args) -> int:
                 print(f"WARNING: {warning}", file=sys.stderr)
             out_dir = args.out / label  # <out>/<scenario>/, for run and the default job alike
             prepare_out_dir(out_dir)  # writable, and no earlier run's files left in it
+            files = RunFiles(out_dir, variant, plots=not args.no_plots)
             interrupted = False
-            try:
+            try:  # the steps go to out_dir as they are recorded; memory stays flat
                 result = run_scenario(variant, spec, args.fmu_dir, progress=not args.no_progress,
-                                      algorithm=args.algorithm, hil=hil, loop=args.loop)
-            except RunInterrupted as stop:  # Ctrl-C: write this run's steps, then no more runs
+                                      algorithm=args.algorithm, hil=hil, loop=args.loop,
+                                      sinks=files.sinks, keep_columns=False)
+            except RunInterrupted as stop:  # Ctrl-C: this run's steps are written; no more runs
                 result, interrupted = stop.result, True
             if warning:
                 result.notes.append(warning)
             hil_notes = hil_warnings(result.hil) if result.hil is not None else []
             result.notes.extend(hil_notes)
-            summary = write_run(result, out_dir, plots=not (args.no_plots or interrupted))
+            summary = files.finish(result, plots=not interrupted)
             summaries[label if len(variants) > 1 else variant.name] = summary
             rtf = summary["real_time_factor"]
             print(f"{label}: {result.status}, {summary['steps_recorded']} steps in "

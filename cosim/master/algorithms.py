@@ -12,24 +12,38 @@ outputs are read back into its buffer.
 
 Each runs in one of two loops with the same result, bit for bit: the C loop of
 :mod:`cosim.master.native.loop` (``loop="native"``; ``"auto"`` takes it where it can be built) or
-the Python loop below (``loop="python"``). After every step the loop copies the system's
-frame (every port's buffers) into ``record[k]``; it calls ``observe(k, t_k)`` after every
-step (Python) or after every chunk of steps (native): observers that need each step read
-``record``.
+the Python loop below (``loop="python"``). Both go through the run in chunks of
+:data:`~cosim.master.native.loop.CHUNK` steps, so nothing grows with the run's length: a
+chunk's signal rows are asked for when it starts, the loop copies the system's frame (every
+port's buffers) after each step into the next row of the record's chunk buffer, and hands
+the filled rows to ``record.commit`` when the chunk ends or a step fails. It calls
+``observe(k, t_k)`` after every step (Python) or after every chunk (native).
 """
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Callable, Sequence
+from typing import Callable, Protocol, Sequence
 
 import numpy as np
 
 from cosim.exceptions import ConfigError
-from cosim.master.native.loop import LOOPS, NativeLoop
+from cosim.master.native.loop import CHUNK, LOOPS, NativeLoop
 
 from .system import Port, System
 
 StepObserver = Callable[[int, float], None]
+SignalRows = Callable[[int, int], np.ndarray]
+"""``rows(begin, end)``: the scenario's signals of steps begin .. end-1, one row per step."""
+
+
+class ChunkRecord(Protocol):
+    """Where a loop records the frame after each step (:class:`cosim.master.recording.Recorder`)."""
+
+    buffer: np.ndarray
+    """chunk x ``system.frame_size``, C-contiguous float64: row i gets step begin + i."""
+
+    def commit(self, begin: int, end: int) -> None:
+        """Rows 0 .. end-begin-1 of :attr:`buffer` now hold steps begin .. end-1."""
 
 
 class Algorithm(ABC):
@@ -51,19 +65,19 @@ class Algorithm(ABC):
         self.used_loop = ""
         """The loop the last :meth:`run` took: ``native`` or ``python``."""
 
-    def run(self, system: System, t0: float, h: float, steps: int, signals: np.ndarray,
-            observe: StepObserver, record: np.ndarray | None = None) -> None:
+    def run(self, system: System, t0: float, h: float, steps: int, signals: SignalRows,
+            observe: StepObserver, record: ChunkRecord | None = None) -> None:
         """Step the system from its initial outputs; FMU errors propagate (the steps before
         the failing one are recorded and observed).
 
         Parameters
         ----------
-        signals : ndarray
-            Scenario signals, one row per step, one column per signal.
+        signals : callable
+            ``signals(begin, end)``: the scenario's signal rows of those steps.
         observe : callable
             ``observe(k, t_k)`` after step k (every step, or the last of each chunk).
-        record : ndarray, optional
-            steps x ``system.frame_size`` float64: row k gets the frame after step k.
+        record : ChunkRecord, optional
+            Gets the frame after every step, one chunk of rows at a time.
         """
         ports = system.ordered_ports()
         _read_outputs(ports)  # initial outputs, for connections against the order / step 0
@@ -75,13 +89,22 @@ class Algorithm(ABC):
             native.run(self.jacobi, t0, h, steps, signals, observe, record)
             return
         frame = np.frombuffer(system.frame, dtype=np.float64, count=system.frame_size)
-        rows = np.asarray(signals).tolist()  # floats, not numpy scalars, into ctypes
-        for k in range(steps):
-            t = t0 + k * h
-            self._step(ports, t, h, rows[k])
-            if record is not None:
-                record[k] = frame
-            observe(k, t)
+        chunk = len(record.buffer) if record is not None else CHUNK
+        for begin in range(0, steps, chunk):
+            end = min(begin + chunk, steps)
+            rows = np.asarray(signals(begin, end)).tolist()  # floats, not numpy scalars, into ctypes
+            recorded = begin
+            try:
+                for k in range(begin, end):
+                    t = t0 + k * h
+                    self._step(ports, t, h, rows[k - begin])
+                    if record is not None:
+                        record.buffer[k - begin] = frame
+                    recorded = k + 1
+                    observe(k, t)
+            finally:  # after a failed step or an interrupt too: what was computed is kept
+                if record is not None and recorded > begin:
+                    record.commit(begin, recorded)
 
     @abstractmethod
     def _step(self, ports: list[Port], t: float, h: float, row: Sequence[float]) -> None:

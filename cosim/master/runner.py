@@ -1,13 +1,15 @@
 """Run one scenario as a co-simulation of FMUs: the glue between scenario, system, slaves,
-algorithm and observers. Nothing computed is lost: a run that fails mid-way returns (and
-the caller writes) every step recorded up to the fault, marked incomplete."""
+algorithm, observers and the recording's sinks. Nothing computed is lost: the sinks get
+every step recorded up to a fault, then the status ``incomplete: <why>``; a caller that
+streams the steps to disk (:class:`~cosim.master.results_file.ResultFile`) holds them there
+as the run goes, and memory does not grow with the run unless the columns are kept."""
 from __future__ import annotations
 
 import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -18,12 +20,13 @@ from cosim.hil.device import declares_device, is_device
 from cosim.hil.options import HILOptions, check_hil_options
 from cosim.hil.process import EmulatorProcess
 from cosim.master.native.build import load_library, unavailable_reason
+from cosim.master.native.loop import CHUNK
 from cosim.scenarios.scenario import SIGNALS, Scenario
-from fmu_src.noise import scale_base
 
 from .algorithms import ALGORITHMS
 from .interrupts import DeferredInterrupts
-from .observers import Progress, Recorder, TimingRecorder
+from .observers import Progress, TimingRecorder
+from .recording import DEVICE_CHUNK, ColumnStore, Recorder, Sink, VoltageScale
 from .slave import FMUSlave, Slave
 from .system import DEFAULT_SYSTEM, System, SystemSpec, load_system
 
@@ -37,11 +40,17 @@ class RunResult:
     """What a run produced. ``complete`` is false when it stopped at ``error``."""
 
     scenario: Scenario
-    columns: dict[str, np.ndarray]
+    columns: dict[str, np.ndarray] | None
+    """Every recorded step by column name (``time`` first); None when the run was asked
+    not to keep them (its sinks had them)."""
     units: dict[str, str | None]
     complete: bool
+    steps_recorded: int = 0
     error: str | None = None
     wall_time: float = 0.0
+    """s spent stepping (the sinks' time left out: :attr:`write_time`)."""
+    write_time: float = 0.0
+    """s the sinks took (writing results.csv, summing the metrics)."""
     disturbance_std: tuple[float, float] | None = None
     v_max: float = math.inf
     notes: list[str] = field(default_factory=list)
@@ -91,20 +100,23 @@ def disturbance_std(scenario: Scenario, spec: SystemSpec, fmu_dir: Path) -> tupl
     calm = scenario.with_changes(disturbance=type(d)(enabled=False))
     if declares_device(resolve_fmu(spec.components[spec.plant], fmu_dir)):
         spec = replace(spec, components={**spec.components, spec.plant: "Aero2Plant"})
+    voltages = VoltageScale()
     try:
-        base = run_scenario(calm, spec, fmu_dir, progress=False)
+        base = run_scenario(calm, spec, fmu_dir, progress=False, sinks=[voltages],
+                            keep_columns=False)
     except RunInterrupted:  # its steps are the calibration's, not the run the user asked for
         raise KeyboardInterrupt("interrupted during the disturbance calibration") from None
     if not base.complete:
         raise FMUError(f"calibration run for the disturbance failed: {base.error}")
-    return (d.scale * scale_base(base.columns["Vp"], d.relative_to),
-            d.scale * scale_base(base.columns["Vy"], d.relative_to))
+    scale_p, scale_y = voltages.scale(d.relative_to)
+    return d.scale * scale_p, d.scale * scale_y
 
 
 def run_scenario(scenario: Scenario, spec: SystemSpec | None = None,
                  fmu_dir: Path | str = DEFAULT_FMU_DIR, progress: bool = True,
                  algorithm: str | None = None, hil: HILOptions | None = None,
-                 loop: str = "auto") -> RunResult:
+                 loop: str = "auto", sinks: Sequence[Sink] = (),
+                 keep_columns: bool = True) -> RunResult:
     """Co-simulate ``scenario`` on the system ``spec`` (default: the paper's closed loop).
 
     ``loop`` picks the step loop (:data:`cosim.master.native.loop.LOOPS`); a device in the loop is
@@ -114,6 +126,10 @@ def run_scenario(scenario: Scenario, spec: SystemSpec | None = None,
     When the plant is a device in the loop (``Aero2HIL``), ``hil`` says how to reach it
     (default :class:`HILOptions`); with the emulator backend and no address, an emulator
     process is started for the run and stopped after it.
+
+    ``sinks`` get the run's steps as they are recorded (:mod:`cosim.master.recording`);
+    ``keep_columns`` false leaves :attr:`RunResult.columns` None, so that memory does not
+    grow with the run (the sinks had every step).
 
     Raises
     ------
@@ -144,7 +160,8 @@ def run_scenario(scenario: Scenario, spec: SystemSpec | None = None,
     std = disturbance_std(scenario, spec, fmu_dir)
     hil = hil or HILOptions()
     if not declares_device(paths[spec.plant]):
-        return _run_loaded(scenario, spec, paths, std, algorithm_name, progress, None, loop)
+        return _run_loaded(scenario, spec, paths, std, algorithm_name, progress, None, loop,
+                           sinks, keep_columns)
     check_hil_options(hil)
     if hil.backend == "emulator" and not hil.address:
         # The emulator ticks at the loop's rate and at the slave's pace.
@@ -152,14 +169,16 @@ def run_scenario(scenario: Scenario, spec: SystemSpec | None = None,
                 "--speed", repr(float(scenario.plant_values.get("real_time_factor", 1.0))))
         with EmulatorProcess(hil.emulator_preset, hil.watchdog_timeout, pace) as emulator:
             device = hil.plant_values(emulator.address, emulator.token.hex())
-            return _run_loaded(scenario, spec, paths, std, algorithm_name, progress, device, loop)
+            return _run_loaded(scenario, spec, paths, std, algorithm_name, progress, device, loop,
+                               sinks, keep_columns)
     return _run_loaded(scenario, spec, paths, std, algorithm_name, progress,
-                       hil.plant_values(hil.address), loop)
+                       hil.plant_values(hil.address), loop, sinks, keep_columns)
 
 
 def _run_loaded(scenario: Scenario, spec: SystemSpec, paths: dict[str, Path],
                 std: tuple[float, float] | None, algorithm_name: str, progress: bool,
-                device_values: dict[str, Any] | None, loop: str) -> RunResult:
+                device_values: dict[str, Any] | None, loop: str, sinks: Sequence[Sink],
+                keep_columns: bool) -> RunResult:
     slaves: dict[str, Slave] = {}
     # Loading (pythonfmu imports the slave's code) and freeing run Python inside FMU calls
     # too: the signals wait for the master's code from the first load to the last free.
@@ -169,7 +188,7 @@ def _run_loaded(scenario: Scenario, spec: SystemSpec, paths: dict[str, Path],
                 slaves[name] = FMUSlave(path, name)
             system = System(spec, slaves, list(SIGNALS))
             result = simulate(scenario, system, std, algorithm_name, progress, device_values,
-                              loop, interrupts)
+                              loop, interrupts, sinks, keep_columns)
         finally:
             terminate_all(slaves, spec.plant)
             for slave in slaves.values():
@@ -191,13 +210,15 @@ def terminate_all(slaves: dict[str, Slave], plant: str) -> None:
 def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None,
              algorithm_name: str, progress: bool = False,
              device_values: dict[str, Any] | None = None, loop: str = "auto",
-             interrupts: DeferredInterrupts | None = None) -> RunResult:
+             interrupts: DeferredInterrupts | None = None, sinks: Sequence[Sink] = (),
+             keep_columns: bool = True) -> RunResult:
     """One run on instantiated (or reset) slaves: set the scenario's values, initialise,
     step, terminate. The slaves are left terminated, not freed: a study worker resets and
     reuses them for its next run.
 
     ``interrupts`` is the caller's :class:`~cosim.master.interrupts.DeferredInterrupts` if it holds
     one over a wider span (loading and freeing the slaves); else the run holds its own.
+    ``sinks`` and ``keep_columns`` as in :func:`run_scenario`.
 
     Raises
     ------
@@ -211,12 +232,12 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
     if interrupts is None:
         with DeferredInterrupts() as own:
             result = simulate(scenario, system, std, algorithm_name, progress, device_values,
-                              loop, own)
+                              loop, own, sinks, keep_columns)
         if own.requested is not None:
             raise RunInterrupted(result)
         return result
     spec, slaves = system.spec, system.slaves
-    signals = scenario.signals(std)
+    signals = scenario.signal_rows(std)
     plant = slaves[spec.plant]
     bar = None
     interrupted = False
@@ -233,17 +254,19 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
         elif scenario.estimator_values:
             raise ConfigError(f"{scenario.source}: table [estimator]: the system "
                               f"{spec.source} has no estimator component")
-        system.initialize(0.0, scenario.duration, signals[0].tolist())
+        system.initialize(0.0, scenario.duration, signals(0, 1)[0].tolist())
         switching = controller.get_values([n for n in SWITCHING if n in controller.variables])
-        recorder = Recorder(system, scenario.steps, 0.0, scenario.step)
-        timing = TimingRecorder(plant, scenario.steps) if is_device(plant) else None
+        timing = TimingRecorder(plant) if is_device(plant) else None
+        store = ColumnStore() if keep_columns else None
+        recorder = Recorder(system, scenario.steps, 0.0, scenario.step,
+                            [*sinks, *([store] if store is not None else [])], switching, timing,
+                            chunk=CHUNK if timing is None else DEVICE_CHUNK)
         algorithm = ALGORITHMS[algorithm_name](loop)
         if loop != "python":
             load_library()  # a first compile is not part of the run's time
         bar = Progress(scenario.steps, scenario.name, enabled=progress)
 
         def observe(k: int, t: float) -> None:
-            recorder(k, t)
             if timing is not None:
                 timing(k, t)
             bar(k, t)
@@ -253,19 +276,27 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
         error = None
         try:
             interrupts.check()  # a Ctrl-C during set-up: no step at all (a device stays at 0 V)
-            algorithm.run(system, 0.0, scenario.step, scenario.steps, signals, observe,
-                          recorder.raw)
+            algorithm.run(system, 0.0, scenario.step, scenario.steps, signals, observe, recorder)
         except FMUError as exc:
             error = str(exc)
         except KeyboardInterrupt:
             interrupted = True
             error = f"interrupted by the user at t = {recorder.steps_done * scenario.step:.6g} s"
-        wall = time.perf_counter() - start
+        except OSError as exc:  # a sink could not write (a full disk): stop, keep what is written
+            error = f"the results could not be written: {exc}"
+        wall = time.perf_counter() - start - recorder.sink_seconds
         # Terminate before anything else: a device in the loop gets 0 V now, not after the
         # results are assembled (FMI 2.0 lets the final values be read after terminate).
         terminate_all(slaves, spec.plant)
-        result = RunResult(scenario, recorder.result(), {"time": "s", **recorder.units},
-                           complete=error is None, error=error, wall_time=wall,
+        status = "complete" if error is None else f"incomplete: {error}"
+        try:
+            recorder.close(status)
+        except OSError as exc:
+            error = error or f"the results could not be written: {exc}"
+        result = RunResult(scenario, store.columns if store is not None else None,
+                           recorder.units, complete=error is None, error=error,
+                           steps_recorded=recorder.steps_done, wall_time=wall,
+                           write_time=recorder.sink_seconds,
                            disturbance_std=std, v_max=scenario.plant_parameters().V_max,
                            hil=timing.report(scenario.step) if timing is not None else None,
                            loop=algorithm.used_loop, switching=switching)

@@ -25,119 +25,323 @@ Sliding and sensing, per axis (true groups only; nan where a signal is missing):
 Per voltage (V, the command the controller sent, after its limit):
     peak_abs, effort = sum V^2 h (V^2 s), total_variation = sum |V_k+1 - V_k| (V),
     saturated_fraction = share of steps with |V| >= 0.999 V_max,
-    power_above_10hz = mean square of the voltage's content above 10 Hz (V^2, from the
-        discrete Fourier transform of the whole run: chattering shows here).
+    power_above_10hz = mean square of the voltage's content above 10 Hz (V^2): of its
+        output through a 4th-order Butterworth high-pass at 10 Hz started at rest on the
+        first sample (a constant voltage gives 0); chattering shows here. nan where 10 Hz is
+        at or above the Nyquist frequency 1/(2h).
+
+Every metric is summed as the run goes (:class:`RunMetrics` is a sink of
+:mod:`cosim.master.recording`): a run's metrics take the same memory whatever its length,
+and fed in chunks or at once they agree to rounding (sums of chunks, not of the whole).
 """
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
-
-def axis_metrics(t: np.ndarray, e: np.ndarray, h: float, settling_band: float,
-                 steady_state_from: float) -> dict[str, float]:
-    """Tracking metrics of one axis (see the module docstring)."""
-    abs_e = np.abs(e)
-    outside = np.nonzero(abs_e > settling_band)[0]
-    if len(outside) == 0:
-        settling = float(t[0])
-    elif outside[-1] == len(e) - 1:
-        settling = math.nan
-    else:
-        settling = float(t[outside[-1] + 1])
-    steady = abs_e[t >= steady_state_from]
-    overshoot = first_overshoot(e)
-    return {
-        "rmse": float(np.sqrt(np.mean(e * e))),
-        "iae": float(np.sum(abs_e) * h),
-        "ise": float(np.sum(e * e) * h),
-        "itae": float(np.sum(t * abs_e) * h),
-        "max_abs_error": float(np.max(abs_e)),
-        "steady_state_band": float(np.max(steady)) if len(steady) else math.nan,
-        "settling_time": settling,
-        "overshoot": overshoot,
-    }
-
+from cosim.master.recording import Layout
 
 CHATTER_FREQUENCY = 10.0
 """Hz: voltage content above this is counted as chattering (power_above_10hz)."""
+SATURATED = 0.999
+"""A step is saturated when |V| >= this share of V_max."""
 
 
-def power_above(v: np.ndarray, h: float, frequency: float) -> float:
-    """Mean square (V^2) of the part of ``v`` above ``frequency`` Hz (Parseval on the DFT)."""
-    if len(v) < 2:
-        return math.nan
-    spectrum = np.fft.rfft(v)
-    above = np.fft.rfftfreq(len(v), h) > frequency
-    weights = np.where(np.arange(len(spectrum)) == 0, 1.0, 2.0)
-    if len(v) % 2 == 0:
-        weights[-1] = 1.0  # the Nyquist bin appears once
-    return float(np.sum(weights[above] * np.abs(spectrum[above]) ** 2) / len(v) ** 2)
+class Overshoot:
+    """How far e goes past 0, opposite to its initial sign, before it turns back."""
+
+    def __init__(self) -> None:
+        self.sign = 0.0  # of the first sample (0 before any)
+        self.state = "before"  # before the crossing, in the lobe, or done
+        self.peak = 0.0
+
+    def add(self, e: np.ndarray) -> None:
+        if not len(e) or self.state == "done":
+            return
+        if self.sign == 0.0:
+            self.sign = np.sign(e[0]) if e[0] != 0 else 1.0
+        past = -self.sign * e  # > 0 once the reference is passed
+        if self.state == "before":
+            crossed = np.nonzero(past > 0)[0]
+            if not len(crossed):
+                return
+            self.state, past = "lobe", past[crossed[0]:]
+        back = np.nonzero(past <= 0)[0]
+        lobe = past[:back[0]] if len(back) else past
+        if len(lobe):
+            self.peak = max(self.peak, float(np.max(lobe)))
+        if len(back):
+            self.state = "done"
+
+    @property
+    def value(self) -> float:
+        return self.peak if self.state != "before" else 0.0
 
 
 def first_overshoot(e: np.ndarray) -> float:
-    """How far ``e`` goes past 0, opposite to its initial sign, before it turns back."""
-    initial_sign = np.sign(e[0]) if e[0] != 0 else 1.0
-    past = -initial_sign * e  # > 0 once the reference is passed
-    crossed = np.nonzero(past > 0)[0]
-    if len(crossed) == 0:
-        return 0.0
-    lobe = past[crossed[0]:]
-    back = np.nonzero(lobe <= 0)[0]
-    return float(np.max(lobe[:back[0]] if len(back) else lobe))
+    """:class:`Overshoot` of a whole error signal."""
+    tracker = Overshoot()
+    tracker.add(np.asarray(e, dtype=float))
+    return tracker.value
 
 
-def voltage_metrics(v: np.ndarray, h: float, v_max: float) -> dict[str, float]:
-    """Effort and chattering metrics of one motor voltage (see the module docstring)."""
-    saturated = (np.abs(v) >= 0.999 * v_max) if math.isfinite(v_max) else np.zeros(len(v), bool)
-    return {
-        "peak_abs": float(np.max(np.abs(v))),
-        "effort": float(np.sum(v * v) * h),
-        "total_variation": float(np.sum(np.abs(np.diff(v)))),
-        "saturated_fraction": float(np.mean(saturated)),
-        "power_above_10hz": power_above(v, h, CHATTER_FREQUENCY),
-    }
+class AxisMetrics:
+    """Tracking metrics of one axis (see the module docstring), fed (t, e) chunk by chunk."""
+
+    def __init__(self, h: float, settling_band: float, steady_state_from: float) -> None:
+        self.h, self.band, self.steady_from = h, settling_band, steady_state_from
+        self.n = 0
+        self.sum_abs = self.sum_squares = self.sum_t_abs = 0.0
+        self.max_abs = -math.inf
+        self.steady_max = -math.inf
+        self.t_first = math.nan
+        self.settled_at = math.nan  # t of the sample after the last one outside the band
+        self.ever_outside = False
+        self.last_outside = False  # the latest sample was outside
+        self.overshoot = Overshoot()
+
+    def add(self, t: np.ndarray, e: np.ndarray) -> None:
+        if not len(e):
+            return
+        if self.n == 0:
+            self.t_first = float(t[0])
+        abs_e = np.abs(e)
+        if self.last_outside:  # the previous chunk ended outside: this one's first sample follows
+            self.settled_at = float(t[0])
+        outside = np.nonzero(abs_e > self.band)[0]
+        if len(outside):
+            self.ever_outside = True
+            last = outside[-1]
+            self.last_outside = last == len(e) - 1
+            if not self.last_outside:
+                self.settled_at = float(t[last + 1])
+        else:
+            self.last_outside = False
+        steady = abs_e[t >= self.steady_from]
+        if len(steady):
+            self.steady_max = max(self.steady_max, float(np.max(steady)))
+        self.sum_abs += float(np.sum(abs_e))
+        self.sum_squares += float(np.dot(e, e))
+        self.sum_t_abs += float(np.dot(t, abs_e))
+        self.max_abs = max(self.max_abs, float(np.max(abs_e)))
+        self.overshoot.add(e)
+        self.n += len(e)
+
+    def result(self) -> dict[str, float]:
+        if self.n == 0:
+            return dict.fromkeys(AXIS_METRICS, math.nan)
+        settling = (self.t_first if not self.ever_outside
+                    else math.nan if self.last_outside else self.settled_at)
+        return {
+            "rmse": math.sqrt(self.sum_squares / self.n),
+            "iae": self.sum_abs * self.h,
+            "ise": self.sum_squares * self.h,
+            "itae": self.sum_t_abs * self.h,
+            "max_abs_error": self.max_abs,
+            "steady_state_band": self.steady_max if self.steady_max > -math.inf else math.nan,
+            "settling_time": settling,
+            "overshoot": self.overshoot.value,
+        }
+
+
+class SlidingMetrics:
+    """Sliding-variable and rate-estimate metrics of one axis, fed chunk by chunk."""
+
+    def __init__(self, h: float, boundary_layer: float) -> None:
+        self.h, self.phi = h, boundary_layer
+        self.n = 0
+        self.last_sign = 0.0
+        self.sign_changes = 0
+        self.inside = 0
+        self.rate_n = 0
+        self.rate_squares = 0.0
+
+    def add(self, s: np.ndarray | None, rate_error: np.ndarray | None) -> None:
+        if s is not None and len(s):
+            signs = np.sign(s[s != 0])  # a crossing through an exact 0 is one sign change
+            if len(signs):
+                if self.last_sign:
+                    signs = np.concatenate(([self.last_sign], signs))
+                self.sign_changes += int(np.count_nonzero(signs[1:] * signs[:-1] < 0))
+                self.last_sign = float(signs[-1])
+            if math.isfinite(self.phi) and self.phi > 0:
+                self.inside += int(np.count_nonzero(np.abs(s) < self.phi))
+            self.n += len(s)
+        if rate_error is not None and len(rate_error):
+            self.rate_squares += float(np.dot(rate_error, rate_error))
+            self.rate_n += len(rate_error)
+
+    def result(self) -> dict[str, float]:
+        out = dict.fromkeys(SLIDING_METRICS, math.nan)
+        if self.n > 1:
+            out["s_sign_changes_per_s"] = self.sign_changes / (self.n * self.h)
+            if math.isfinite(self.phi) and self.phi > 0:
+                out["boundary_layer_fraction"] = self.inside / self.n
+        if self.rate_n:
+            out["rate_error_rms"] = math.sqrt(self.rate_squares / self.rate_n)
+        return out
 
 
 def sliding_metrics(s: np.ndarray | None, rate_error: np.ndarray | None, h: float,
                     boundary_layer: float) -> dict[str, float]:
-    """Sliding-variable and rate-estimate metrics of one axis (see the module docstring)."""
-    out = {"s_sign_changes_per_s": math.nan, "boundary_layer_fraction": math.nan,
-           "rate_error_rms": math.nan}
-    if s is not None and len(s) > 1:
-        signs = np.sign(s[s != 0])  # a crossing through an exact 0 is one sign change
-        out["s_sign_changes_per_s"] = float(np.count_nonzero(signs[1:] * signs[:-1] < 0)
-                                            / (len(s) * h))
-        if math.isfinite(boundary_layer) and boundary_layer > 0:
-            out["boundary_layer_fraction"] = float(np.mean(np.abs(s) < boundary_layer))
-    if rate_error is not None and len(rate_error):
-        out["rate_error_rms"] = float(np.sqrt(np.mean(rate_error * rate_error)))
-    return out
+    """:class:`SlidingMetrics` of whole signals."""
+    tracker = SlidingMetrics(h, boundary_layer)
+    tracker.add(s, rate_error)
+    return tracker.result()
+
+
+class HighPassPower:
+    """Mean square of a signal above ``frequency`` Hz (the module docstring's definition)."""
+
+    def __init__(self, h: float, frequency: float = CHATTER_FREQUENCY) -> None:
+        self.sos = None
+        if frequency < 0.5 / h:
+            from scipy.signal import butter
+            self.sos = butter(4, frequency, "highpass", fs=1.0 / h, output="sos")
+        self.state = None
+        self.n = 0
+        self.sum_squares = 0.0
+
+    def add(self, v: np.ndarray) -> None:
+        if self.sos is None or not len(v):
+            return
+        from scipy.signal import sosfilt, sosfilt_zi
+        if self.state is None:
+            self.state = sosfilt_zi(self.sos) * v[0]  # at rest on the first sample
+        y, self.state = sosfilt(self.sos, v, zi=self.state)
+        self.sum_squares += float(np.dot(y, y))
+        self.n += len(v)
+
+    @property
+    def value(self) -> float:
+        return self.sum_squares / self.n if self.n > 1 else math.nan
+
+
+def power_above(v: np.ndarray, h: float, frequency: float) -> float:
+    """:class:`HighPassPower` of a whole signal, V^2."""
+    tracker = HighPassPower(h, frequency)
+    tracker.add(np.asarray(v, dtype=float))
+    return tracker.value
+
+
+class VoltageMetrics:
+    """Effort and chattering metrics of one motor voltage, fed chunk by chunk."""
+
+    def __init__(self, h: float, v_max: float) -> None:
+        self.h, self.v_max = h, v_max
+        self.n = 0
+        self.peak = -math.inf
+        self.sum_squares = self.variation = 0.0
+        self.saturated = 0
+        self.last = math.nan
+        self.power = HighPassPower(h)
+
+    def add(self, v: np.ndarray) -> None:
+        if not len(v):
+            return
+        abs_v = np.abs(v)
+        self.peak = max(self.peak, float(np.max(abs_v)))
+        self.sum_squares += float(np.dot(v, v))
+        joined = np.concatenate(([self.last], v)) if self.n else v
+        self.variation += float(np.sum(np.abs(np.diff(joined))))
+        self.last = float(v[-1])
+        if math.isfinite(self.v_max):
+            self.saturated += int(np.count_nonzero(abs_v >= SATURATED * self.v_max))
+        self.power.add(v)
+        self.n += len(v)
+
+    def result(self) -> dict[str, float]:
+        if self.n == 0:
+            return dict.fromkeys(VOLTAGE_METRICS, math.nan)
+        return {"peak_abs": self.peak, "effort": self.sum_squares * self.h,
+                "total_variation": self.variation, "saturated_fraction": self.saturated / self.n,
+                "power_above_10hz": self.power.value}
+
+
+class RunMetrics:
+    """Sink (:mod:`cosim.master.recording`): every metric of a run, summed as it goes.
+
+    Groups ``theta``, ``psi`` (true state), ``theta_measured``, ``psi_measured`` (what the
+    controller was given), ``Vp``, ``Vy``; :meth:`result` after the run. The controller's
+    phi comes from the layout (``boundary_layer`` overrides it; nan: it has none).
+    ``late_from`` (s): :meth:`late_error` is max |e| of the true angles from then on.
+    """
+
+    def __init__(self, h: float, v_max: float, settling_band: float, steady_state_from: float,
+                 boundary_layer: float | None = None, late_from: float = 15.0) -> None:
+        self.h, self.v_max = h, v_max
+        self.settling_band, self.steady_state_from = settling_band, steady_state_from
+        self.boundary_layer = boundary_layer
+        self.late_from = late_from
+        self.steps = 0
+        self._axes: dict[str, Any] = {}
+
+    def start(self, layout: Layout) -> None:
+        phi = self.boundary_layer
+        if phi is None:
+            phi = layout.switching.get("phi", math.nan)
+        self._start(set(layout.names), phi)
+
+    def _start(self, names: set[str], boundary_layer: float) -> None:
+        track = (self.h, self.settling_band, self.steady_state_from)
+        for axis in ("theta", "psi"):
+            self._axes[axis] = {
+                "true": AxisMetrics(*track), "measured": AxisMetrics(*track),
+                "sliding": SlidingMetrics(self.h, boundary_layer),
+                "late": AxisMetrics(self.h, math.inf, self.late_from),
+                "angle": f"{axis}_true" if f"{axis}_true" in names else axis,
+                "rate": (f"{axis}_dot", f"{axis}_dot_true")
+                if {f"{axis}_dot", f"{axis}_dot_true"} <= names else None,
+                "s": f"s_{axis}" if f"s_{axis}" in names else None}
+        self._voltages = {v: VoltageMetrics(self.h, self.v_max) for v in ("Vp", "Vy")}
+
+    def add(self, chunk: dict[str, np.ndarray]) -> None:
+        t = chunk["time"]
+        for axis, tracked in self._axes.items():
+            reference = chunk[f"{axis}_ref"]
+            e = chunk[tracked["angle"]] - reference
+            tracked["true"].add(t, e)
+            tracked["late"].add(t, e)
+            tracked["measured"].add(t, chunk[axis] - reference)
+            rate = tracked["rate"]
+            tracked["sliding"].add(chunk[tracked["s"]] if tracked["s"] else None,
+                                   chunk[rate[0]] - chunk[rate[1]] if rate else None)
+        for name, tracker in self._voltages.items():
+            tracker.add(chunk[name])
+        self.steps += len(t)
+
+    def close(self, status: str) -> None:
+        pass
+
+    def result(self) -> dict[str, dict[str, float]]:
+        """:func:`run_metrics` of the steps added; empty with fewer than 2 steps."""
+        if self.steps < 2:
+            return {}
+        metrics = {}
+        for axis, tracked in self._axes.items():
+            metrics[axis] = {**tracked["true"].result(), **tracked["sliding"].result()}
+            metrics[f"{axis}_measured"] = tracked["measured"].result()
+        for name, tracker in self._voltages.items():
+            metrics[name] = tracker.result()
+        return metrics
+
+    def late_error(self) -> dict[str, float]:
+        """max |e| of the true angle for t >= ``late_from``, per axis (nan: none so late)."""
+        return {axis: tracked["late"].result()["steady_state_band"] if tracked["late"].n
+                else math.nan for axis, tracked in self._axes.items()}
 
 
 def run_metrics(result: dict[str, np.ndarray], h: float, v_max: float,
                 settling_band: float, steady_state_from: float,
                 boundary_layer: float = math.nan) -> dict[str, dict[str, float]]:
-    """All metrics of a run: keys ``theta``, ``psi`` (true state), ``theta_measured``,
-    ``psi_measured`` (what the controller was given), ``Vp``, ``Vy``. ``boundary_layer``
-    is the controller's phi (rad/s; nan: it has none)."""
-    t = result["time"]
-    metrics = {}
-    for axis in ("theta", "psi"):
-        reference = result[f"{axis}_ref"]
-        true = result.get(f"{axis}_true", result[axis])
-        metrics[axis] = axis_metrics(t, true - reference, h, settling_band, steady_state_from)
-        true_rate = result.get(f"{axis}_dot_true")
-        rate_error = (result[f"{axis}_dot"] - true_rate
-                      if true_rate is not None and f"{axis}_dot" in result else None)
-        metrics[axis].update(sliding_metrics(result.get(f"s_{axis}"), rate_error, h,
-                                             boundary_layer))
-        metrics[f"{axis}_measured"] = axis_metrics(t, result[axis] - reference, h,
-                                                   settling_band, steady_state_from)
-    for volt in ("Vp", "Vy"):
-        metrics[volt] = voltage_metrics(result[volt], h, v_max)
-    return metrics
+    """All metrics of a run held in memory as columns (:class:`RunMetrics` fed at once)."""
+    metrics = RunMetrics(h, v_max, settling_band, steady_state_from, boundary_layer)
+    metrics._start(set(result), boundary_layer)
+    if len(result["time"]):
+        metrics.add(result)
+    return metrics.result()
 
 
 AXIS_METRICS = ("rmse", "iae", "ise", "itae", "max_abs_error", "steady_state_band",

@@ -5,14 +5,15 @@ import os
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")  # files only: the master runs headless
 import matplotlib.pyplot as plt  # noqa: E402
 
 from cosim.master.runner import RunResult  # noqa: E402
 
-_AXES = (("theta", "Pitch", "rad"), ("psi", "Yaw", "rad"))
-
+from .plot_points import AXES as _AXES  # noqa: E402
+from .plot_points import PlotPoints  # noqa: E402
 
 def _figure(title: str):
     fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True, constrained_layout=True)
@@ -21,18 +22,16 @@ def _figure(title: str):
     return fig, axes
 
 
-def plot_run(result: RunResult, out_dir: Path) -> list[Path]:
+def plot_run(result: RunResult, out_dir: Path, points: PlotPoints) -> list[Path]:
     """Write tracking.png, errors.png, voltages.png (and sensing.png when the plant reports
-    its true state, disturbances.png when there is a disturbance)."""
-    c = result.columns
-    t = c["time"]
+    its true state, disturbances.png when there is a disturbance) from ``points``."""
     name = result.scenario.name
     written = []
 
     fig, axes = _figure(f"{name}: tracking (paper figs. 2, 5)")
     for ax, (axis, label, unit) in zip(axes, _AXES):
-        ax.plot(t, c[f"{axis}_ref"], "k--", lw=1.2, label="reference")
-        ax.plot(t, c.get(f"{axis}_true", c[axis]), lw=1.2, label="true")
+        ax.plot(*points.line(f"{axis}_ref"), "k--", lw=1.2, label="reference")
+        ax.plot(*points.line(f"{axis}_shown"), lw=1.2, label="true")
         ax.set_ylabel(f"{label} ({unit})")
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right")
@@ -40,47 +39,45 @@ def plot_run(result: RunResult, out_dir: Path) -> list[Path]:
 
     fig, axes = _figure(f"{name}: tracking error")
     for ax, (axis, label, unit) in zip(axes, _AXES):
-        ax.plot(t, c.get(f"{axis}_true", c[axis]) - c[f"{axis}_ref"], lw=1.0)
+        ax.plot(*points.line(f"e_{axis}"), lw=1.0)
         ax.set_ylabel(f"e_{axis} ({unit})")
         ax.grid(alpha=0.3)
     written.append(_save(fig, out_dir / "errors.png"))
 
     fig, axes = _figure(f"{name}: motor voltages (paper figs. 3, 6)")
     for ax, (volt, label) in zip(axes, (("Vp", "front (pitch)"), ("Vy", "rear (yaw)"))):
-        ax.plot(t, c[volt], lw=1.0)
+        ax.plot(*points.line(volt), lw=1.0)
         ax.set_ylabel(f"{volt} (V), {label}")
         ax.grid(alpha=0.3)
     written.append(_save(fig, out_dir / "voltages.png"))
 
-    if all(f"{axis}_true" in c for axis in ("theta", "psi")):
-        written.append(plot_sensing(result, out_dir / "sensing.png"))
+    if points.has_truth:
+        written.append(plot_sensing(result, points.sensing(), out_dir / "sensing.png"))
 
     if result.disturbance_std is not None:
         fig, axes = _figure(f"{name}: disturbances (paper fig. 4)")
         for ax, volt in zip(axes, ("dVp", "dVy")):
-            ax.step(t, c[volt], where="post", lw=0.8)
+            ax.step(*points.line(volt), where="post", lw=0.8)
             ax.set_ylabel(f"{volt} (V)")
             ax.grid(alpha=0.3)
         written.append(_save(fig, out_dir / "disturbances.png"))
     return written
 
 
-def plot_sensing(result: RunResult, path: Path, window: tuple[float, float] = (0.0, 2.0)) -> Path:
+def plot_sensing(result: RunResult, c: dict[str, np.ndarray], path: Path) -> Path:
     """sensing.png: per axis, the true angle beside the one the controller was given, and
-    the true rate beside the estimated one, over ``window`` (s; the transient, where the
-    estimator works hardest)."""
-    c = result.columns
+    the true rate beside the estimated one, over :data:`~cosim.report.plot_points.SENSING_WINDOW` (``c``: those
+    columns over that span)."""
     t = c["time"]
-    shown = (t >= window[0]) & (t <= window[1])
     fig, axes = plt.subplots(2, 2, figsize=(10, 5.5), sharex=True, constrained_layout=True)
     fig.suptitle(f"{result.scenario.name}: what the controller is given against the truth")
     for column, (axis, label, unit) in enumerate(_AXES):
         angle, rate = axes[0][column], axes[1][column]
-        angle.plot(t[shown], c[f"{axis}_true"][shown], "k", lw=1.4, label="true")
-        angle.step(t[shown], c[axis][shown], where="post", lw=0.9, label="measured")
+        angle.plot(t, c[f"{axis}_true"], "k", lw=1.4, label="true")
+        angle.step(t, c[axis], where="post", lw=0.9, label="measured")
         angle.set_ylabel(f"{label} ({unit})")
-        rate.plot(t[shown], c[f"{axis}_dot_true"][shown], "k", lw=1.4, label="true")
-        rate.plot(t[shown], c[f"{axis}_dot"][shown], lw=0.9, label="estimated")
+        rate.plot(t, c[f"{axis}_dot_true"], "k", lw=1.4, label="true")
+        rate.plot(t, c[f"{axis}_dot"], lw=0.9, label="estimated")
         rate.set_ylabel(f"{label} rate ({unit}/s)")
         rate.set_xlabel("time (s)")
         for ax in (angle, rate):

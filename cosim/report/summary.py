@@ -1,4 +1,5 @@
-"""Write a run's files (results.csv, metrics.json, plots) and compare with the paper."""
+"""Write a run's files (results.csv, metrics.json, hil_report.json, plots) as it goes, and
+compare with the paper."""
 from __future__ import annotations
 
 import json
@@ -8,12 +9,15 @@ from pathlib import Path
 from typing import Any
 
 from cosim.hil.report import hil_report_json
-from cosim.master.observers import replace_atomically, write_result_csv
+from cosim.master.recording import Layout
+from cosim.master.results_file import BackgroundWriter, ResultFile, replace_atomically
 from cosim.master.runner import RunResult
+from cosim.scenarios.scenario import Scenario
 
 from fmu_src.noise import lag_std_ratio
 
-from .metrics import run_metrics
+from .metrics import RunMetrics
+from .plot_points import PlotPoints
 
 PAPER = {
     # Section 4 of the paper, as reported (simulation).
@@ -57,25 +61,17 @@ def disturbance_report(result: RunResult) -> dict[str, Any] | None:
             **axes}
 
 
-def summarize(result: RunResult) -> dict[str, Any]:
-    """metrics.json content: status, scenario settings and every metric."""
+def summarize(result: RunResult, metrics: RunMetrics) -> dict[str, Any]:
+    """metrics.json content: status, scenario settings and every metric (``metrics``: the
+    run's steps, summed)."""
     s = result.scenario
-    metrics = run_metrics(result.columns, s.step, result.v_max, s.metrics.settling_band,
-                          s.metrics.steady_state_from, result.boundary_layer
-                          ) if len(result.columns["time"]) > 1 else {}
-    t = result.columns["time"]
-    after_15 = {}
-    for axis in ("theta", "psi"):
-        angle = result.columns.get(f"{axis}_true", result.columns[axis])
-        e = angle - result.columns[f"{axis}_ref"]
-        late = abs(e[t >= 15.0])
-        after_15[axis] = float(late.max()) if len(late) else math.nan
+    steps = result.steps_recorded
     return {
         "scenario": s.name,
         "status": result.status,
         "complete": result.complete,
         "error": result.error,
-        "steps_recorded": int(len(t)),
+        "steps_recorded": int(steps),
         "step": s.step,
         "duration": s.duration,
         "parameter_set": s.plant_set,
@@ -86,12 +82,13 @@ def summarize(result: RunResult) -> dict[str, Any]:
         "disturbance_std_V": list(result.disturbance_std) if result.disturbance_std else None,
         "disturbance": disturbance_report(result),
         "wall_time_s": result.wall_time,
+        "write_time_s": result.write_time,
         "step_loop": result.loop,
-        "real_time_factor": (s.step * len(t) / result.wall_time) if result.wall_time > 0 else None,
+        "real_time_factor": (s.step * steps / result.wall_time) if result.wall_time > 0 else None,
         "settling_band_rad": s.metrics.settling_band,
         "steady_state_from_s": s.metrics.steady_state_from,
-        "max_abs_error_after_15s": after_15,
-        "metrics": metrics,
+        "max_abs_error_after_15s": metrics.late_error(),
+        "metrics": metrics.result(),
         "notes": result.notes,
         "hil": result.hil,
     }
@@ -120,21 +117,80 @@ def prepare_out_dir(out_dir: Path) -> None:
         (out_dir / name).unlink(missing_ok=True)
 
 
-def write_run(result: RunResult, out_dir: Path, plots: bool = True) -> dict[str, Any]:
-    """Write results.csv, metrics.json and (optionally) the PNG plots into ``out_dir``,
-    each put in place whole (:func:`cosim.master.observers.replace_atomically`)."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_result_csv(out_dir / "results.csv", result.columns, result.units, result.status)
-    summary = summarize(result)
-    text = json.dumps(summary, indent=2, allow_nan=True) + "\n"
-    replace_atomically(out_dir / "metrics.json", lambda handle: handle.write(text))
-    if result.hil is not None:
-        report = hil_report_json(result.hil)
-        replace_atomically(out_dir / "hil_report.json", lambda handle: handle.write(report))
-    if plots and len(result.columns["time"]) > 1:
-        from .plots import plot_run
-        plot_run(result, out_dir)
-    return summary
+HIL_REPORT_EVERY = 2.0
+"""s of a device run between two refreshes of its hil_report.json (marked incomplete until
+the run ends), so that a killed HIL run leaves its timing and counters so far."""
+
+
+class RunFiles:
+    """The sinks that write a run's folder while it steps (:mod:`cosim.master.recording`):
+    results.csv streamed (:class:`~cosim.master.results_file.ResultFile`), the metrics
+    summed, the plots' points kept, and for a device in the loop hil_report.json refreshed
+    every :data:`HIL_REPORT_EVERY` s. :meth:`finish` writes the rest once the run is over.
+    Call :func:`prepare_out_dir` first.
+    """
+
+    def __init__(self, out_dir: Path, scenario: Scenario, plots: bool = True) -> None:
+        self.out_dir = out_dir
+        self.results = ResultFile(out_dir / "results.csv")
+        self.metrics = RunMetrics(scenario.step, scenario.plant_parameters().V_max,
+                                  scenario.metrics.settling_band, scenario.metrics.steady_state_from)
+        self.points = PlotPoints() if plots else None
+        self.hil_report = _HILReportRefresh(out_dir / "hil_report.json",
+                                            max(1, round(HIL_REPORT_EVERY / scenario.step)))
+
+    @property
+    def sinks(self) -> list:
+        """Pass to :func:`cosim.master.runner.run_scenario` as ``sinks``."""
+        return [self.results, self.metrics, self.hil_report,
+                *([self.points] if self.points is not None else [])]
+
+    def finish(self, result: RunResult, plots: bool = True) -> dict[str, Any]:
+        """metrics.json, the final hil_report.json and (with ``plots``) the PNG plots, each
+        put in place whole; returns the summary."""
+        summary = summarize(result, self.metrics)
+        text = json.dumps(summary, indent=2, allow_nan=True) + "\n"
+        replace_atomically(self.out_dir / "metrics.json", lambda handle: handle.write(text))
+        if result.hil is not None:
+            report = hil_report_json({"status": result.status, **result.hil})
+            replace_atomically(self.out_dir / "hil_report.json", lambda handle: handle.write(report))
+        if plots and self.points is not None and result.steps_recorded > 1:
+            from .plots import plot_run
+            plot_run(result, self.out_dir, self.points)
+        return summary
+
+
+class _HILReportRefresh:
+    """Sink: hil_report.json every ``every`` steps of a device run, marked incomplete."""
+
+    def __init__(self, path: Path, every: int) -> None:
+        self.path, self.every = path, every
+        self.timing = None
+        self.step = 0.0
+        self.steps = self.refreshed = 0
+        self._writer: BackgroundWriter | None = None
+
+    def start(self, layout: Layout) -> None:
+        self.timing, self.step = layout.device_timing, layout.h
+        if self.timing is not None:
+            self._writer = BackgroundWriter("writer of hil_report.json")
+
+    def add(self, chunk: dict[str, Any]) -> None:
+        self.steps += len(chunk["time"])
+        if self.timing is not None and self.steps - self.refreshed >= self.every:
+            self.refreshed = self.steps
+            report = hil_report_json({"status": "incomplete: the run is still going (or was "
+                                                "killed): the figures so far",
+                                      **self.timing.report(self.step)})
+            # Written by a thread, and not pushed to disk each time: the loop is real time
+            # (the report the run ends with is).
+            self._writer.submit(lambda: replace_atomically(
+                self.path, lambda handle: handle.write(report), durable=False))
+
+    def close(self, status: str) -> None:
+        if self._writer is not None:
+            writer, self._writer = self._writer, None
+            writer.close()
 
 
 def _fmt(value: Any, unit: str = "") -> str:

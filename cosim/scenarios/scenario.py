@@ -9,7 +9,7 @@ import math
 import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -175,18 +175,30 @@ class Scenario:
                               else self.signals(disturbance_std)[:, 6:8])
 
     def signals(self, disturbance_std: tuple[float, float] | None) -> np.ndarray:
-        """The signal matrix, one row per step, columns :data:`SIGNALS`."""
-        n = self.steps
-        times = np.arange(n) * self.step
-        out = np.zeros((n, len(SIGNALS)))
-        # Columns theta_ref, psi_ref, theta_ref_dot, ...: pitch in the even ones, yaw in the odd.
-        for first, reference in ((0, self.reference_theta), (1, self.reference_psi)):
-            out[:, first:6:2] = np.array(reference.evaluate_many(times.tolist())).T
+        """The signal matrix, one row per step, columns :data:`SIGNALS` (the whole run at
+        once: for short runs and checks; the master asks :meth:`signal_rows` chunk by chunk)."""
+        return self.signal_rows(disturbance_std)(0, self.steps)
+
+    def signal_rows(self, disturbance_std: tuple[float, float] | None
+                    ) -> Callable[[int, int], np.ndarray]:
+        """``rows(begin, end)``: the signal rows of steps begin .. end-1, the same values
+        as those rows of :meth:`signals` (one noise draw for the run, held in a table of
+        one value per noise sample, not per step)."""
+        noise = None
         if disturbance_std is not None:
             noise = BandLimitedWhiteNoise(disturbance_std, self.disturbance.sample_time,
                                           self.disturbance.seed, self.duration)
-            out[:, 6:8] = noise.at_times(times)
-        return out
+
+        def rows(begin: int, end: int) -> np.ndarray:
+            times = np.arange(begin, end) * self.step
+            out = np.zeros((len(times), len(SIGNALS)))
+            # Columns theta_ref, psi_ref, theta_ref_dot, ...: pitch in the even ones, yaw in the odd.
+            for first, reference in ((0, self.reference_theta), (1, self.reference_psi)):
+                out[:, first:6:2] = np.array(reference.evaluate_many(times.tolist())).reshape(3, -1).T
+            if noise is not None:
+                out[:, 6:8] = noise.at_times(times)
+            return out
+        return rows
 
 
 def shipped_scenarios() -> list[str]:

@@ -19,10 +19,10 @@ from typing import Any, Callable
 from cosim.exceptions import ConfigError, FMUError, StudyInterrupted
 from cosim.fmus.lookup import model_identifier, resolve_fmu
 from cosim.hil.device import declares_device
+from cosim.master.recording import VoltageScale
 from cosim.master.runner import run_scenario
 from cosim.master.system import SystemSpec, load_system
 from cosim.scenarios.scenario import Scenario
-from fmu_src.noise import scale_base
 
 from .engine import Engine, make_engine
 from .file import Study
@@ -95,11 +95,12 @@ def calibrate_noise(scenario: Scenario, base: SystemSpec, fmu_dir: Path) -> tupl
     calm = scenario.with_changes(disturbance=type(d)(enabled=False))
     if calm.controller_for != own:  # its [controller] gains are another's: the defaults
         calm = calm.with_changes(controller_values={}, controller_for=own)
-    result = run_scenario(calm, base, fmu_dir, progress=False)
+    voltages = VoltageScale()
+    result = run_scenario(calm, base, fmu_dir, progress=False, sinks=[voltages],
+                          keep_columns=False)
     if not result.complete:
         raise FMUError(f"calibration run of the nominal scenario failed: {result.error}")
-    return (scale_base(result.columns["Vp"], d.relative_to),
-            scale_base(result.columns["Vy"], d.relative_to))
+    return voltages.scale(d.relative_to)
 
 
 class RunBar:

@@ -28,7 +28,7 @@ from cosim.exceptions import ConfigError, FMUError, ParameterError
 from cosim.master.runner import simulate
 from cosim.master.slave import FMUSlave
 from cosim.master.system import System, SystemSpec
-from cosim.report.metrics import METRIC_NAMES, flatten, run_metrics
+from cosim.report.metrics import METRIC_NAMES, RunMetrics, flatten
 from cosim.scenarios.scenario import SIGNALS, Scenario
 
 PARENT_POLL = 0.5
@@ -103,15 +103,15 @@ class Workspace:
 
     def run(self, task: RunTask) -> RunOutcome:
         self.runs += 1
-        result = simulate(task.scenario, self.system, task.disturbance_std, task.algorithm)
         s = task.scenario
+        metrics = RunMetrics(s.step, s.plant_parameters().V_max, s.metrics.settling_band,
+                             s.metrics.steady_state_from)
+        result = simulate(s, self.system, task.disturbance_std, task.algorithm,
+                          sinks=[metrics], keep_columns=False)
         if not result.complete:
             return RunOutcome(task.run_id, task.values, "failed", result.error or "incomplete",
                               stepping_time=result.wall_time)
-        metrics = flatten(run_metrics(result.columns, s.step, result.v_max,
-                                      s.metrics.settling_band, s.metrics.steady_state_from,
-                                      result.boundary_layer))
-        return RunOutcome(task.run_id, task.values, "complete", metrics=metrics,
+        return RunOutcome(task.run_id, task.values, "complete", metrics=flatten(metrics.result()),
                           stepping_time=result.wall_time)
 
     def close(self) -> None:

@@ -6,7 +6,7 @@ a compiler the master uses the Python loop, and only ``--loop native`` makes tha
 from __future__ import annotations
 
 import ctypes
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -101,9 +101,10 @@ class NativeLoop:
                               f"(use --loop python)")
         return None
 
-    def run(self, jacobi: bool, t0: float, h: float, steps: int, signals: np.ndarray,
-            observe: Callable[[int, float], None], record: np.ndarray | None) -> None:
-        """Steps 0 .. steps-1 in chunks of :data:`CHUNK`.
+    def run(self, jacobi: bool, t0: float, h: float, steps: int,
+            signals: Callable[[int, int], np.ndarray], observe: Callable[[int, float], None],
+            record: Any) -> None:
+        """Steps 0 .. steps-1 in chunks of :data:`CHUNK` (or of the record's buffer).
 
         Parameters
         ----------
@@ -112,39 +113,43 @@ class NativeLoop:
         t0, h : float
             Start time and communication step, s: step k runs at t0 + k*h.
         steps : int
-        signals : ndarray
-            One row per step, one column per signal of the system.
+        signals : callable
+            ``signals(begin, end)``: one row per step, one column per signal of the system.
         observe : callable
             ``observe(k, t_k)`` after each chunk, with its last step.
-        record : ndarray or None
-            steps x frame size, C-contiguous float64, writable: row k gets the frame.
+        record : ChunkRecord or None
+            :class:`cosim.master.algorithms.ChunkRecord`: its ``buffer`` (chunk x frame size,
+            C-contiguous float64, writable) gets the frames, ``commit`` each chunk's rows.
 
         Raises
         ------
         FMUError
             The failing slave's, after the steps before it were recorded and observed.
         """
-        signals = np.ascontiguousarray(signals, dtype=np.float64)
         system = self._system
-        if signals.ndim != 2 or len(signals) < steps or signals.shape[1] < len(system.signal_names):
-            raise ValueError(f"signals must have {steps} rows and {len(system.signal_names)} "
-                             f"columns, got shape {signals.shape}")
-        if record is not None and (record.ndim != 2 or record.dtype != np.float64
-                                   or not record.flags.c_contiguous or not record.flags.writeable
-                                   or record.shape[1] != system.frame_size or len(record) < steps):
-            raise ValueError(f"record must be a writable C-contiguous float64 array of at "
-                             f"least {steps} x {system.frame_size}")
+        buffer = record.buffer if record is not None else None
+        if buffer is not None and (buffer.ndim != 2 or buffer.dtype != np.float64
+                                   or not buffer.flags.c_contiguous or not buffer.flags.writeable
+                                   or buffer.shape[1] != system.frame_size or len(buffer) < 1):
+            raise ValueError(f"the record buffer must be a writable C-contiguous float64 "
+                             f"array of rows of {system.frame_size}")
+        chunk = len(buffer) if buffer is not None else CHUNK
         fault = _Fault()
-        record_address = record.ctypes.data if record is not None else None
+        record_address = buffer.ctypes.data if buffer is not None else None
         frame = ctypes.addressof(system.frame)
-        columns = signals.shape[1]
-        for begin in range(0, steps, CHUNK):
-            end = min(begin + CHUNK, steps)
+        for begin in range(0, steps, chunk):
+            end = min(begin + chunk, steps)
+            rows = np.ascontiguousarray(signals(begin, end), dtype=np.float64)
+            if rows.ndim != 2 or len(rows) != end - begin or rows.shape[1] < len(system.signal_names):
+                raise ValueError(f"signals({begin}, {end}) must have {end - begin} rows and "
+                                 f"{len(system.signal_names)} columns, got shape {rows.shape}")
             done = self._library.run_steps(ctypes.addressof(self._table), len(self._table),
-                                           int(jacobi), t0, h, begin, end, signals.ctypes.data,
-                                           columns, frame, system.frame_size, record_address,
-                                           ctypes.byref(fault))
+                                           int(jacobi), t0, h, begin, end, rows.ctypes.data,
+                                           rows.shape[1], frame, system.frame_size,
+                                           record_address, ctypes.byref(fault))
             if done > begin:
+                if record is not None:
+                    record.commit(begin, done)
                 observe(done - 1, t0 + (done - 1) * h)
             if done < end:
                 slave = self._ports[fault.port].slave

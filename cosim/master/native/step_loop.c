@@ -63,9 +63,10 @@ static void load_inputs(const port_t *p, const double *row)
         }                                                           \
     } while (0)
 
-/* Steps k = k_begin .. k_end - 1 at t_k = t0 + k*h. After step k the frame (every port's
- * buffers) is copied to record[k * frame_size] when record is not NULL. Returns the number
- * of the first step not completed (k_end when all were). */
+/* Steps k = k_begin .. k_end - 1 at t_k = t0 + k*h, with the signals of step k in row
+ * k - k_begin of signals. After step k the frame (every port's buffers) is copied to row
+ * k - k_begin of record when record is not NULL: the caller hands one chunk at a time.
+ * Returns the number of the first step not completed (k_end when all were). */
 long run_steps(const port_t *ports, size_t n_ports, int jacobi, double t0, double h,
                long k_begin, long k_end, const double *signals, size_t n_columns,
                const double *frame, size_t frame_size, double *record, fault_t *fault)
@@ -74,7 +75,7 @@ long run_steps(const port_t *ports, size_t n_ports, int jacobi, double t0, doubl
     size_t j;
     for (k = k_begin; k < k_end; k++) {
         const double t = t0 + (double)k * h;
-        const double *row = signals + (size_t)k * n_columns;
+        const double *row = signals + (size_t)(k - k_begin) * n_columns;
         if (jacobi) {
             for (j = 0; j < n_ports; j++)
                 load_inputs(&ports[j], row);
@@ -97,7 +98,7 @@ long run_steps(const port_t *ports, size_t n_ports, int jacobi, double t0, doubl
             }
         }
         if (record != NULL)
-            memcpy(record + (size_t)k * frame_size, frame, frame_size * sizeof(double));
+            memcpy(record + (size_t)(k - k_begin) * frame_size, frame, frame_size * sizeof(double));
     }
     return k;
 }

@@ -1,0 +1,206 @@
+"""Results streamed to disk as the run goes: results.csv says ``incomplete`` until its last
+row is on disk, holds every chunk recorded before a kill, and a run's memory does not grow
+with its length. The files through :class:`ResultFile` in-process, then ``python -m cosim
+run`` killed with SIGKILL mid-run, and the peak RSS of a short and a long run."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.master.native.loop import CHUNK
+from cosim.master.recording import Layout
+from cosim.master.results_file import STATUS_BYTES, ResultFile, read_result_csv
+from cosim.master.runner import run_scenario
+from cosim.report.plot_points import MAX_POINTS, PlotPoints
+from cosim.scenarios.scenario import SCENARIO_DIR, load_scenario
+
+
+def _scenario_file(tmp_path: Path, name: str, duration: float) -> Path:
+    text = (SCENARIO_DIR / f"{name}.toml").read_text()
+    assert "duration = 30.0" in text
+    path = tmp_path / f"{name}.toml"  # the same name: the run's folder is <out>/<name>
+    path.write_text(text.replace("duration = 30.0", f"duration = {duration}"))
+    return path
+
+
+def _chunk(begin: int, end: int) -> dict[str, np.ndarray]:
+    k = np.arange(begin, end, dtype=float)
+    return {"time": k * 0.002, "theta": np.sin(k), "Vp": np.where(k % 7 == 0, np.inf, k)}
+
+
+def test_a_result_file_says_incomplete_until_closed_and_holds_each_chunk_at_once(tmp_path):
+    path = tmp_path / "results.csv"
+    sink = ResultFile(path)
+    sink.start(Layout(["time", "theta", "Vp"], {"time": "s", "theta": "rad", "Vp": "V"},
+                      1000, 0.0, 0.002))
+    columns, status = read_result_csv(path)
+    assert status.startswith("incomplete") and len(columns["time"]) == 0
+    sink.add(_chunk(0, 250))
+    sink.add(_chunk(250, 300))
+    columns, status = read_result_csv(path)  # nothing closed, nothing flushed by hand
+    assert status.startswith("incomplete") and len(columns["time"]) == 300
+    assert np.array_equal(columns["theta"], np.sin(np.arange(300.0)))  # repr: exact floats
+    assert np.array_equal(columns["Vp"], _chunk(0, 300)["Vp"])  # inf as such
+    sink.close("complete")
+    columns, status = read_result_csv(path)
+    assert status == "complete" and len(columns["time"]) == 300
+
+
+def test_a_long_status_is_cut_to_its_line_and_a_cut_short_last_row_is_left_out(tmp_path):
+    path = tmp_path / "results.csv"
+    sink = ResultFile(path)
+    sink.start(Layout(["time", "theta", "Vp"], {}, 10, 0.0, 0.002))
+    sink.add(_chunk(0, 10))
+    sink.close("incomplete: " + "x" * 5000)
+    first = path.read_bytes().split(b"\n", 1)[0]
+    assert len(first) == STATUS_BYTES and first.endswith(b"...")
+    with path.open("ab") as handle:
+        handle.write(b"0.02,0.5")  # what a kill in the middle of a write could leave
+    columns, status = read_result_csv(path)
+    assert status.startswith("incomplete: xxx") and len(columns["time"]) == 10
+
+
+def test_with_a_device_a_thread_writes_the_rows_and_its_errors_reach_close(tmp_path):
+    """A device run's rows are written off the loop's thread: all of them are in the file
+    once it is closed, and a write that fails there (/dev/full: no space) fails close."""
+    layout = Layout(["time", "theta", "Vp"], {}, 1000, 0.0, 0.002, device_timing=object())
+    path = tmp_path / "results.csv"
+    sink = ResultFile(path)
+    sink.start(layout)
+    for begin in range(0, 1000, 10):
+        sink.add(_chunk(begin, begin + 10))
+    sink.close("complete")
+    columns, status = read_result_csv(path)
+    assert status == "complete" and np.array_equal(columns["theta"], np.sin(np.arange(1000.0)))
+    full = ResultFile(Path("/dev/full"))
+    full.start(layout)
+    with pytest.raises(OSError, match="No space"):
+        for begin in range(0, 1000, 10):
+            full.add(_chunk(begin, begin + 10))
+        full.close("complete")
+
+
+def test_a_full_disk_mid_run_leaves_the_rows_written_marked_incomplete(fmu_dir, tmp_path):
+    """A file size limit of 2 MB (what a full disk does to a write: EFBIG, here without
+    filling a real disk): the run stops with one line and exit 1, results.csv keeps the
+    rows that fit, marked incomplete with the reason, and metrics.json says so."""
+    import resource
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (2 * 2**20, 2 * 2**20))
+
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "cosim", "run", "--scenario", "undisturbed",
+                           "--fmu-dir", str(fmu_dir), "--out", str(out), "--no-progress",
+                           "--no-plots"], capture_output=True, text=True, preexec_fn=limit)
+    assert proc.returncode == 1, proc.stderr
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and "could not be written" in errors[0] and "Traceback" not in proc.stderr
+    columns, status = read_result_csv(out / "undisturbed" / "results.csv")
+    assert status.startswith("incomplete: the results could not be written")
+    assert 1000 < len(columns["time"]) < 15000
+    assert np.array_equal(columns["time"], np.arange(len(columns["time"])) * 0.002)
+    summary = json.loads((out / "undisturbed" / "metrics.json").read_text())
+    assert summary["complete"] is False and summary["steps_recorded"] >= len(columns["time"])
+
+
+def _rows_on_disk(path: Path) -> int:
+    try:
+        return max(path.read_bytes().count(b"\n") - 2, 0)  # status and header lines
+    except FileNotFoundError:
+        return 0
+
+
+def test_a_run_killed_mid_way_leaves_every_flushed_step_marked_incomplete(fmu_dir, tmp_path):
+    """SIGKILL once results.csv holds 2,000 rows (the file is watched, no fixed delay):
+    the file says incomplete, holds whole chunks of rows (at least those seen before the
+    kill), its rows are the run's (equal to a short run of the same scenario), and no
+    metrics.json claims anything."""
+    out = tmp_path / "out"
+    scenario = _scenario_file(tmp_path, "undisturbed", 600.0)
+    master = subprocess.Popen([sys.executable, "-m", "cosim", "run", "--scenario", str(scenario),
+                               "--fmu-dir", str(fmu_dir), "--out", str(out), "--no-progress",
+                               "--no-plots"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    results = out / "undisturbed" / "results.csv"
+    try:
+        deadline = time.monotonic() + 300  # only a bound on a hung run: the wait is on the file
+        while (seen := _rows_on_disk(results)) < 2000:
+            assert master.poll() is None, master.communicate()
+            assert time.monotonic() < deadline, "no rows written"
+            time.sleep(0.01)
+        os.kill(master.pid, signal.SIGKILL)
+        master.wait(timeout=30)
+    finally:
+        if master.poll() is None:
+            master.kill()
+            master.wait()
+    assert master.returncode == -signal.SIGKILL
+    columns, status = read_result_csv(results)
+    rows = len(columns["time"])
+    assert status.startswith("incomplete") and seen <= rows < 300_000
+    assert rows % CHUNK == 0  # chunks are written whole
+    assert np.array_equal(columns["time"], np.arange(rows) * 0.002)
+    assert not (out / "undisturbed" / "metrics.json").exists()
+    (tmp_path / "short").mkdir()
+    short = run_scenario(load_scenario(str(_scenario_file(tmp_path / "short", "undisturbed", 2.0))),
+                         fmu_dir=fmu_dir, progress=False)
+    for name, values in short.columns.items():
+        assert np.array_equal(columns[name][:len(values)], values), name
+
+
+def _peak_rss_mib(fmu_dir: Path, scenario: Path, out: Path) -> float:
+    code = ("import resource, sys\nfrom cosim.cli import main\ncode = main(sys.argv[1:])\n"
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\nsys.exit(code)\n")
+    proc = subprocess.run([sys.executable, "-c", code, "run", "--scenario", str(scenario),
+                           "--fmu-dir", str(fmu_dir), "--out", str(out), "--no-progress",
+                           "--no-plots"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return int(proc.stdout.strip().splitlines()[-1]) / 1024
+
+
+def test_memory_does_not_grow_with_the_simulated_time(fmu_dir, tmp_path):
+    """60 s and 240 s of the disturbed lab case: holding every step cost 344 bytes per step
+    (31 MB more for the longer run); streamed, the peaks differ by under 1 MB here. (The
+    plots draw a bounded number of points, tested below; benchmarks/run_memory.py prints
+    300 s against 1200 s with them.)"""
+    peaks = {}
+    for duration in (60.0, 240.0):
+        folder = tmp_path / f"d{duration:g}"
+        folder.mkdir()
+        peaks[duration] = _peak_rss_mib(fmu_dir, _scenario_file(folder, "disturbed", duration),
+                                        folder / "out")
+        summary = json.loads((folder / "out" / "disturbed" / "metrics.json").read_text())
+        assert summary["complete"] and summary["steps_recorded"] == duration / 0.002
+    print(f"peak RSS: {peaks}")
+    assert peaks[240.0] - peaks[60.0] < 4.0, peaks
+
+
+@pytest.mark.parametrize("steps, chunk", [(1000, 250), (MAX_POINTS * 7 + 13, 250), (50_001, 999)])
+def test_plot_points_are_bounded_and_keep_each_bins_extremes(steps, chunk):
+    """Fed in chunks, a line keeps at most MAX_POINTS points (every sample when it has no
+    more), in time order, and the run's own minimum and maximum are among them."""
+    rng = np.random.default_rng(1)
+    t = np.arange(steps) * 0.002
+    v = np.cumsum(rng.standard_normal(steps))
+    names = ["time", "theta_ref", "psi_ref", "theta", "psi", "Vp", "Vy"]
+    points = PlotPoints()
+    points.start(Layout(names, {}, steps, 0.0, 0.002))
+    for begin in range(0, steps, chunk):
+        part = slice(begin, begin + chunk)
+        points.add({"time": t[part], "theta_ref": np.zeros_like(t[part]), "psi_ref": v[part],
+                    "theta": v[part], "psi": v[part], "Vp": v[part], "Vy": v[part]})
+    points.close("complete")
+    times, values = points.line("Vp")
+    assert len(times) <= MAX_POINTS + 2 and np.all(np.diff(times) >= 0)
+    assert values.max() == v.max() and values.min() == v.min()
+    if steps <= MAX_POINTS:
+        assert np.array_equal(values, v)
+    assert np.all(points.line("e_psi")[1] == 0.0)  # the error line: psi - psi_ref
