@@ -129,6 +129,31 @@ def _watchdog_trip(emulator, client, watchdog):
     command(client, 5, 0.0, 0.0, enable=False)
 
 
+def test_a_pause_of_the_emulator_itself_is_no_watchdog_trip(emulator, client):
+    """The emulator's own process stopped for 3 watchdog periods (SIGSTOP, as a busy machine
+    may deschedule it) while a command waits on its socket: on resuming it reads the command
+    before it judges the client, so the motors keep their voltage and nothing trips. Silence
+    from the client still trips (test above)."""
+    import os
+    import signal
+
+    command(client, 1, 5.0, 5.0)
+    os.kill(emulator.process.pid, signal.SIGSTOP)
+    try:
+        time.sleep(3 * WATCHDOG)  # the pause: longer than the watchdog, whatever the load
+        client.send(protocol.encode_command(2, 6.0, 6.0, True, token=emulator_token()))
+    finally:
+        os.kill(emulator.process.pid, signal.SIGCONT)
+    while True:  # the reply to the command that waited: the emulator has read it
+        kind, _, payload = protocol.decode(client.recv(protocol.MAX_PACKET))
+        if kind == protocol.SENSORS and payload[0] == 2:
+            break
+    assert payload[6:8] == (6.0, 6.0) and not payload[8] & protocol.FLAG_WATCHDOG_EXPIRED
+    status = query_status(emulator.address)
+    assert status["watchdog_trips"] == 0 and status["applied_V"] == [6.0, 6.0]
+    command(client, 3, 0.0, 0.0, enable=False)
+
+
 def test_release_lets_another_client_in(emulator, client):
     """While a client is active another is dropped; once it releases, the other gets in."""
     command(client, 1, 2.0, 2.0)

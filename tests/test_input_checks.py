@@ -49,14 +49,25 @@ def test_bad_scenario_values_are_refused(fmu_dir, tmp_path, capsys, name, old, n
     scenario = _copy(tmp_path, name, old, new)
     out = tmp_path / "out"
     _refused(capsys, ["run", "--scenario", str(scenario), "--fmu-dir", str(fmu_dir), "--out",
-                      str(out), "--no-progress", "--no-plots"], needle)
+                      str(out), "--no-progress", "--no-plots"], needle, scenario.name)
     assert not list(out.rglob("results.csv"))
 
 
 @pytest.mark.parametrize("step", ["inf", "100", "1e-9"])
 def test_bad_step_option_is_refused(fmu_dir, tmp_path, capsys, step):
+    """The line names the option, not the scenario file's own step."""
     _refused(capsys, ["run", "--scenario", "verify_undisturbed", "--step", step, "--fmu-dir",
-                      str(fmu_dir), "--out", str(tmp_path), "--no-progress"], "step")
+                      str(fmu_dir), "--out", str(tmp_path), "--no-progress"], f"--step {float(step):g}")
+
+
+@pytest.mark.parametrize("duration, needle", [("inf", "finite"), ("2e6", "COSIM_MAX_STEPS")])
+def test_a_study_duration_is_refused_naming_the_study_file(tmp_path, capsys, duration, needle):
+    study = tmp_path / "long_study.toml"
+    study.write_text(f'name = "d"\nscenario = "disturbed"\nduration = {duration}\n'
+                     '[grid]\n"disturbance.seed" = [1, 2]\n')
+    _refused(capsys, ["study", str(study), "--out", str(tmp_path / "out")], needle,
+             "long_study.toml: field 'duration'")
+    assert not (tmp_path / "out").exists()
 
 
 def test_toml_nested_too_deep_is_one_line(tmp_path, capsys):

@@ -8,12 +8,31 @@ import numpy as np
 import pytest
 
 from cosim.master.runner import RunResult
-from cosim.report.metrics import METRIC_NAMES, flatten, power_above, run_metrics, sliding_metrics
+from cosim.report.metrics import (METRIC_NAMES, HighPassPower, Overshoot, SlidingMetrics, flatten,
+                                  run_metrics)
 from cosim.report.summary import disturbance_report
 from cosim.scenarios.scenario import load_scenario
 from fmu_src.noise import lag_std_ratio, scale_base
 
 H = 0.002
+
+
+def power_above(v, h, frequency):
+    tracker = HighPassPower(h, frequency)
+    tracker.add(np.asarray(v, dtype=float))
+    return tracker.value
+
+
+def first_overshoot(e):
+    tracker = Overshoot()
+    tracker.add(np.asarray(e, dtype=float))
+    return tracker.value
+
+
+def sliding_metrics(s, rate_error, h, boundary_layer):
+    tracker = SlidingMetrics(h, boundary_layer)
+    tracker.add(s, rate_error)
+    return tracker.result()
 
 
 def _times(n: int) -> np.ndarray:
@@ -50,8 +69,6 @@ def test_power_above_of_a_constant_is_zero_and_of_the_nyquist_alternation_is_its
 def test_overshoot_is_the_first_lobe_past_the_reference():
     """e from 0.1 down through 0 to -0.03, back to 0.01, then a late -0.05: the overshoot is
     the first lobe's 0.03, not the late excursion; an error that never crosses has none."""
-    from cosim.report.metrics import first_overshoot
-
     e = np.array([0.1, 0.05, 0.0, -0.02, -0.03, -0.01, 0.01, 0.0, -0.05])
     assert first_overshoot(e) == pytest.approx(0.03)
     assert first_overshoot(np.array([0.1, 0.05, 0.01])) == 0.0
@@ -171,23 +188,90 @@ def _run_like_columns(n: int = 3001) -> dict[str, np.ndarray]:
             "s_theta": s, "s_psi": -s, "Vp": v, "Vy": -0.5 * v}
 
 
-@pytest.mark.parametrize("chunk", [1, 7, 250, 1000])
+def _reference(columns, h, v_max, band, steady_from, phi):
+    """The metrics of whole arrays, written with numpy on the run at once (the expressions
+    the metrics had before they were summed chunk by chunk), independent of RunMetrics."""
+    t = columns["time"]
+    out = {}
+    for axis in ("theta", "psi"):
+        e = columns[f"{axis}_true"] - columns[f"{axis}_ref"]
+        abs_e = np.abs(e)
+        outside = np.nonzero(abs_e > band)[0]
+        settling = (t[0] if not len(outside) else math.nan if outside[-1] == len(e) - 1
+                    else t[outside[-1] + 1])
+        sign = np.sign(e[0]) or 1.0
+        past = -sign * e
+        crossed = np.nonzero(past > 0)[0]
+        overshoot = 0.0
+        if len(crossed):
+            lobe = past[crossed[0]:]
+            back = np.nonzero(lobe <= 0)[0]
+            overshoot = np.max(lobe[:back[0]] if len(back) else lobe)
+        s = columns[f"s_{axis}"]
+        signs = np.sign(s[s != 0])
+        rate_error = columns[f"{axis}_dot"] - columns[f"{axis}_dot_true"]
+        out[axis] = {"rmse": np.sqrt(np.mean(e * e)), "iae": np.sum(abs_e) * h,
+                     "ise": np.sum(e * e) * h, "itae": np.sum(t * abs_e) * h,
+                     "max_abs_error": np.max(abs_e),
+                     "steady_state_band": np.max(abs_e[t >= steady_from]),
+                     "settling_time": settling, "overshoot": overshoot,
+                     "s_sign_changes_per_s": np.count_nonzero(signs[1:] * signs[:-1] < 0) / (len(s) * h),
+                     "boundary_layer_fraction": np.mean(np.abs(s) < phi),
+                     "rate_error_rms": np.sqrt(np.mean(rate_error**2))}
+    for volt in ("Vp", "Vy"):
+        v = columns[volt]
+        from scipy.signal import butter, sosfilt, sosfilt_zi
+        sos = butter(4, 10.0, "highpass", fs=1 / h, output="sos")
+        high, _ = sosfilt(sos, v, zi=sosfilt_zi(sos) * v[0])
+        out[volt] = {"peak_abs": np.max(np.abs(v)), "effort": np.sum(v * v) * h,
+                     "total_variation": np.sum(np.abs(np.diff(v))),
+                     "saturated_fraction": np.mean(np.abs(v) >= 0.999 * v_max),
+                     "power_above_10hz": np.mean(high * high)}
+    return out
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 250, 1000, 5000])
 def test_metrics_summed_chunk_by_chunk_equal_those_of_the_whole_run(chunk):
-    """The sink sums as the run goes; fed in chunks of any size it gives the whole run's
-    metrics (to the rounding of sums taken in another order)."""
+    """Fed in chunks of any size, the summed metrics are those of the whole run computed at
+    once with numpy (to the rounding of sums taken in another order)."""
     from cosim.master.recording import Layout
     from cosim.report.metrics import RunMetrics
 
     columns = _run_like_columns()
-    whole = run_metrics(columns, H, 24.0, 0.05, 2.0, boundary_layer=0.35)
+    reference = _reference(columns, H, 24.0, 0.05, 2.0, 0.35)
     summed = RunMetrics(H, 24.0, 0.05, 2.0, late_from=4.0)
     summed.start(Layout(list(columns), {}, len(columns["time"]), 0.0, H, {"phi": 0.35}))
     for begin in range(0, len(columns["time"]), chunk):
         summed.add({k: v[begin:begin + chunk] for k, v in columns.items()})
     got = summed.result()
-    for name, value in flatten(whole).items():
-        group, key = name.split(".", 1)
-        assert got[group][key] == pytest.approx(value, rel=1e-10, abs=1e-15, nan_ok=True), name
-    assert 0 < whole["theta"]["settling_time"] < 6.0 and whole["theta"]["overshoot"] > 0
+    for group, values in reference.items():
+        for key, value in values.items():
+            assert got[group][key] == pytest.approx(float(value), rel=1e-10, abs=1e-15), (group, key)
+    assert 0 < got["theta"]["settling_time"] < 6.0 and got["theta"]["overshoot"] > 0
     e = columns["theta_true"]
     assert summed.late_error()["theta"] == pytest.approx(np.max(np.abs(e[columns["time"] >= 4.0])))
+    if chunk >= len(columns["time"]):  # one chunk: exactly the in-memory entry point
+        assert got == run_metrics(columns, H, 24.0, 0.05, 2.0, boundary_layer=0.35)
+
+
+@pytest.mark.parametrize("chunk", [1, 250])
+def test_a_run_that_went_to_nan_reports_nan_maxima(chunk):
+    """A run whose error and voltage become nan part-way (a plant that diverged): max |e|,
+    the steady-state band and peak |V| are nan, as np.max of the whole run is, never the
+    maximum of the chunks before it."""
+    from cosim.master.recording import Layout
+    from cosim.report.metrics import RunMetrics
+
+    columns = _run_like_columns()
+    for name in ("theta_true", "Vp"):
+        columns[name] = columns[name].copy()
+        columns[name][2500:] = np.nan
+    summed = RunMetrics(H, 24.0, 0.05, 2.0)
+    summed.start(Layout(list(columns), {}, len(columns["time"]), 0.0, H, {"phi": 0.35}))
+    for begin in range(0, len(columns["time"]), chunk):
+        summed.add({k: v[begin:begin + chunk] for k, v in columns.items()})
+    got = summed.result()
+    for group, key in (("theta", "max_abs_error"), ("theta", "steady_state_band"),
+                       ("Vp", "peak_abs"), ("theta", "rmse")):
+        assert math.isnan(got[group][key]), (group, key)
+    assert not math.isnan(got["psi"]["max_abs_error"])

@@ -68,24 +68,23 @@ def test_a_long_status_is_cut_to_its_line_and_a_cut_short_last_row_is_left_out(t
     assert status.startswith("incomplete: xxx") and len(columns["time"]) == 10
 
 
-def test_with_a_device_a_thread_writes_the_rows_and_its_errors_reach_close(tmp_path):
-    """A device run's rows are written off the loop's thread: all of them are in the file
-    once it is closed, and a write that fails there (/dev/full: no space) fails close."""
-    layout = Layout(["time", "theta", "Vp"], {}, 1000, 0.0, 0.002, device_timing=object())
-    path = tmp_path / "results.csv"
-    sink = ResultFile(path)
-    sink.start(layout)
-    for begin in range(0, 1000, 10):
-        sink.add(_chunk(begin, begin + 10))
-    sink.close("complete")
-    columns, status = read_result_csv(path)
-    assert status == "complete" and np.array_equal(columns["theta"], np.sin(np.arange(1000.0)))
-    full = ResultFile(Path("/dev/full"))
-    full.start(layout)
-    with pytest.raises(OSError, match="No space"):
-        for begin in range(0, 1000, 10):
-            full.add(_chunk(begin, begin + 10))
-        full.close("complete")
+def test_the_sinks_thread_keeps_order_and_raises_its_first_error_of_any_kind():
+    """Jobs run in order; a job that raises (of any kind, not only OSError) stops those after
+    it, and the error reaches the next submit and close, so a failed sink is never taken for
+    a finished one."""
+    from cosim.master.recording import JobThread
+
+    done = []
+    jobs = JobThread("test")
+    for i in range(100):
+        jobs.submit(lambda i=i: done.append(i))
+    jobs.submit(lambda: 1 / 0)
+    jobs.submit(lambda: done.append("after"))
+    with pytest.raises(ZeroDivisionError):
+        jobs.close()
+    assert done == list(range(100))
+    with pytest.raises(ZeroDivisionError):
+        jobs.submit(lambda: None)
 
 
 def test_a_full_disk_mid_run_leaves_the_rows_written_marked_incomplete(fmu_dir, tmp_path):
@@ -109,7 +108,10 @@ def test_a_full_disk_mid_run_leaves_the_rows_written_marked_incomplete(fmu_dir, 
     assert 1000 < len(columns["time"]) < 15000
     assert np.array_equal(columns["time"], np.arange(len(columns["time"])) * 0.002)
     summary = json.loads((out / "undisturbed" / "metrics.json").read_text())
-    assert summary["complete"] is False and summary["steps_recorded"] >= len(columns["time"])
+    # steps_recorded: the steps every sink took (metrics.json's figures are of those); the
+    # chunk the write failed in may have left some of its rows in the file before the error.
+    recorded = summary["steps_recorded"]
+    assert summary["complete"] is False and recorded <= len(columns["time"]) < recorded + CHUNK
 
 
 def _rows_on_disk(path: Path) -> int:
@@ -204,3 +206,41 @@ def test_plot_points_are_bounded_and_keep_each_bins_extremes(steps, chunk):
     if steps <= MAX_POINTS:
         assert np.array_equal(values, v)
     assert np.all(points.line("e_psi")[1] == 0.0)  # the error line: psi - psi_ref
+
+
+class _TimedSlave:
+    """The two calls the timing observer makes, replaying given values (a unit test of the
+    observer's arithmetic; the real device slave is in tests/test_hil_runs.py)."""
+
+    def __init__(self, values):
+        from types import SimpleNamespace
+
+        from cosim.hil.device import TIMING_LOCALS
+        self.variables = {n: SimpleNamespace(value_reference=i) for i, n in enumerate(TIMING_LOCALS)}
+        self.replay = iter(values)
+
+    def get_reals(self, vrs, out):
+        out[0], out[1] = next(self.replay)
+
+    def get_values(self, names):
+        return dict.fromkeys(names, 0)
+
+
+def test_timing_percentiles_from_bins_by_hand():
+    """Lateness: 50 steps at 0.5 us, 49 at 3.2 ms, one at 50 ms: median in the first 1 us
+    bin (reported as its upper edge, 1 us), 99th percentile in the 3.200-3.201 ms bin (3.201
+    ms), max exact. Round trip beyond the 0.1 s range on half the steps: those percentiles
+    are the maximum. Memory: a fixed 10,901 bins per figure, whatever the run's length."""
+    from cosim.master.observers import TimingRecorder
+
+    lateness = [0.5e-6] * 50 + [3.2e-3 + 1e-7] * 49 + [0.05]
+    round_trip = [1e-4] * 40 + [0.5] * 60
+    timing = TimingRecorder(_TimedSlave(zip(lateness, round_trip)))
+    for k in range(100):
+        timing(k, k * 0.002)
+    report = timing.report(0.002)
+    assert report["steps"] == 100 and timing.counts.shape == (2, 10901)
+    assert report["lateness"]["median_s"] == pytest.approx(1e-6)
+    assert report["lateness"]["p99_s"] == pytest.approx(3.201e-3)
+    assert report["lateness"]["max_s"] == 0.05
+    assert report["round_trip"]["median_s"] == report["round_trip"]["max_s"] == 0.5

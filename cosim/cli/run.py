@@ -119,6 +119,7 @@ def run_cases(names: list[str], args) -> int:
         own = load_scenario(name)
         if args.step is not None:
             own = own.with_changes(step=args.step)
+            own.check_size(f"--step {args.step:g} on {own.source or own.name}")
         scenario = own.for_controller(model_identifier(spec.components[spec.controller],
                                                        args.fmu_dir))
         if args.gains is not None:

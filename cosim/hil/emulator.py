@@ -56,6 +56,9 @@ at this rate): a flood of status requests is drained and counted, never answered
 MAX_REMEMBERED = 1024
 """Client addresses whose last sequence number is remembered (the oldest is forgotten
 first): per-address state stays bounded whatever a flood of ports sends."""
+LATE_DRAIN_BUDGET = 0.0005
+"""s a tick may spend first on the commands that arrived while the emulator itself was not
+running (a busy machine can deschedule it for longer than the watchdog)."""
 PARENT_CHECK_TICKS = 100
 """Ticks between checks that the parent (``--parent-pid``) still lives."""
 
@@ -191,6 +194,11 @@ class Emulator:
     def _tick(self, now: float, dt: float) -> None:
         s = self.session
         if s.address is not None and now - s.last_command > self.config.watchdog:
+            # Before a trip, what waits on the socket: a command that came while this
+            # process was paused is the client's, on time.
+            self._drain(time.perf_counter() + LATE_DRAIN_BUDGET)
+            s = self.session
+        if s.address is not None and now - s.last_command > self.config.watchdog:
             if s.enabled or s.applied != (0.0, 0.0):
                 self.stats.watchdog_trips += 1
                 self.stats.last_trip_after = now - s.last_command
@@ -304,21 +312,24 @@ class Emulator:
             if self._held:
                 wait = min(wait, max(0.0, min(h[0] for h in self._held) - now))
             readable, _, _ = select.select([sock], [], [], wait)
-            if not readable:
-                continue
-            # Drain what is there, but never past the tick: a flood must not starve the
-            # model or the watchdog.
-            while time.perf_counter() < deadline:
-                try:
-                    packet, address = sock.recvfrom(protocol.MAX_PACKET + 1)
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError:
-                    break
-                try:
-                    self._handle(packet, address, time.perf_counter())
-                except Exception:  # noqa: BLE001 - no datagram may stop the emulator
-                    self._drop("error")
+            if readable:
+                # Drain what is there, but never past the tick (or, when the tick is already
+                # late, past the budget): a flood must not starve the model or the watchdog.
+                self._drain(max(deadline, time.perf_counter() + LATE_DRAIN_BUDGET))
+
+    def _drain(self, until: float) -> None:
+        """Handle the datagrams waiting on the socket, until there are none or ``until``."""
+        while time.perf_counter() < until:
+            try:
+                packet, address = self.sock.recvfrom(protocol.MAX_PACKET + 1)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            try:
+                self._handle(packet, address, time.perf_counter())
+            except Exception:  # noqa: BLE001 - no datagram may stop the emulator
+                self._drop("error")
 
     # --- main loop ----------------------------------------------------------------------
     @property

@@ -102,9 +102,15 @@ class Algorithm(ABC):
                         record.buffer[k - begin] = frame
                     recorded = k + 1
                     observe(k, t)
-            finally:  # after a failed step or an interrupt too: what was computed is kept
+            except BaseException:  # a failed step or an interrupt: keep what was computed
                 if record is not None and recorded > begin:
-                    record.commit(begin, recorded)
+                    try:
+                        record.commit(begin, recorded)
+                    except Exception:  # noqa: BLE001 - the step's error is the one to report
+                        pass
+                raise
+            if record is not None:
+                record.commit(begin, end)
 
     @abstractmethod
     def _step(self, ports: list[Port], t: float, h: float, row: Sequence[float]) -> None:

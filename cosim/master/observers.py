@@ -41,49 +41,61 @@ class Progress:
 class TimingRecorder:
     """Observer: the HIL slave's lateness and round trip after every step.
 
-    Each is kept as counts in bins of :data:`RESOLUTION` up to :data:`RANGE` (a value above
-    goes to one overflow bin) with its exact maximum, so memory does not grow with the run:
-    the median and 99th percentile are the upper edge of their bin (at most the maximum),
-    exact to 1 us below 0.1 s; a percentile in the overflow bin is reported as the maximum.
+    Each is kept as counts in bins with its exact maximum, so memory does not grow with the
+    run: bins of :data:`FINE` up to :data:`FINE_RANGE`, of :data:`COARSE` from there up to
+    :data:`RANGE`, one overflow bin above. The median and 99th percentile are the upper
+    edge of their bin (at most the maximum; a percentile in the overflow bin is the
+    maximum): within 1 us below 10 ms, within 0.1 ms above.
     """
 
-    RESOLUTION = 1e-6
-    """s: the width of a bin."""
-    RANGE = 0.1
-    """s: values from here up share the overflow bin."""
+    FINE, FINE_RANGE = 1e-6, 0.01
+    """s: the width of the fine bins and where they end."""
+    COARSE, RANGE = 1e-4, 0.1
+    """s: the width of the coarse bins and where they end."""
 
     def __init__(self, slave: Slave) -> None:
         self.slave = slave
         self.vrs = vr_array([slave.variables[n].value_reference for n in TIMING_LOCALS])
         self.values = real_array([0.0] * len(TIMING_LOCALS))
-        self._bins = int(round(self.RANGE / self.RESOLUTION))
+        self._fine = int(round(self.FINE_RANGE / self.FINE))
+        self._bins = self._fine + int(round((self.RANGE - self.FINE_RANGE) / self.COARSE))
         self.counts = np.zeros((len(TIMING_LOCALS), self._bins + 1), dtype=np.int64)
         self.maxima = [-math.inf] * len(TIMING_LOCALS)
         self.steps_done = 0
+
+    def _bin(self, value: float) -> int:
+        if value < self.FINE_RANGE:
+            return max(int(value / self.FINE), 0)
+        return min(self._fine + int((value - self.FINE_RANGE) / self.COARSE), self._bins)
+
+    def _upper_edge(self, index: int) -> float:
+        if index < self._fine:
+            return (index + 1) * self.FINE
+        return self.FINE_RANGE + (index - self._fine + 1) * self.COARSE
 
     def __call__(self, k: int, t: float) -> None:
         self.slave.get_reals(self.vrs, self.values)
         for i, value in enumerate(self.values):
             if math.isfinite(value):
-                self.counts[i, min(max(int(value / self.RESOLUTION), 0), self._bins)] += 1
+                self.counts[i, self._bin(value)] += 1
                 if value > self.maxima[i]:
                     self.maxima[i] = value
         self.steps_done = k + 1
 
-    def _percentile(self, i: int, share: float) -> float:
-        cumulative = np.cumsum(self.counts[i])
+    def _percentile(self, cumulative: np.ndarray, i: int, share: float) -> float:
         index = int(np.searchsorted(cumulative, share * cumulative[-1]))
         if index >= self._bins:
             return self.maxima[i]
-        return min((index + 1) * self.RESOLUTION, self.maxima[i])
+        return min(self._upper_edge(index), self.maxima[i])
 
     def report(self, step: float) -> dict[str, Any]:
         """The HIL report: lateness and round-trip statistics and the slave's counters."""
         report: dict[str, Any] = {"steps": self.steps_done, "step_s": step}
         for i, name in enumerate(TIMING_LOCALS):
-            report[name] = ({"median_s": self._percentile(i, 0.5),
-                             "p99_s": self._percentile(i, 0.99),
-                             "max_s": float(self.maxima[i])} if self.counts[i].any() else None)
+            cumulative = np.cumsum(self.counts[i])
+            report[name] = ({"median_s": self._percentile(cumulative, i, 0.5),
+                             "p99_s": self._percentile(cumulative, i, 0.99),
+                             "max_s": float(self.maxima[i])} if cumulative[-1] else None)
         try:
             report.update(self.slave.get_values(list(COUNTERS)))
         except FMUError as exc:

@@ -6,12 +6,20 @@ summarise or keep it. Nothing here grows with the run's length except a
 A sink's call sequence: ``start(layout)`` once, after the slaves are initialised and
 before the first step; ``add(chunk)`` for each chunk of steps in order (a dict of named
 1-D arrays, ``time`` first, the sink's to keep); ``close(status)`` once after the last
-step, with ``complete`` or ``incomplete: <why>`` (also after a fault or an interrupt, with
-every step before it added).
+step, with ``complete`` or ``incomplete: <why>`` (also after a fault, an interrupt or a
+sink's own error, with every step before it added).
+
+With a device in the loop the sinks run on a thread of their own (:class:`JobThread`), in
+order, so that formatting, summing and writing never delay a step of the real-time loop:
+the loop's thread only copies each chunk out of its buffer. A sink that must run on the
+loop's thread (it makes FMI calls) says so with ``on_loop_thread = True``.
 """
 from __future__ import annotations
 
+import queue
+import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -24,9 +32,13 @@ from .system import System
 
 
 DEVICE_CHUNK = 10
-"""Steps per chunk with a device in the loop. A chunk's sinks run between two steps of a
-real-time loop (about 17 us per step to format, write and sum here, so 0.2 ms per chunk
-of 10): their time must fit in the period's slack, not make the next step late."""
+"""Steps per chunk with a device in the loop: the loop's thread copies each chunk out of
+its buffer and queues it for the sinks' thread, a few microseconds between two steps."""
+DEVICE_SWITCH_INTERVAL = 1e-4
+"""s: the interpreter's switch interval during a device run (``sys.setswitchinterval``;
+5 ms by default). When the loop's thread wakes for its deadline while the sinks' thread
+holds the GIL, it waits at most this long, well inside the pacing's 0.2 ms spin margin
+(:mod:`fmu_src.device.pacing`)."""
 
 
 @dataclass(frozen=True)
@@ -45,6 +57,45 @@ class Layout:
     """The controller's gamma_theta, gamma_psi (N*m) and phi (rad/s), those it has."""
     device_timing: Any = None
     """The :class:`~cosim.master.observers.TimingRecorder` of a device in the loop, or None."""
+    jobs: JobThread | None = None
+    """The thread the sinks run on (a device in the loop), for a sink on the loop's thread
+    to hand its own writing to, after the chunks already queued; None: no such thread."""
+
+
+class JobThread:
+    """Run the callables it is given, in order, on a thread of its own. The first exception
+    a job raises stops the jobs after it (a sink that failed gets nothing more) and is
+    raised by the next :meth:`submit`, :meth:`check` or :meth:`close`."""
+
+    def __init__(self, name: str) -> None:
+        self._jobs: queue.SimpleQueue = queue.SimpleQueue()
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._work, name=name, daemon=True)
+        self._thread.start()
+
+    def _work(self) -> None:
+        while (job := self._jobs.get()) is not None:
+            if self._error is None:
+                try:
+                    job()
+                except BaseException as exc:  # noqa: BLE001 - kept for the caller to raise
+                    self._error = exc
+
+    def submit(self, job: Callable[[], None]) -> None:
+        """Queue ``job``; raises the error of an earlier one."""
+        self.check()
+        self._jobs.put(job)
+
+    def check(self) -> None:
+        """Raise the first error a job raised, if any."""
+        if self._error is not None:
+            raise self._error
+
+    def close(self) -> None:
+        """Wait for every queued job, end the thread, then raise the first error, if any."""
+        self._jobs.put(None)
+        self._thread.join()
+        self.check()
 
 
 class Sink(Protocol):
@@ -70,15 +121,20 @@ class Recorder:
     its variable, or ``Component.variable`` where two slaves share the name.
 
     Pass the recorder as the algorithm's ``record``: the loop fills :attr:`buffer` and
-    calls :meth:`commit` for each chunk, which goes to the sinks. :attr:`sink_seconds` is
-    the time the sinks took (a run's stepping time leaves it out).
+    calls :meth:`commit` for each chunk, which goes to the sinks; :meth:`close` ends them
+    (also when a sink fails to start: those started are closed before the error is raised).
+    :attr:`sink_seconds` is the time the sinks took on the loop's thread (a run's stepping
+    time leaves it out); ``background`` runs them on a :class:`JobThread`.
     """
 
     def __init__(self, system: System, steps: int, t0: float, h: float,
                  sinks: list[Sink], switching: dict[str, float] | None = None,
-                 device_timing: Any = None, chunk: int = CHUNK) -> None:
+                 device_timing: Any = None, chunk: int = CHUNK, background: bool = False) -> None:
         self.t0, self.h = t0, h
         self.sinks = list(sinks)
+        self._inline = [s for s in self.sinks if getattr(s, "on_loop_thread", False)]
+        self._queued = [s for s in self.sinks if s not in self._inline]
+        self._jobs = JobThread("recording sinks") if background else None
         connected = {(c.source, c.source_var) for c in system.spec.connections}
         entries = []  # (component, variable, unit, index in the port's inputs + outputs)
         port_offsets = {}  # where each port's inputs start in the system's frame
@@ -110,9 +166,17 @@ class Recorder:
         frame = np.frombuffer(system.frame, dtype=np.float64, count=system.frame_size)
         self._carry = frame.copy()  # the frame before the next step: after initialisation
         layout = Layout(["time", *self.columns], self.units, steps, t0, h,
-                        dict(switching or {}), device_timing)
-        for sink in self.sinks:  # before the run: not part of the sinks' time while it steps
-            sink.start(layout)
+                        dict(switching or {}), device_timing, self._jobs)
+        started = []
+        try:
+            for sink in self.sinks:  # before the run: not part of the sinks' time while it steps
+                sink.start(layout)
+                started.append(sink)
+        except BaseException as exc:
+            self.sinks, self._inline = started, [s for s in self._inline if s in started]
+            self._queued = [s for s in self._queued if s in started]
+            self.abort(f"incomplete: the recording could not start: {exc}")
+            raise
 
     def commit(self, begin: int, end: int) -> None:
         """Rows 0 .. end-begin-1 of :attr:`buffer` hold steps begin .. end-1: name them and
@@ -125,30 +189,60 @@ class Recorder:
             else:
                 chunk[label] = rows[:, index].copy()
         self._carry = rows[-1].copy()
-        self.steps_done = end
-        self._timed(lambda sink: sink.add(chunk))
+        start = time.perf_counter()
+        try:
+            for sink in self._inline:
+                sink.add(chunk)
+            if self._jobs is not None:
+                self._jobs.submit(lambda: [sink.add(chunk) for sink in self._queued])
+            else:
+                for sink in self._queued:
+                    sink.add(chunk)
+        finally:
+            self.sink_seconds += time.perf_counter() - start
+        self.steps_done = end  # only once every sink has it (or has it queued)
 
     def close(self, status: str) -> None:
         """Tell every sink the run is over, and how it ended; each is told even if one
-        before it fails (its error is raised after)."""
-        errors = []
+        before it fails, and the first error is raised after."""
+        errors: list[BaseException] = []
 
-        def close_one(sink: Sink) -> None:
-            try:
-                sink.close(status)
-            except OSError as exc:
-                errors.append(exc)
-        self._timed(close_one)
+        def close_all(sinks: list[Sink]) -> None:
+            for sink in sinks:
+                try:
+                    sink.close(status)
+                except Exception as exc:  # noqa: BLE001 - raised after the others are closed
+                    errors.append(exc)
+
+        start = time.perf_counter()
+        try:
+            if self._jobs is not None:
+                jobs, self._jobs = self._jobs, None
+                try:
+                    jobs.submit(lambda: close_all(self._queued))
+                except Exception as exc:  # a sink failed before: close the rest here
+                    errors.append(exc)
+                    close_all(self._queued)
+                try:
+                    jobs.close()
+                except Exception as exc:  # noqa: BLE001
+                    errors.append(exc)
+            else:
+                close_all(self._queued)
+            close_all(self._inline)
+        finally:
+            self.sink_seconds += time.perf_counter() - start
+        self.sinks = self._inline = self._queued = []
         if errors:
             raise errors[0]
 
-    def _timed(self, call) -> None:
-        start = time.perf_counter()
+    def abort(self, status: str) -> None:
+        """:meth:`close`, with any error of the sinks dropped: for a run that is already
+        failing with an error of its own."""
         try:
-            for sink in self.sinks:
-                call(sink)
-        finally:
-            self.sink_seconds += time.perf_counter() - start
+            self.close(status)
+        except Exception:  # noqa: BLE001 - the run's own error is the one reported
+            pass
 
 
 class ColumnStore:

@@ -8,16 +8,15 @@ once the last row is on disk (``fsync``) is the status line overwritten in place
 run's own. A kill at any moment leaves a file that says ``incomplete`` and holds every row
 flushed so far, or a complete one.
 
-With a device in the loop the rows are handed to the operating system by a thread of their
-own (:class:`BackgroundWriter`): a write that the kernel holds back (a disk busy with other
-writes can stall one for 100 ms or more) must never delay a step of the real-time loop.
+The file appears under its name only with its status line and header in it (written under a
+private name, then renamed): there is no moment at which results.csv exists without saying
+what it is. With a device in the loop the recording's sinks, this one included, run on a
+thread of their own (:mod:`cosim.master.recording`).
 """
 from __future__ import annotations
 
 import csv
 import os
-import queue
-import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import TextIO
@@ -34,45 +33,10 @@ UNFINISHED = ("incomplete: the run stopped before it finished this file (a kill,
 
 
 def _status_line(status: str) -> bytes:
-    line = f"# status: {status}".encode("utf-8")
+    line = f"# status: {' '.join(status.split())}".encode("utf-8")  # one line, always
     if len(line) > STATUS_BYTES:
         line = line[:STATUS_BYTES - 3].decode("utf-8", "ignore").encode("utf-8") + b"..."
     return line.ljust(STATUS_BYTES) + b"\n"
-
-
-class BackgroundWriter:
-    """Run the callables it is given, in order, on a thread of its own; :meth:`check` and
-    :meth:`close` raise the first OSError one of them raised."""
-
-    def __init__(self, name: str) -> None:
-        self._jobs: queue.SimpleQueue = queue.SimpleQueue()
-        self._error: OSError | None = None
-        self._thread = threading.Thread(target=self._work, name=name, daemon=True)
-        self._thread.start()
-
-    def _work(self) -> None:
-        while (job := self._jobs.get()) is not None:
-            if self._error is None:
-                try:
-                    job()
-                except OSError as exc:
-                    self._error = exc
-
-    def submit(self, job: Callable[[], None]) -> None:
-        """Queue ``job``; raises the error of an earlier one."""
-        self.check()
-        self._jobs.put(job)
-
-    def check(self) -> None:
-        """Raise the first error a job raised, if any."""
-        if self._error is not None:
-            raise self._error
-
-    def close(self) -> None:
-        """Wait for every queued job, then raise the first error, if any."""
-        self._jobs.put(None)
-        self._thread.join()
-        self.check()
 
 
 class ResultFile:
@@ -80,8 +44,7 @@ class ResultFile:
 
     Raises OSError from :meth:`start` if the file cannot be created, and from :meth:`add`
     or :meth:`close` if it cannot be written (a full disk): the rows before stay in it,
-    under the ``incomplete`` status. With a device in the loop (the layout's
-    ``device_timing``) a :class:`BackgroundWriter` writes the rows.
+    under the ``incomplete`` status.
     """
 
     def __init__(self, path: Path) -> None:
@@ -89,16 +52,21 @@ class ResultFile:
         self.rows = 0
         self._fd: int | None = None
         self._names: list[str] = []
-        self._writer: BackgroundWriter | None = None
 
     def start(self, layout: Layout) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         self._names = list(layout.names)
-        if layout.device_timing is not None:
-            self._writer = BackgroundWriter(f"writer of {self.path.name}")
         header = ",".join(_csv_cell(f"{n} [{layout.units.get(n) or '1'}]") for n in self._names)
-        self._write(_status_line(UNFINISHED) + header.encode("utf-8") + b"\n")
+        partial = self.path.with_name(f".{self.path.name}.partial-{os.getpid()}")
+        fd = os.open(partial, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            write_all(fd, _status_line(UNFINISHED) + header.encode("utf-8") + b"\n")
+            os.replace(partial, self.path)  # the descriptor now writes results.csv
+        except BaseException:
+            os.close(fd)
+            partial.unlink(missing_ok=True)
+            raise
+        self._fd = fd
 
     def add(self, chunk: dict[str, np.ndarray]) -> None:
         rows = np.column_stack([chunk[n] for n in self._names]).tolist()
@@ -110,10 +78,7 @@ class ResultFile:
         if self._fd is None:
             return
         fd, self._fd = self._fd, None
-        writer, self._writer = self._writer, None
         try:
-            if writer is not None:
-                writer.close()  # every row queued is written, or its error raised here
             os.fsync(fd)  # every row on disk before the file says what the run was
             os.pwrite(fd, _status_line(status), 0)
             os.fsync(fd)
@@ -121,11 +86,7 @@ class ResultFile:
             os.close(fd)
 
     def _write(self, data: bytes) -> None:
-        fd = self._fd
-        if self._writer is not None:
-            self._writer.submit(lambda: write_all(fd, data))
-        else:
-            write_all(self._fd, data)
+        write_all(self._fd, data)
 
 
 def write_all(fd: int, data: bytes) -> None:

@@ -6,6 +6,7 @@ as the run goes, and memory does not grow with the run unless the columns are ke
 from __future__ import annotations
 
 import math
+import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -26,7 +27,8 @@ from cosim.scenarios.scenario import SIGNALS, Scenario
 from .algorithms import ALGORITHMS
 from .interrupts import DeferredInterrupts
 from .observers import Progress, TimingRecorder
-from .recording import DEVICE_CHUNK, ColumnStore, Recorder, Sink, VoltageScale
+from .recording import (DEVICE_CHUNK, DEVICE_SWITCH_INTERVAL, ColumnStore, Recorder, Sink,
+                        VoltageScale)
 from .slave import FMUSlave, Slave
 from .system import DEFAULT_SYSTEM, System, SystemSpec, load_system
 
@@ -80,9 +82,13 @@ def _apply_values(slave: Slave, defaults: dict[str, Any], overrides: dict[str, A
         if var is None or var.causality not in ("parameter", "input"):
             raise ConfigError(f"{scenario.source}: field '{table}.{name}': {slave.name} has no "
                               f"parameter {name!r}")
-    values = {k: v for k, v in defaults.items() if k in slave.variables}
-    values.update(overrides)
-    slave.set_start_values(values)
+    slave.set_start_values({k: v for k, v in defaults.items()
+                            if k in slave.variables and k not in overrides})
+    for name, value in overrides.items():  # one by one: a value the FMU rejects is named
+        try:
+            slave.set_start_values({name: value})
+        except FMUError as exc:
+            raise ConfigError(f"{scenario.source}: field '{table}.{name}': {exc}") from None
 
 
 def disturbance_std(scenario: Scenario, spec: SystemSpec, fmu_dir: Path) -> tuple[float, float] | None:
@@ -239,8 +245,10 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
     spec, slaves = system.spec, system.slaves
     signals = scenario.signal_rows(std)
     plant = slaves[spec.plant]
-    bar = None
+    bar = recorder = None
+    recording = False  # the recorder's sinks are open
     interrupted = False
+    switch_interval = sys.getswitchinterval()
     try:
         _apply_values(plant, scenario.plant_start_values(), scenario.plant_values, scenario, "plant")
         if device_values is not None:
@@ -260,7 +268,11 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
         store = ColumnStore() if keep_columns else None
         recorder = Recorder(system, scenario.steps, 0.0, scenario.step,
                             [*sinks, *([store] if store is not None else [])], switching, timing,
-                            chunk=CHUNK if timing is None else DEVICE_CHUNK)
+                            chunk=CHUNK if timing is None else DEVICE_CHUNK,
+                            background=timing is not None)
+        recording = True
+        if timing is not None:  # the sinks' thread gives the GIL back to the loop at once
+            sys.setswitchinterval(DEVICE_SWITCH_INTERVAL)
         algorithm = ALGORITHMS[algorithm_name](loop)
         if loop != "python":
             load_library()  # a first compile is not part of the run's time
@@ -293,6 +305,8 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
             recorder.close(status)
         except OSError as exc:
             error = error or f"the results could not be written: {exc}"
+        finally:
+            recording = False
         result = RunResult(scenario, store.columns if store is not None else None,
                            recorder.units, complete=error is None, error=error,
                            steps_recorded=recorder.steps_done, wall_time=wall,
@@ -300,7 +314,12 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
                            disturbance_std=std, v_max=scenario.plant_parameters().V_max,
                            hil=timing.report(scenario.step) if timing is not None else None,
                            loop=algorithm.used_loop, switching=switching)
+    except BaseException as exc:  # the sinks still hear how the run ended, and let go
+        if recording:
+            recorder.abort(f"incomplete: {exc or type(exc).__name__}")
+        raise
     finally:
+        sys.setswitchinterval(switch_interval)
         if bar is not None:
             bar.close()
         terminate_all(slaves, spec.plant)

@@ -49,6 +49,13 @@ SATURATED = 0.999
 """A step is saturated when |V| >= this share of V_max."""
 
 
+def _max(running: float, chunk: np.ndarray) -> float:
+    """The larger of a running maximum and a chunk's, nan once either is nan (as np.max
+    of the whole run: a run that went to nan must not report its clean part's maximum)."""
+    value = float(np.max(chunk))
+    return value if math.isnan(value) or math.isnan(running) or value > running else running
+
+
 class Overshoot:
     """How far e goes past 0, opposite to its initial sign, before it turns back."""
 
@@ -71,20 +78,13 @@ class Overshoot:
         back = np.nonzero(past <= 0)[0]
         lobe = past[:back[0]] if len(back) else past
         if len(lobe):
-            self.peak = max(self.peak, float(np.max(lobe)))
+            self.peak = _max(self.peak, lobe)
         if len(back):
             self.state = "done"
 
     @property
     def value(self) -> float:
         return self.peak if self.state != "before" else 0.0
-
-
-def first_overshoot(e: np.ndarray) -> float:
-    """:class:`Overshoot` of a whole error signal."""
-    tracker = Overshoot()
-    tracker.add(np.asarray(e, dtype=float))
-    return tracker.value
 
 
 class AxisMetrics:
@@ -121,11 +121,11 @@ class AxisMetrics:
             self.last_outside = False
         steady = abs_e[t >= self.steady_from]
         if len(steady):
-            self.steady_max = max(self.steady_max, float(np.max(steady)))
+            self.steady_max = _max(self.steady_max, steady)
         self.sum_abs += float(np.sum(abs_e))
         self.sum_squares += float(np.dot(e, e))
         self.sum_t_abs += float(np.dot(t, abs_e))
-        self.max_abs = max(self.max_abs, float(np.max(abs_e)))
+        self.max_abs = _max(self.max_abs, abs_e)
         self.overshoot.add(e)
         self.n += len(e)
 
@@ -140,7 +140,7 @@ class AxisMetrics:
             "ise": self.sum_squares * self.h,
             "itae": self.sum_t_abs * self.h,
             "max_abs_error": self.max_abs,
-            "steady_state_band": self.steady_max if self.steady_max > -math.inf else math.nan,
+            "steady_state_band": self.steady_max if self.steady_max != -math.inf else math.nan,
             "settling_time": settling,
             "overshoot": self.overshoot.value,
         }
@@ -184,14 +184,6 @@ class SlidingMetrics:
         return out
 
 
-def sliding_metrics(s: np.ndarray | None, rate_error: np.ndarray | None, h: float,
-                    boundary_layer: float) -> dict[str, float]:
-    """:class:`SlidingMetrics` of whole signals."""
-    tracker = SlidingMetrics(h, boundary_layer)
-    tracker.add(s, rate_error)
-    return tracker.result()
-
-
 class HighPassPower:
     """Mean square of a signal above ``frequency`` Hz (the module docstring's definition)."""
 
@@ -219,13 +211,6 @@ class HighPassPower:
         return self.sum_squares / self.n if self.n > 1 else math.nan
 
 
-def power_above(v: np.ndarray, h: float, frequency: float) -> float:
-    """:class:`HighPassPower` of a whole signal, V^2."""
-    tracker = HighPassPower(h, frequency)
-    tracker.add(np.asarray(v, dtype=float))
-    return tracker.value
-
-
 class VoltageMetrics:
     """Effort and chattering metrics of one motor voltage, fed chunk by chunk."""
 
@@ -242,7 +227,7 @@ class VoltageMetrics:
         if not len(v):
             return
         abs_v = np.abs(v)
-        self.peak = max(self.peak, float(np.max(abs_v)))
+        self.peak = _max(self.peak, abs_v)
         self.sum_squares += float(np.dot(v, v))
         joined = np.concatenate(([self.last], v)) if self.n else v
         self.variation += float(np.sum(np.abs(np.diff(joined))))

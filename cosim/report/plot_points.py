@@ -11,7 +11,8 @@ from cosim.master.recording import Layout
 AXES = (("theta", "Pitch", "rad"), ("psi", "Yaw", "rad"))
 """(variable, label, unit) of the two axes the plots show."""
 MAX_POINTS = 4000
-"""Most points a plotted line gets: a longer run is shown by the smallest and largest value
+"""Most points a plotted line gets (two more for the last, partial bin): a longer run is
+shown by the smallest and largest value
 of each run of samples (the envelope, chattering included), a shorter one sample by sample."""
 SENSING_WINDOW = (0.0, 2.0)
 """s: the span of sensing.png, kept sample by sample (the transient, where the estimator

@@ -10,7 +10,7 @@ from typing import Any
 
 from cosim.hil.report import hil_report_json
 from cosim.master.recording import Layout
-from cosim.master.results_file import BackgroundWriter, ResultFile, replace_atomically
+from cosim.master.results_file import ResultFile, replace_atomically
 from cosim.master.runner import RunResult
 from cosim.scenarios.scenario import Scenario
 
@@ -115,6 +115,8 @@ def prepare_out_dir(out_dir: Path) -> None:
     probe.unlink()
     for name in RUN_FILES:
         (out_dir / name).unlink(missing_ok=True)
+        for partial in out_dir.glob(f".{name}.partial-*"):  # left by a killed run
+            partial.unlink(missing_ok=True)
 
 
 HIL_REPORT_EVERY = 2.0
@@ -161,36 +163,37 @@ class RunFiles:
 
 
 class _HILReportRefresh:
-    """Sink: hil_report.json every ``every`` steps of a device run, marked incomplete."""
+    """Sink: hil_report.json every ``every`` steps of a device run, marked incomplete.
+
+    It runs on the loop's thread (the report reads the device's counters, an FMI call) and
+    hands the writing to the recording's thread, after the rows it counts."""
+
+    on_loop_thread = True
 
     def __init__(self, path: Path, every: int) -> None:
         self.path, self.every = path, every
         self.timing = None
         self.step = 0.0
         self.steps = self.refreshed = 0
-        self._writer: BackgroundWriter | None = None
+        self._jobs = None
 
     def start(self, layout: Layout) -> None:
-        self.timing, self.step = layout.device_timing, layout.h
-        if self.timing is not None:
-            self._writer = BackgroundWriter("writer of hil_report.json")
+        self.timing, self.step, self._jobs = layout.device_timing, layout.h, layout.jobs
 
     def add(self, chunk: dict[str, Any]) -> None:
         self.steps += len(chunk["time"])
-        if self.timing is not None and self.steps - self.refreshed >= self.every:
+        if self.timing is not None and self._jobs is not None and self.steps - self.refreshed >= self.every:
             self.refreshed = self.steps
             report = hil_report_json({"status": "incomplete: the run is still going (or was "
                                                 "killed): the figures so far",
                                       **self.timing.report(self.step)})
-            # Written by a thread, and not pushed to disk each time: the loop is real time
-            # (the report the run ends with is).
-            self._writer.submit(lambda: replace_atomically(
+            # Written by the recording's thread, and not pushed to disk each time: the loop
+            # is real time (the report the run ends with is).
+            self._jobs.submit(lambda: replace_atomically(
                 self.path, lambda handle: handle.write(report), durable=False))
 
     def close(self, status: str) -> None:
-        if self._writer is not None:
-            writer, self._writer = self._writer, None
-            writer.close()
+        pass
 
 
 def _fmt(value: Any, unit: str = "") -> str:

@@ -89,12 +89,13 @@ class Scenario:
         """Number of communication steps."""
         return int(round(self.duration / self.step))
 
-    def check_size(self) -> None:
-        """Raise :class:`ConfigError` unless the run can be held: a finite positive step no
-        longer than the finite duration, at most :data:`MAX_STEPS` steps (the run is kept in
-        memory: a step is a row of every recorded value), a noise hold no shorter than the
-        step. Checked when a scenario is read and again before a run (``--step`` changes it)."""
-        where = f"{self.source or self.name}"
+    def check_size(self, where: str | None = None) -> None:
+        """Raise :class:`ConfigError` unless the run can be made: a finite positive step no
+        longer than the finite duration, at most :data:`MAX_STEPS` steps (a step is a row of
+        results.csv, about 600 bytes, and costs its time), a noise hold no shorter than the
+        step. Checked when a scenario is read and again before a run; ``where`` names what
+        set the values when it was not the scenario file (``--step``, a study file)."""
+        where = where or f"{self.source or self.name}"
         if not (0 < self.step < math.inf and 0 < self.duration < math.inf):
             raise ConfigError(f"{where}: fields 'duration' ({self.duration!r}) and 'step' "
                               f"({self.step!r}) must be finite and > 0")

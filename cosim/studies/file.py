@@ -221,9 +221,10 @@ def scenario_field(f: Fields, path: Path) -> Scenario:
         scenario = scenario.for_controller(controller)
     duration = f.get("duration", float, None)
     if duration is not None:
-        if not duration > 0:
-            raise ConfigError(f"{path}: field 'duration' must be > 0, got {duration}")
+        if not 0 < duration < math.inf:
+            raise ConfigError(f"{path}: field 'duration' must be finite and > 0, got {duration}")
         scenario = scenario.with_changes(duration=duration)
+        scenario.check_size(f"{path}: field 'duration' on the scenario {scenario.source}")
     return scenario
 
 
