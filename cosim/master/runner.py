@@ -5,6 +5,7 @@ streams the steps to disk (:class:`~cosim.master.results_file.ResultFile`) holds
 as the run goes, and memory does not grow with the run unless the columns are kept."""
 from __future__ import annotations
 
+import gc
 import math
 import sys
 import time
@@ -246,7 +247,7 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
     signals = scenario.signal_rows(std)
     plant = slaves[spec.plant]
     bar = recorder = None
-    recording = False  # the recorder's sinks are open
+    recording = frozen = False  # the recorder's sinks are open; the heap is frozen
     interrupted = False
     switch_interval = sys.getswitchinterval()
     try:
@@ -273,6 +274,10 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
         recording = True
         if timing is not None:  # the sinks' thread gives the GIL back to the loop at once
             sys.setswitchinterval(DEVICE_SWITCH_INTERVAL)
+            # No collection during the real-time run may walk the host's whole heap (in a
+            # long-lived process, a notebook or a test session, one takes 100 ms or more).
+            gc.freeze()
+            frozen = True
         algorithm = ALGORITHMS[algorithm_name](loop)
         if loop != "python":
             load_library()  # a first compile is not part of the run's time
@@ -320,6 +325,8 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
         raise
     finally:
         sys.setswitchinterval(switch_interval)
+        if frozen:
+            gc.unfreeze()
         if bar is not None:
             bar.close()
         terminate_all(slaves, spec.plant)
