@@ -17,6 +17,7 @@ import os
 import shutil
 import signal
 import socket
+import sys
 import tempfile
 import threading
 import time
@@ -197,6 +198,21 @@ def init_pool_worker(payload: tuple[SystemSpec, tuple[FMUBlob, ...]], scratch: s
     _SCRATCH = Path(scratch)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+    # Registered last, so run first at exit: free the FMUs, then leave without the
+    # interpreter's teardown, which pythonfmu's libraries race ("corrupted double-linked
+    # list" at a spawned worker's exit, seen once in seven compares), as the main process
+    # does (cosim.cli.console_main). Its results went back before the pool shut it down.
+    atexit.register(_leave_pool_worker)
+
+
+def _leave_pool_worker() -> None:
+    _close_workspace()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(0)
 
 
 def _watch_parent(parent: int) -> None:
