@@ -17,6 +17,8 @@ GAIN_DOC = {
     "gamma_psi": ("N.m", "Robustness gain, yaw"),
     "phi": ("rad/s", "Boundary layer of tanh(s/phi) (phi = 1: the paper's eq. 19)"),
     "use_sign": (None, "Use sign(s) (eq. 18) instead of tanh(s/phi)"),
+    "passivity_term": (None, "Keep the passivity term -1/2 dM/dt s of eq. 17 (false: the "
+                             "law without it, for the ablation)"),
 }
 
 

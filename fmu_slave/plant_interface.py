@@ -32,7 +32,9 @@ def true_outputs(source: str) -> tuple[Var, ...]:
 
 PARAMETER_DOC = {
     "Jp": ("kg.m2", "Pitch inertia about the pivot"),
-    "Jy": ("kg.m2", "Yaw inertia about the pivot"),
+    "Jy": ("kg.m2", "Yaw inertia about the pivot in level flight (theta = 0)"),
+    "Jy_pitch": ("kg.m2", "Part of the yaw inertia that turns with the beam: yaw inertia "
+                          "Jy - Jy_pitch*sin(theta)^2 (+ m_h*l_cm^2*cos(theta)^2)"),
     "Dp": ("N.m.s/rad", "Pitch viscous damping"),
     "Dy": ("N.m.s/rad", "Yaw viscous damping"),
     "Kpp": ("N/V", "Pitch thrust gain of the front rotor (Lambda[0,0])"),

@@ -5,7 +5,9 @@
     u = (D_t Lambda)^-1 tau                                                         (25)
 
 sigma(s) = tanh(s/phi) (phi = 1 is eq. 19) or sign(s) (eq. 18). M' = dM/dt =
-diag(0, -2 m_h l_cm^2 sin(theta) cos(theta) theta'). The model inside the law is the
+diag(0, -2 k sin(theta) cos(theta) theta'), k = m_h l_cm^2 + Jy_pitch (the part of the yaw
+inertia that turns with pitch, :mod:`fmu_src.dynamics`); ``passivity_term = False`` drops
+-1/2 M' s (the ablation that shows what the term does). The model inside the law is the
 controller's own :class:`PlantParameters`, so a plant/controller mismatch can be studied.
 
 Sampled, the error integral advances by forward Euler with conditional-integration
@@ -42,6 +44,8 @@ class IPBSMCGains:
         Boundary-layer width of tanh(s/phi), rad/s.
     use_sign : bool
         Use sign(s) (eq. 18) instead of tanh(s/phi) (eq. 19).
+    passivity_term : bool
+        Keep the passivity term -1/2 M' s of eq. 17 (False: the law without it).
 
     The defaults are the project's choice (the paper gives none): on the sliding surface
     e'' + lambda e' + lambda_i e = 0 has poles at -1 and -2 1/s; gamma = 0.004 N*m is a
@@ -56,6 +60,7 @@ class IPBSMCGains:
     gamma_psi: float = 0.004
     phi: float = 0.05
     use_sign: bool = False
+    passivity_term: bool = True
 
     def __post_init__(self) -> None:
         for name in ("lambda_theta", "lambda_psi", "lambda_i_theta", "lambda_i_psi",
@@ -68,7 +73,7 @@ class IPBSMCGains:
 
 
 GAIN_NAMES = ("lambda_theta", "lambda_psi", "lambda_i_theta", "lambda_i_psi",
-              "gamma_theta", "gamma_psi", "phi", "use_sign")
+              "gamma_theta", "gamma_psi", "phi", "use_sign", "passivity_term")
 INTEGRAL_INITS = ("surface", "zero")
 """How :class:`IPBSMCController` starts its error integrals: so that s(0) = 0, or at 0."""
 
@@ -169,6 +174,8 @@ class IPBSMCLaw:
     def __init__(self, model: PlantParameters, gains: IPBSMCGains) -> None:
         self.model = model
         self.gains = gains
+        self.passivity = self.PASSIVITY if gains.passivity_term else 0.0
+        """The weight this law gives -1/2 M' s."""
         self.dynamics = Aero2Dynamics(model)
         self._inv = voltage_of_torque(model)
 
@@ -194,7 +201,7 @@ class IPBSMCLaw:
                  - k.gamma_theta * self._switch(s_theta))
         tau_y = (m.Dy * psi_dot - 2.0 * c_sc * psi_dot * theta_dot
                  - m_yaw * (k.lambda_psi * e_psi_dot + k.lambda_i_psi * e_psi - psi_ref_ddot)
-                 - self.PASSIVITY * 0.5 * m_yaw_dot * s_psi
+                 - self.passivity * 0.5 * m_yaw_dot * s_psi
                  - k.gamma_psi * self._switch(s_psi))
         return tau_p, tau_y
 

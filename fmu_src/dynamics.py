@@ -2,7 +2,9 @@
 
     M(q) q'' + C(q, q') q' + F q' + G(q) + f_c(psi') = tau,   tau = D_t Lambda w
 
-with M = diag(Jp + c, Jy + c cos^2 theta), c = m_h l_cm^2, C of eq. 4,
+with M = diag(Jp + c, Jy - Jy_pitch + k cos^2 theta), c = m_h l_cm^2, k = c + Jy_pitch (the
+yaw inertia Jy + c cos^2 theta - Jy_pitch sin^2 theta, written with one cos^2 term), C of
+eq. 4 with k in place of c (both follow from the kinetic energy 1/2 M q'.q'),
 G = [m_h g l_cm cos theta + K_sp sin theta, 0], f_c = [0, Fc_yaw tanh(psi'/omega_c_yaw)] and
 w the voltage that reaches the rotors: w = sat(V) + d, or its first-order lag
 w' = (sat(V) + d - w) / tau_rotor when ``tau_rotor`` > 0.
@@ -41,7 +43,11 @@ class Aero2Dynamics:
     def __init__(self, params: PlantParameters) -> None:
         self.params = params
         c = params.m_h * params.l_cm**2
-        self.coupling_inertia = c
+        # Everything that turns with pitch changes the yaw inertia: the paper's point mass
+        # and the Aero 2's beam and rotors (Jy_pitch); only the point mass adds to pitch.
+        self.coupling_inertia = c + params.Jy_pitch
+        self.yaw_inertia_vertical = params.Jy - params.Jy_pitch
+        """The yaw inertia less its cos^2 theta part (its value at theta = 90 deg), kg*m^2."""
         self.pitch_inertia = params.Jp + c
         self.gravity_torque = params.m_h * params.g * params.l_cm
         # Torque per volt, N*m/V: tau = D_t * Lambda * w.
@@ -54,7 +60,7 @@ class Aero2Dynamics:
     def inertia(self, theta: float) -> tuple[float, float]:
         """Diagonal of M(q), kg*m^2."""
         cos_theta = math.cos(theta)
-        return self.pitch_inertia, self.params.Jy + self.coupling_inertia * cos_theta * cos_theta
+        return self.pitch_inertia, self.yaw_inertia_vertical + self.coupling_inertia * cos_theta * cos_theta
 
     def torques(self, w_p: float, w_y: float) -> tuple[float, float]:
         """Pitch and yaw torque, N*m, of rotor voltages ``w_p``, ``w_y`` (V)."""
@@ -77,7 +83,7 @@ class Aero2Dynamics:
         p = self.params
         sin, cos, tanh = math.sin, math.cos, math.tanh
         coupling, pitch_inertia, gravity_torque = self.coupling_inertia, self.pitch_inertia, self.gravity_torque
-        k_sp, d_p, d_y, j_y = p.K_sp, p.Dp, p.Dy, p.Jy
+        k_sp, d_p, d_y, j_y = p.K_sp, p.Dp, p.Dy, self.yaw_inertia_vertical
         fc_yaw, omega_c_yaw, tau_rotor = p.Fc_yaw, p.omega_c_yaw, p.tau_rotor
         b_pp, b_py, b_yp, b_yy = self.b_pp, self.b_py, self.b_yp, self.b_yy
 

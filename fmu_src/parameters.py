@@ -31,7 +31,12 @@ class PlantParameters:
     Attributes
     ----------
     Jp, Jy : float
-        Pitch and yaw inertia about the pivot, kg*m^2.
+        Pitch and yaw inertia about the pivot, kg*m^2 (Jy in level flight, theta = 0).
+    Jy_pitch : float
+        The part of the yaw inertia that turns with the beam, kg*m^2: the yaw inertia is
+        Jy - Jy_pitch sin^2(theta) (+ the paper's m_h l_cm^2 cos^2 theta). It must be below
+        Jy, so that the yaw inertia stays positive at every pitch; docs/model.md derives the
+        Aero 2's value.
     Dp, Dy : float
         Viscous damping, N*m*s/rad.
     Kpp, Kpy, Kyp, Kyy : float
@@ -63,6 +68,7 @@ class PlantParameters:
 
     Jp: float = 0.0232
     Jy: float = 0.0238
+    Jy_pitch: float = 0.0219
     Dp: float = 0.00199
     Dy: float = 0.00192
     Kpp: float = 0.00321
@@ -110,7 +116,7 @@ INTEGER_PARAMETERS = ("counts_pitch", "counts_yaw")
 # Each rule: (names, test, requirement as said in an error message).
 _RULES = (
     (("Jp", "Jy", "g", "omega_c_yaw", "D_t"), lambda v: math.isfinite(v) and v > 0, "> 0"),
-    (("Dp", "Dy", "m_h", "l_cm", "K_sp", "tau_rotor", "Fc_yaw"),
+    (("Dp", "Dy", "m_h", "l_cm", "K_sp", "tau_rotor", "Fc_yaw", "Jy_pitch"),
      lambda v: math.isfinite(v) and v >= 0, ">= 0"),
     (("rate_window",), lambda v: 0 <= v <= MAX_RATE_WINDOW, f"in [0, {MAX_RATE_WINDOW:g}] s"),
     (("Kpp", "Kpy", "Kyp", "Kyy"), math.isfinite, "finite"),
@@ -130,6 +136,10 @@ def first_problem(params: PlantParameters) -> str | None:
         kind = int if name in INTEGER_PARAMETERS else (int, float)
         if isinstance(value, bool) or not isinstance(value, kind) or not test(value):
             return f"plant parameter {name} = {value!r} is invalid: must be {text}"
+    if params.Jy_pitch >= params.Jy:
+        return (f"plant parameter Jy_pitch = {params.Jy_pitch!r} is invalid: must be below "
+                f"Jy = {params.Jy!r} (the yaw inertia Jy - Jy_pitch sin^2(theta) must stay "
+                f"positive at every pitch)")
     return None
 
 

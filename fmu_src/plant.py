@@ -74,12 +74,14 @@ class Aero2Plant:
     def equilibrium_pitch(self, Vp: float, Vy: float) -> float:
         """Steady pitch angle (rad) under constant voltages, from K_sp sin(theta) = tau_p.
 
-        Only for sets without the m_h g l_cm cos(theta) term (the Aero 2): raises
-        ``ValueError`` when no equilibrium exists.
+        Only for sets without the m_h g l_cm cos(theta) term and without a yaw inertia that
+        changes with pitch (whose centrifugal torque k sin cos psi'^2 under the steady yaw
+        rate this leaves out): raises ``ValueError`` for others, and when no equilibrium
+        exists.
         """
         p = self.params
-        if self.dynamics.gravity_torque != 0.0:
-            raise ValueError("equilibrium_pitch needs m_h*g*l_cm = 0 (the aero2 sets)")
+        if self.dynamics.gravity_torque != 0.0 or self.dynamics.coupling_inertia != 0.0:
+            raise ValueError("equilibrium_pitch needs m_h*g*l_cm = 0 and Jy_pitch = 0")
         tau_p, _ = self.dynamics.torques(*self.rotor_inputs(Vp, Vy, 0.0, 0.0))
         ratio = tau_p / p.K_sp if p.K_sp > 0 else math.inf
         if abs(ratio) > 1.0:

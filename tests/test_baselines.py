@@ -3,6 +3,7 @@ rules every controller shares (the same voltages on the reference, one anti-wind
 FMUs against IPBSMC's interface, tracking, and ``python -m cosim compare`` end to end."""
 from __future__ import annotations
 
+import csv
 import json
 import math
 import xml.etree.ElementTree as ET
@@ -133,9 +134,11 @@ def test_reference_feedforward_off_is_the_law_without_it(aero2, paper, name):
 
 
 def test_lqr_feedforward_on_is_the_law_it_had(aero2):
-    """On the aero2 set (m_h l_cm^2 = 0: no Coriolis term) the LQR with reference_feedforward
-    (default) is, bit for bit, the law it had before the option: u = (D_t Lambda)^-1
-    (M(r) r'' + F r' + G(r)) - K x."""
+    """On the aero2 set without its pitch-dependent yaw inertia (Jy_pitch = 0 and m_h l_cm^2
+    = 0: no Coriolis term; the next test has it) the LQR with reference_feedforward (default)
+    is, bit for bit, the law it had before the option: u = (D_t Lambda)^-1 (M(r) r'' + F r' +
+    G(r)) - K x."""
+    aero2 = aero2.with_values(Jy_pitch=0.0)
     lqr = LQRController(aero2, LQRWeights())
     i_pp, i_py, i_yp, i_yy = lqr.inverse
     for measured, ref_t, ref_p, state in _random_states(5):
@@ -396,3 +399,20 @@ def test_compare_end_to_end(fmu_dir, tmp_path, capsys):
         for axis in ("theta", "psi"):
             assert (out / f"overlay_{case}_{axis}.png").stat().st_size > 0
     assert (out / "compare.md").read_text().startswith("| scenario | controller |")
+
+
+def test_compare_runs_the_passivity_ablation_on_its_trajectory(fmu_dir, tmp_path):
+    """``IPBSMC_no_passivity`` is IPBSMC with its tuned gains and passivity_term = false: on
+    the shipped passivity trajectory (fast pitch while yawing) it is a row of its own, the
+    same noise and seed as IPBSMC's, and its yaw differs (the term acts, M' != 0)."""
+    out = tmp_path / "ablation"
+    assert main(["compare", "--scenarios", "passivity", "--controllers", "IPBSMC",
+                 "IPBSMC_no_passivity", "SMC", "--seeds", "1", "--duration", "4.0",
+                 "--fmu-dir", str(fmu_dir), "--out", str(out), "--no-progress", "--no-plots",
+                 "--workers", "1"]) == 0
+    with (out / "compare.csv").open() as handle:
+        rows = {row["controller"]: row for row in csv.DictReader(handle)}
+    assert set(rows) == {"IPBSMC", "IPBSMC_no_passivity", "SMC"}
+    assert all(row["scenario"] == "passivity" and row["failed"] == "0" for row in rows.values())
+    with_term, without = rows["IPBSMC"], rows["IPBSMC_no_passivity"]
+    assert with_term["RMSE psi (rad) mean"] != without["RMSE psi (rad) mean"]

@@ -4,6 +4,7 @@ the sampled controller's integral, its start on the surface or at 0."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -34,8 +35,8 @@ def _lyapunov_rate(params, gains, x, via):
     """(V', -sum gamma_i s_i sigma(s_i)) at instant ``x`` with the plant's own dynamics.
 
     s' comes from the plant's continuous equations under the law's torques; V' = s^T M s' +
-    1/2 s^T M' s with M = diag(Jp + c, Jy + c cos^2 theta), M' = diag(0, -2 c sin cos theta'),
-    c = m_h l_cm^2 (written out here, not taken from the code)."""
+    1/2 s^T M' s with M = diag(Jp + c, Jy + c cos^2 theta - Jy_pitch sin^2 theta), M' its
+    time derivative, c = m_h l_cm^2 (written out here, not taken from the code)."""
     law = IPBSMCLaw(params, gains)
     dyn = Aero2Dynamics(params)
     k = gains
@@ -58,8 +59,8 @@ def _lyapunov_rate(params, gains, x, via):
     sd_p = (psdd - rdd_p) + k.lambda_psi * ed_p + k.lambda_i_psi * e_p
     c = params.m_h * params.l_cm**2
     m11 = params.Jp + c
-    m22 = params.Jy + c * math.cos(theta) ** 2
-    m22_dot = -2.0 * c * math.sin(theta) * math.cos(theta) * theta_dot
+    m22 = params.Jy + c * math.cos(theta) ** 2 - params.Jy_pitch * math.sin(theta) ** 2
+    m22_dot = -2.0 * (c + params.Jy_pitch) * math.sin(theta) * math.cos(theta) * theta_dot
     v_dot = s_t * m11 * sd_t + s_p * m22 * sd_p + 0.5 * s_p * m22_dot * s_p
     if gains.use_sign:
         sig = (np.sign(s_t), np.sign(s_p))
@@ -87,13 +88,20 @@ def test_lyapunov_derivative_perfect_model(paper, via):
 
 
 def test_lyapunov_derivative_aero2(aero2):
-    """Same identity for the aero2 set (M' = 0, stiffness K_sp, D_t = 0.167 m) with the
-    voltage limit lifted."""
+    """Same identity for the aero2 set (stiffness K_sp, D_t = 0.167 m) with the voltage
+    limit lifted: its M' comes from the beam and rotors that turn with pitch (Jy_pitch), with
+    no gravity term, and the passivity term is what keeps the identity; without it V' is
+    off by exactly 1/2 s^T M' s."""
     params = aero2.with_values(V_max=math.inf)
+    mprime_seen = 0.0
     for x in _random_instants(2):
         v_dot, expected, mprime_term = _lyapunov_rate(params, GAINS, x, "evaluate")
-        assert mprime_term == 0.0
+        mprime_seen = max(mprime_seen, abs(mprime_term))
         assert v_dot == pytest.approx(expected, rel=1e-9)
+        v_dot_without, _, _ = _lyapunov_rate(params, replace(GAINS, passivity_term=False), x,
+                                             "evaluate")
+        assert v_dot_without - v_dot == pytest.approx(0.5 * mprime_term, rel=1e-6, abs=1e-15)
+    assert mprime_seen > 1e-3
 
 
 def test_lyapunov_derivative_sign(paper):
@@ -145,6 +153,26 @@ def test_invalid_gains_raise():
         IPBSMCGains(lambda_theta=math.nan)
     with pytest.raises(ParameterError, match="phi"):
         IPBSMCGains(phi=0.0)
+
+
+def test_the_ablation_drops_exactly_the_passivity_term(aero2):
+    """aero2 (no limit) at theta = 0.4 rad, theta' = 1 rad/s, psi' = 0.5 rad/s on a zero
+    reference, no integral: s_psi = 0.5, M'_yy = -2 Jy_pitch sin cos theta' = -0.0219
+    sin(0.8) = -0.0157100984 kg*m^2/s, so -1/2 M' s adds 0.0039275246 N*m of yaw torque.
+    Through (D_t Lambda)^-1 (det Lambda = 2.39513e-5, D_t = 0.16743) that is
+    0.00321 / (D_t det) * 0.0039275246 = 3.1438483 V on Vy and -0.00137 / (D_t det) *
+    0.0039275246 = -1.3417670 V on Vp: the law with the term minus the law without."""
+    params = aero2.with_values(V_max=math.inf)
+    state, zero = (0.4, 0.0, 1.0, 0.5), (0.0, 0.0, 0.0)
+    with_term = IPBSMCLaw(params, IPBSMCGains()).evaluate(state, zero, zero, 0.0, 0.0)
+    without = IPBSMCLaw(params, IPBSMCGains(passivity_term=False)).evaluate(state, zero, zero,
+                                                                           0.0, 0.0)
+    assert with_term.s_psi == without.s_psi == 0.5
+    assert with_term.Vy - without.Vy == pytest.approx(3.1438483, rel=1e-7)
+    assert with_term.Vp - without.Vp == pytest.approx(-1.3417670, rel=1e-7)
+    level = (0.0, 0.0, 1.0, 0.5)  # at theta = 0, M' = 0: the switch changes nothing
+    assert (IPBSMCLaw(params, IPBSMCGains()).evaluate(level, zero, zero, 0.0, 0.0)
+            == IPBSMCLaw(params, IPBSMCGains(passivity_term=False)).evaluate(level, zero, zero, 0.0, 0.0))
 
 
 def test_voltage_limit_and_demand(aero2):

@@ -84,34 +84,43 @@ def test_paper_derivatives_use_lambda_as_torque(paper):
 def test_aero2_accelerations_by_hand(aero2):
     """Aero2 set at theta = 0.3, theta' = 0.1, psi' = 0.2 with Vp = 5 V, Vy = -3 V.
 
-    By hand (m_h = 0, so no C and no M' terms; G = K_sp sin theta):
+    By hand (m_h = 0: G = K_sp sin theta; the beam and rotors turn with pitch, Jy_pitch =
+    0.0219, so the yaw inertia is Jy - Jy_pitch sin^2 theta and C has k = Jy_pitch):
       tau_p   = D_t (Kpp 5 + Kpy (-3)) = 0.16743 * (0.01605 - 0.00411) = 0.0019991142
       tau_y   = D_t (Kyp 5 + Kyy (-3)) = 0.16743 * (-0.01595 - 0.0183) = -0.0057344775
-      theta'' = (0.0019991142 - 0.00199*0.1 - 0.00744*0.295520206661) / 0.0232
-              = -0.000398556... / 0.0232                                = -0.0171791438603606
-      psi''   = (-0.0057344775 - 0.00192*0.2) / 0.0238                   = -0.257078886554622
+      k sin cos = 0.0219 * 0.282321236698 = 0.00618283508368
+      M_yy    = 0.0238 - 0.0219 * 0.0873322 = 0.0218874249833
+      theta'' = (0.0019991142 - 0.00618283508*0.2^2 - 0.00199*0.1 - 0.00744*0.295520206661)
+                / 0.0232                                        = -0.0278392043494565
+      psi''   = (-0.0057344775 + 2*0.00618283508*0.2*0.1 - 0.00192*0.2) / 0.0218874249833
+                                                                = -0.268243710767398
     """
     tau_p = 0.16743 * (0.00321 * 5 + 0.00137 * -3)
     tau_y = 0.16743 * (-0.00319 * 5 + 0.00610 * -3)
     assert tau_p == pytest.approx(0.0019991142, rel=1e-12)
     assert tau_y == pytest.approx(-0.0057344775, rel=1e-12)
-    theta_ddot = (tau_p - 0.00199 * 0.1 - 0.00744 * SIN_03) / 0.0232
-    psi_ddot = (tau_y - 0.00192 * 0.2) / 0.0238
-    assert theta_ddot == pytest.approx(-0.0171791438603606, rel=1e-11)
-    assert psi_ddot == pytest.approx(-0.257078886554622, rel=1e-12)
+    k_sc = 0.0219 * SIN_03 * math.cos(0.3)
+    yaw_inertia = 0.0238 - 0.0219 * SIN_03**2
+    theta_ddot = (tau_p - k_sc * 0.2**2 - 0.00199 * 0.1 - 0.00744 * SIN_03) / 0.0232
+    psi_ddot = (tau_y + 2 * k_sc * 0.2 * 0.1 - 0.00192 * 0.2) / yaw_inertia
+    assert theta_ddot == pytest.approx(-0.0278392043494565, rel=1e-11)
+    assert psi_ddot == pytest.approx(-0.268243710767398, rel=1e-12)
 
     d = Aero2Dynamics(aero2)
     assert d.torques(5.0, -3.0) == (pytest.approx(tau_p, rel=1e-12), pytest.approx(tau_y, rel=1e-12))
     deriv = d.derivatives((0.3, 0.0, 0.1, 0.2, 0.0, 0.0), 5.0, -3.0)
-    assert deriv[2] == pytest.approx(-0.0171791438603606, rel=1e-11)
-    assert deriv[3] == pytest.approx(-0.257078886554622, rel=1e-12)
+    assert deriv[2] == pytest.approx(-0.0278392043494565, rel=1e-11)
+    assert deriv[3] == pytest.approx(-0.268243710767398, rel=1e-12)
+    assert d.inertia(0.3) == (0.0232, pytest.approx(0.0218874249833, rel=1e-11))
+    assert d.inertia(0.0) == (0.0232, pytest.approx(0.0238, rel=1e-15))  # level flight: Jy
     # Without rotor lag the rotor voltages are the inputs: no w dynamics.
     assert deriv[4:] == (0.0, 0.0)
 
 
 def test_hifi_rotor_lag_and_friction_by_hand(aero2_hifi):
     """Aero2_hifi at theta = 0.3, theta' = 0.1, psi' = 0.005, rotors at w = (2, 1) V,
-    inputs u = (5, -3) V.
+    inputs u = (5, -3) V, with the pitch-dependent yaw inertia off (Jy_pitch = 0: the
+    aero2 test above has it) so that lag and friction show alone.
 
     By hand:
       w_p', w_y' = (5 - 2)/0.165, (-3 - 1)/0.165           = 18.1818..., -24.2424...
@@ -130,7 +139,8 @@ def test_hifi_rotor_lag_and_friction_by_hand(aero2_hifi):
     assert theta_ddot == pytest.approx(-0.0471289067913951, rel=1e-11)
     assert psi_ddot == pytest.approx(-0.0586815191619340, rel=1e-11)
 
-    deriv = Aero2Dynamics(aero2_hifi).derivatives((0.3, 0.0, 0.1, 0.005, 2.0, 1.0), 5.0, -3.0)
+    level = aero2_hifi.with_values(Jy_pitch=0.0)
+    deriv = Aero2Dynamics(level).derivatives((0.3, 0.0, 0.1, 0.005, 2.0, 1.0), 5.0, -3.0)
     assert deriv[0] == 0.1 and deriv[1] == 0.005
     assert deriv[2] == pytest.approx(-0.0471289067913951, rel=1e-11)
     assert deriv[3] == pytest.approx(-0.0586815191619340, rel=1e-11)
@@ -149,7 +159,8 @@ def test_saturation_and_disturbance_order(aero2):
 
 def test_aero2_equilibrium_under_constant_voltages(aero2):
     """Held at Vp = 1 V, Vy = 0.5 V from rest, the Aero 2 settles at K_sp sin(theta) =
-    D_t (Kpp Vp + Kpy Vy), yaw rate D_t (Kyp Vp + Kyy Vy)/D_y.
+    D_t (Kpp Vp + Kpy Vy), yaw rate D_t (Kyp Vp + Kyy Vy)/D_y (with Jy_pitch = 0: the
+    centrifugal torque of the steady yaw rate on a pitch-dependent yaw inertia is left out).
 
     By hand: tau_p = 0.16743*(0.00321 + 0.000685) = 6.5213985e-4 N*m,
     small angle 6.5213985e-4/0.00744 = 0.0876532 rad, asin form 0.0877656 rad;
@@ -160,7 +171,7 @@ def test_aero2_equilibrium_under_constant_voltages(aero2):
     exact = math.asin(small_angle)
     yaw_rate = 0.16743 * (-0.00319 * 1.0 + 0.00610 * 0.5) / 0.00192
     # Pitch decays at D_p/(2 J_p) = 0.043 1/s: 600 s leave e^-25.7 of the transient.
-    plant = Aero2Plant(aero2, max_substep=0.05)
+    plant = Aero2Plant(aero2.with_values(Jy_pitch=0.0), max_substep=0.05)
     state = initial_state()
     for _ in range(12000):
         state = plant.step(state, 1.0, 0.5, 0.0, 0.0, 0.05)
@@ -173,8 +184,11 @@ def test_aero2_equilibrium_under_constant_voltages(aero2):
 
 
 def test_equilibrium_pitch_limits(aero2, paper):
-    """No equilibrium beyond K_sp, and none defined with the paper's gravity term."""
-    plant = Aero2Plant(aero2)
+    """No equilibrium beyond K_sp, and none defined with the paper's gravity term or a
+    pitch-dependent yaw inertia."""
+    with pytest.raises(ValueError, match="Jy_pitch = 0"):
+        Aero2Plant(aero2).equilibrium_pitch(1.0, 0.0)
+    plant = Aero2Plant(aero2.with_values(Jy_pitch=0.0))
     # 0.16743*(0.00321 + 0.00137)*24 = 0.0184 N*m > K_sp = 0.00744 N*m: sin(theta) > 1.
     with pytest.raises(ValueError, match="no pitch equilibrium"):
         plant.equilibrium_pitch(24.0, 24.0)
@@ -220,3 +234,34 @@ def test_paper_set_falls_with_24_volt_limit(paper):
     assert theta.min() > -math.pi - 0.1            # swinging about -pi/2, not looping
     assert np.all(theta <= 1e-12)                  # never rose above the start
     assert theta[int(0.5 / 0.002)] < -2.5          # after 0.5 s it is near -pi
+
+
+@pytest.mark.parametrize("set_name", ["aero2", "paper"])
+def test_energy_and_yaw_momentum_are_conserved_without_damping_or_input(set_name, request):
+    """No damping, friction or input, fast pitch motion while yawing (M' large): the energy
+    1/2 M_pp theta'^2 + 1/2 M_yy(theta) psi'^2 + U(theta) and the yaw momentum M_yy psi'
+    (psi is cyclic) stay what they were, to RK4's accuracy at 1 ms, over 10 s. U is written
+    here: K_sp (1 - cos theta) + m_h g l_cm sin theta; M_yy = Jy + c cos^2 - Jy_pitch sin^2."""
+    p = request.getfixturevalue(set_name).with_values(Dp=0.0, Dy=0.0, Fc_yaw=0.0, tau_rotor=0.0)
+    if set_name == "aero2":
+        assert p.Jy_pitch > 0  # the Aero 2's M' comes from Jy_pitch alone (m_h = 0)
+    c = p.m_h * p.l_cm**2
+
+    def yaw_inertia(theta):
+        return p.Jy + c * math.cos(theta) ** 2 - p.Jy_pitch * math.sin(theta) ** 2
+
+    def energy(x):
+        theta, _, theta_dot, psi_dot = x[:4]
+        return (0.5 * (p.Jp + c) * theta_dot**2 + 0.5 * yaw_inertia(theta) * psi_dot**2
+                + p.K_sp * (1.0 - math.cos(theta)) + p.m_h * p.g * p.l_cm * math.sin(theta))
+
+    plant = Aero2Plant(p, max_substep=0.001)
+    state = (0.6, 0.0, 2.0, 3.0, 0.0, 0.0)
+    e0, momentum0 = energy(state), yaw_inertia(state[0]) * state[3]
+    pitch_seen = []
+    for _ in range(1000):
+        state = plant.step(state, 0.0, 0.0, 0.0, 0.0, 0.01)
+        pitch_seen.append(state[0])
+    assert max(pitch_seen) - min(pitch_seen) > 0.5  # the pitch really moved
+    assert energy(state) == pytest.approx(e0, rel=1e-8)
+    assert yaw_inertia(state[0]) * state[3] == pytest.approx(momentum0, rel=1e-8)

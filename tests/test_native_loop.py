@@ -157,6 +157,7 @@ def test_a_compile_error_is_reported_not_raised(tmp_path, monkeypatch):
     ("instance_leak.py", ["--cycles", "3"], ("KB per cycle", "classes alive", "sys.path entries")),
     ("cosim_speed.py", ["--repeat", "1"],
      ("3 FMUs (estimator), native", "2 FMUs (no estimator), native", "direct in-process")),
+    ("passivity_term.py", [], ("passivity: complete", "|1/2 M'_yy s_psi|: max", "gamma_psi")),
 ])
 def test_speed_benchmarks_run(script, args, expected):
     """The speed scripts run and print their figures (which no test checks: they are the

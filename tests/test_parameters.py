@@ -127,3 +127,17 @@ def test_parameter_doc_matches_parameter_names():
     """The plant FMU documents exactly the fields of PlantParameters."""
     assert set(PARAMETER_DOC) == set(PARAMETER_NAMES)
     assert len(PARAMETER_DOC) == len(PARAMETER_NAMES)
+
+
+def test_jy_pitch_must_keep_the_yaw_inertia_positive_at_every_pitch(tmp_path):
+    """Jy_pitch < 0 is refused like any inertia; so is Jy_pitch >= Jy (at theta = 90 deg the
+    yaw inertia Jy - Jy_pitch would not be positive); from a file the line names the file."""
+    with pytest.raises(ParameterError, match="Jy_pitch = -0.001 is invalid: must be >= 0"):
+        PlantParameters(Jy_pitch=-0.001)
+    with pytest.raises(ParameterError, match="Jy_pitch = 0.0238 is invalid: must be below Jy"):
+        PlantParameters(Jy_pitch=0.0238)
+    assert PlantParameters(Jy_pitch=0.0237).Jy_pitch == 0.0237
+    bad = tmp_path / "bad_inertia.toml"
+    bad.write_text("Jy = 0.02\nJy_pitch = 0.0219\n")
+    with pytest.raises(ParameterError, match=r"bad_inertia.toml: .*Jy_pitch = 0.0219 .* below Jy = 0.02"):
+        load_parameter_set(bad)

@@ -30,7 +30,11 @@ DURATION = 20.0
 
 
 def _rhs(params, u_p, u_y):
-    """General model: M q'' + C q' + F q' + G + f_c = D_t Lambda w, w' = (u - w)/tau."""
+    """General model: M q'' + C q' + F q' + G + f_c = D_t Lambda w, w' = (u - w)/tau.
+
+    Written here from the kinetic energy T = 1/2 M_pp theta'^2 + 1/2 M_yy(theta) psi'^2 with
+    M_yy = Jy + c cos^2 theta - Jy_pitch sin^2 theta (Lagrange: the pitch equation gets
+    -1/2 dM_yy/dtheta psi'^2, the yaw one d/dt(M_yy psi')), not taken from the code."""
     p = params
     c = p.m_h * p.l_cm**2
 
@@ -42,11 +46,12 @@ def _rhs(params, u_p, u_y):
             w_p, w_y, dw_p, dw_y = u_p, u_y, 0.0, 0.0
         tau_p = p.D_t * (p.Kpp * w_p + p.Kpy * w_y)
         tau_y = p.D_t * (p.Kyp * w_p + p.Kyy * w_y)
-        sc = math.sin(theta) * math.cos(theta)
-        theta_ddot = (tau_p - c * sc * psi_dot**2 - p.Dp * theta_dot
+        m_yy = p.Jy + c * math.cos(theta) ** 2 - p.Jy_pitch * math.sin(theta) ** 2
+        dm_yy = -2.0 * (c + p.Jy_pitch) * math.sin(theta) * math.cos(theta)  # dM_yy/dtheta
+        theta_ddot = (tau_p + 0.5 * dm_yy * psi_dot**2 - p.Dp * theta_dot
                       - p.m_h * p.g * p.l_cm * math.cos(theta) - p.K_sp * math.sin(theta)) / (p.Jp + c)
-        psi_ddot = (tau_y + 2 * c * sc * psi_dot * theta_dot - p.Dy * psi_dot
-                    - p.Fc_yaw * math.tanh(psi_dot / p.omega_c_yaw)) / (p.Jy + c * math.cos(theta) ** 2)
+        psi_ddot = (tau_y - dm_yy * theta_dot * psi_dot - p.Dy * psi_dot
+                    - p.Fc_yaw * math.tanh(psi_dot / p.omega_c_yaw)) / m_yy
         return [theta_dot, psi_dot, theta_ddot, psi_ddot, dw_p, dw_y]
 
     return f

@@ -5,7 +5,7 @@ import argparse
 from pathlib import Path
 
 from cosim.compare.comparison import (CONTROLLERS, DEFAULT_COMPARE_OUT, EXTRA_SCENARIOS, SCENARIOS,
-                                      compare)
+                                      VARIANTS, compare)
 from cosim.exceptions import ConfigError
 
 from .study import add_engine_options, check_workers
@@ -20,8 +20,11 @@ def register(subparsers) -> None:
     parser.add_argument("--scenarios", nargs="+", choices=SCENARIOS + EXTRA_SCENARIOS,
                         default=list(SCENARIOS),
                         help="cases (default: %(default)s; also strong_disturbance, noise "
-                             "comparable to gamma)")
-    parser.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS))
+                             "comparable to gamma, and passivity, fast pitch while yawing)")
+    parser.add_argument("--controllers", nargs="+", choices=CONTROLLERS + tuple(VARIANTS),
+                        default=list(CONTROLLERS),
+                        help="controllers (default: %(default)s; also IPBSMC_no_passivity, "
+                             "IPBSMC without its passivity term, for the ablation)")
     parser.add_argument("--seeds", type=int, default=10,
                         help="noise seeds (and plant draws of 'mismatch') per case (default 10)")
     parser.add_argument("--gains", choices=("default", "tuned"), default="tuned",

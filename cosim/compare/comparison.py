@@ -11,7 +11,9 @@ Fairness, as implemented:
   draw k with noise seed k, the same draws for every controller, whose model stays nominal;
 - gains: ``default`` (each controller's defaults; IPBSMC's are the scenarios') or ``tuned``
   (``cosim/compare/gains/<NAME>_tuned.toml``, each found by ``python -m cosim tune`` on the same
-  objective with the same budget, ``cosim/studies/tune_<name>.toml``).
+  objective with the same budget, ``cosim/studies/tune_<name>.toml``);
+- a variant (:data:`VARIANTS`) is its FMU with its gains and one parameter changed: the
+  ablation ``IPBSMC_no_passivity`` is IPBSMC, tuned gains and all, without -1/2 M' s.
 """
 from __future__ import annotations
 
@@ -32,9 +34,12 @@ from cosim.studies.study import Prepared, execute, prepare
 from cosim.studies.worker import RunOutcome, RunTask
 
 CONTROLLERS = ("IPBSMC", "PID", "LQR", "SMC")
+VARIANTS = {"IPBSMC_no_passivity": ("IPBSMC", {"passivity_term": False})}
+"""Controllers that are another's FMU and gains with some parameters changed."""
 SCENARIOS = ("undisturbed", "disturbed", "mismatch")
-EXTRA_SCENARIOS = ("strong_disturbance",)
-"""Also available: the lab case whose noise is comparable to gamma."""
+EXTRA_SCENARIOS = ("strong_disturbance", "passivity")
+"""Also available: the lab case whose noise is comparable to gamma, and the one where the
+passivity term acts most (fast pitch while yawing)."""
 GAINS_DIR = Path(__file__).parent / "gains"
 DEFAULT_COMPARE_OUT = Path("results") / "compare"
 COLUMNS = (
@@ -74,13 +79,13 @@ def base_scenario(name: str, duration: float | None) -> Scenario:
 
 
 CASE_NOISE = {"undisturbed": False, "disturbed": True, "mismatch": True,
-              "strong_disturbance": True}
+              "strong_disturbance": True, "passivity": True}
 
 
 def case_parameters(case: str) -> list[str]:
     """What varies between the runs of ``case``: the noise seed, and for ``mismatch`` the
     plant parameters of the robustness_mc study."""
-    plant = [d.name for d in load_study("robustness_mc").distributions] if case == "mismatch" else []
+    plant = load_study("robustness_mc").drawn_names if case == "mismatch" else []
     return plant + (["disturbance.seed"] if CASE_NOISE[case] else [])
 
 
@@ -100,12 +105,15 @@ def plan_case(case: str, controller: str, args: argparse.Namespace) -> tuple[Pre
     """The runs of one controller on one case. The noise level (calibrated on the system's
     own controller), the seeds and the plant draws do not depend on ``controller``."""
     base = base_scenario(case, args.duration)
-    scenario = base.for_controller(controller)
-    path = gains_file(controller, args.gains)
+    fmu, changed = VARIANTS.get(controller, (controller, {}))
+    scenario = base.for_controller(fmu)
+    path = gains_file(fmu, args.gains)
     if path is not None:
         scenario = apply_gains(scenario, path)
+    if changed:
+        scenario = scenario.with_changes(controller_values={**scenario.controller_values, **changed})
     prepared = prepare(scenario, case_parameters(case), (), Path(f"compare {case}"), args.system,
-                       args.fmu_dir, controller=controller, noise_scenario=base)
+                       args.fmu_dir, controller=fmu, noise_scenario=base)
     runs = case_values(case, args.seeds, prepared.nominal)
     return prepared, [prepared.task(i, values) for i, values in enumerate(runs)]
 

@@ -9,8 +9,11 @@ controller component, as its model description spells it: ``IPBSMC.lambda_theta`
 Grid values: a list, ``{start, stop, num}`` (evenly spaced, both ends) or ``{start, stop,
 step}`` (from start, up to stop inclusive). Monte Carlo draws, per run, from ``uniform``
 (``relative = r``: nominal x U(1 - r, 1 + r); or ``low``/``high``) or ``normal``
-(``relative = r``: nominal x N(1, r); or ``mean`` (default nominal) and ``std``). With both,
-every grid point gets the same Monte Carlo samples (common random numbers).
+(``relative = r``: nominal x N(1, r); or ``mean`` (default nominal) and ``std``). A relative
+draw may list ``scales = ["Component.variable", ...]``: parameters that are parts of the
+same physical quantity and take the same factor (the yaw inertia Jy and the part of it
+that turns with pitch, Jy_pitch). With both, every grid point gets the same Monte Carlo
+samples (common random numbers).
 """
 from __future__ import annotations
 
@@ -37,8 +40,9 @@ class Distribution:
     """How one parameter is drawn in the Monte Carlo part.
 
     ``kind`` is ``uniform`` or ``normal``; with ``relative`` set the draw is the nominal
-    value times (1 + u), u ~ U(-r, r) or N(0, r); otherwise (low, high) or (mean, std)
-    (a mean of None is the nominal value).
+    value times (1 + u), u ~ U(-r, r) or N(0, r), and each parameter of ``scales`` gets its
+    own nominal times the same factor; otherwise (low, high) or (mean, std) (a mean of None
+    is the nominal value).
     """
 
     name: str
@@ -48,16 +52,19 @@ class Distribution:
     high: float | None = None
     mean: float | None = None
     std: float | None = None
+    scales: tuple[str, ...] = ()
 
-    def draw(self, rng: np.random.Generator, count: int, nominal: float) -> np.ndarray:
-        """``count`` samples."""
+    def draw(self, rng: np.random.Generator, count: int,
+             nominal: dict[str, float]) -> dict[str, np.ndarray]:
+        """``count`` samples of this parameter and of those it scales, by name."""
         if self.relative is not None:
             u = (rng.uniform(-self.relative, self.relative, count) if self.kind == "uniform"
                  else rng.normal(0.0, self.relative, count))
-            return nominal * (1.0 + u)
+            return {name: nominal[name] * (1.0 + u) for name in (self.name, *self.scales)}
         if self.kind == "uniform":
-            return rng.uniform(self.low, self.high, count)
-        return rng.normal(nominal if self.mean is None else self.mean, self.std, count)
+            return {self.name: rng.uniform(self.low, self.high, count)}
+        mean = nominal[self.name] if self.mean is None else self.mean
+        return {self.name: rng.normal(mean, self.std, count)}
 
 
 @dataclass(frozen=True)
@@ -96,7 +103,12 @@ class Study:
     @property
     def parameter_names(self) -> list[str]:
         """Every varied parameter, grid first."""
-        return [name for name, _ in self.grid] + [d.name for d in self.distributions]
+        return [name for name, _ in self.grid] + self.drawn_names
+
+    @property
+    def drawn_names(self) -> list[str]:
+        """The Monte Carlo parameters, each followed by those it scales."""
+        return [n for d in self.distributions for n in (d.name, *d.scales)]
 
     @property
     def size(self) -> int:
@@ -108,7 +120,8 @@ class Study:
         samples: list[dict[str, Any]] = [{}]
         if self.distributions:
             rng = np.random.default_rng(self.seed)
-            columns = {d.name: d.draw(rng, self.count, nominal[d.name]) for d in self.distributions}
+            columns = {name: values for d in self.distributions
+                       for name, values in d.draw(rng, self.count, nominal).items()}
             samples = [{name: float(values[j]) for name, values in columns.items()}
                        for j in range(self.count)]
         names = [name for name, _ in self.grid]
@@ -177,7 +190,12 @@ def _distribution(f: Fields, key: str) -> Distribution:
     else:
         mean, std = sub.get("mean", float, None), sub.get("std", float, None)
         low = high = None
+    scales = sub.get("scales", list, [])
     sub.done()
+    if any(not isinstance(name, str) for name in scales):
+        raise ConfigError(f"{where('.scales')}: must list parameter names (strings), got {scales!r}")
+    if scales and relative is None:
+        raise ConfigError(f"{where('.scales')}: needs a 'relative' draw (the factor they share)")
     for name, value in (("low", low), ("high", high), ("mean", mean), ("std", std)):
         if value is not None and not math.isfinite(value):
             raise ConfigError(f"{where('.' + name)}: must be finite, got {value}")
@@ -190,7 +208,7 @@ def _distribution(f: Fields, key: str) -> Distribution:
         raise ConfigError(f"{where()}: uniform needs 'relative', or 'low' <= 'high'")
     elif kind == "normal" and (std is None or not std >= 0):
         raise ConfigError(f"{where()}: normal needs 'relative', or 'std' >= 0")
-    return Distribution(key, kind, relative, low, high, mean, std)
+    return Distribution(key, kind, relative, low, high, mean, std, tuple(scales))
 
 
 TUNE_PREFIX = "tune_"
