@@ -5,7 +5,7 @@ from __future__ import annotations
 from fmu_slave.controller_interface import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS,
                                             ControllerSlave, common_parameters,
                                             gain_parameters, state_locals)
-from fmu_slave.variables import choice_parameter
+from fmu_slave.variables import choice_parameter, real_output
 from fmu_src.control import GAIN_NAMES, INTEGRAL_INITS, IPBSMCController, IPBSMCGains, IPBSMCLaw
 
 GAIN_DOC = {
@@ -36,6 +36,12 @@ class IPBSMC(ControllerSlave):
     VARIABLES = (
         *CONTROLLER_INPUTS,
         *CONTROLLER_OUTPUTS,
+        real_output("lyapunov_V", "J", "Lyapunov function V = 1/2 s^T M(theta) s of the "
+                                       "controller's model, from the measurements"),
+        real_output("lyapunov_V_dot", "W", "V's rate over the last step, (V(t) - V(t - h)) / h "
+                                           "(0 until a step has been taken)"),
+        real_output("reaching_rate", "W", "-sum gamma_i s_i sigma(s_i): V' with a perfect "
+                                          "model and no limit; V' above it breaks the identity"),
         *gain_parameters(IPBSMCGains(), GAIN_DOC, positive=("phi",)),
         choice_parameter("integral_init", "surface", INTEGRAL_INITS,
                          "How the error integrals start: so that s(0) = 0 (no reaching phase; "
@@ -47,3 +53,10 @@ class IPBSMC(ControllerSlave):
 
     def make_controller(self, model, gains):
         return IPBSMCController(IPBSMCLaw(model, IPBSMCGains(**gains)), self.integral_init)
+
+    def _evaluate(self, t, h=0.0):
+        super()._evaluate(t, h)
+        value, self.reaching_rate = self._controller.law.lyapunov(self.theta, self.s_theta,
+                                                                  self.s_psi)
+        self.lyapunov_V_dot = (value - self.lyapunov_V) / h if h > 0 else 0.0
+        self.lyapunov_V = value

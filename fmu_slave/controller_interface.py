@@ -1,6 +1,6 @@
 """The controller FMUs' shared interface and their common slave: measurements and
 references in, limited voltages, sliding variables and errors out (every controller FMU has
-exactly these inputs and outputs), the controller's own model of the plant as
+exactly these inputs and outputs; IPBSMC adds its Lyapunov diagnostics as outputs), the controller's own model of the plant as
 parameters, an optional internal sinusoidal reference, and the controller's state registered
 as locals (so FMU get/set/serialize state restores it).
 

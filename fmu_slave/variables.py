@@ -32,6 +32,8 @@ UNIT_BASE = {
     "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
     "N.m/rad.s": {"kg": 1, "m": 2, "s": -3, "rad": -1},
     "N/V": {"s": 1, "A": 1, "m": -1},
+    "J": {"kg": 1, "m": 2, "s": -2},  # 1/2 s'Ms with rad counted as 1, as SI does
+    "W": {"kg": 1, "m": 2, "s": -3},
     "1": {},
 }
 

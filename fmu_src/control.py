@@ -205,6 +205,18 @@ class IPBSMCLaw:
                  - k.gamma_psi * self._switch(s_psi))
         return tau_p, tau_y
 
+    def lyapunov(self, theta: float, s_theta: float, s_psi: float) -> tuple[float, float]:
+        """(V, rate): V = 1/2 s^T M(theta) s of the law's model (J) and the rate the law
+        gives it with a perfect model and no limit, -sum gamma_i s_i sigma(s_i) (W; the
+        identity of eqs. 14-20, docs/model.md). A measured V' above that rate shows where
+        the model, the estimator or the lag break the reaching condition."""
+        m_pitch, m_yaw = self.dynamics.inertia(theta)
+        k = self.gains
+        value = 0.5 * (m_pitch * s_theta * s_theta + m_yaw * s_psi * s_psi)
+        rate = -(k.gamma_theta * s_theta * self._switch(s_theta)
+                 + k.gamma_psi * s_psi * self._switch(s_psi))
+        return value, rate
+
     def evaluate(self, measured: tuple[float, float, float, float],
                  reference_theta: tuple[float, float, float],
                  reference_psi: tuple[float, float, float],

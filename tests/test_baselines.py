@@ -286,14 +286,18 @@ def test_smc_surface_has_no_integral(aero2):
 # --- the FMUs ------------------------------------------------------------------------------
 
 def test_fmus_validate_with_ipbsmc_interface(built_fmus):
-    """Exactly IPBSMC's inputs and outputs (names, causality, units), and a clean validation."""
+    """Exactly IPBSMC's inputs and outputs (names, causality, units), but for IPBSMC's own
+    Lyapunov diagnostics (outputs no shipped system connects), and a clean validation."""
     def interface(name):
         return {(v.name, v.causality, v.unit) for v in built_fmus[name].model_description.modelVariables
                 if v.causality in ("input", "output")}
+    diagnostics = {("lyapunov_V", "output", "J"), ("lyapunov_V_dot", "output", "W"),
+                   ("reaching_rate", "output", "W")}
+    assert diagnostics <= interface("IPBSMC")
     for name in BASELINES:
         fmu = built_fmus[name]
         assert validate_fmu(str(fmu.path)) == [], name
-        assert interface(name) == interface("IPBSMC"), name
+        assert interface(name) == interface("IPBSMC") - diagnostics, name
         cs = ET.fromstring(zipfile.ZipFile(fmu.path).read("modelDescription.xml")).find("CoSimulation")
         assert cs.get("canGetAndSetFMUstate") == "true"
 

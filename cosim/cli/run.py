@@ -65,6 +65,9 @@ def add_common_options(parser: argparse.ArgumentParser) -> None:
     hil.add_argument("--emulator-preset", default=d.emulator_preset,
                      help=f"parameter set of a started emulator (default {d.emulator_preset})")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    parser.add_argument("--plot-lyapunov", action="store_true",
+                        help="also lyapunov.png: IPBSMC's V = 1/2 s'Ms and its rate against "
+                             "-sum gamma s tanh(s/phi), where the reaching condition holds")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -144,7 +147,7 @@ def run_cases(names: list[str], args) -> int:
                 result.notes.append(warning)
             hil_notes = hil_warnings(result.hil) if result.hil is not None else []
             result.notes.extend(hil_notes)
-            summary = files.finish(result, plots=not interrupted)
+            summary = files.finish(result, plots=not interrupted, lyapunov=args.plot_lyapunov)
             summaries[label if len(variants) > 1 else variant.name] = summary
             rtf = summary["real_time_factor"]
             print(f"{label}: {result.status}, {summary['steps_recorded']} steps in "

@@ -10,6 +10,8 @@ from cosim.master.recording import Layout
 
 AXES = (("theta", "Pitch", "rad"), ("psi", "Yaw", "rad"))
 """(variable, label, unit) of the two axes the plots show."""
+LYAPUNOV = ("lyapunov_V", "lyapunov_V_dot", "reaching_rate")
+"""The IPBSMC FMU's Lyapunov diagnostics, kept when a run records them."""
 MAX_POINTS = 4000
 """Most points a plotted line gets (two more for the last, partial bin): a longer run is
 shown by the smallest and largest value
@@ -47,7 +49,7 @@ class PlotPoints:
             lines[f"{axis}_ref"] = chunk[f"{axis}_ref"]
             lines[f"{axis}_shown"] = true
             lines[f"e_{axis}"] = true - chunk[f"{axis}_ref"]
-        for name in ("Vp", "Vy", "dVp", "dVy"):
+        for name in ("Vp", "Vy", "dVp", "dVy", *LYAPUNOV):
             if name in chunk:
                 lines[name] = chunk[name]
         return lines

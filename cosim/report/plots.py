@@ -86,6 +86,26 @@ def plot_sensing(result: RunResult, c: dict[str, np.ndarray], path: Path) -> Pat
     return _save(fig, path)
 
 
+def plot_lyapunov(result: RunResult, points: PlotPoints, path: Path) -> Path:
+    """lyapunov.png: V = 1/2 s^T M s, and its rate over each step against -sum gamma_i s_i
+    sigma(s_i), the rate the law gives it with a perfect model: where the measured rate is
+    above, the reaching condition of the paper's proof does not hold (the model, the
+    estimator, the lag or the limit)."""
+    fig, axes = _figure(f"{result.scenario.name}: Lyapunov function (paper eqs. 14-20)")
+    top, bottom = axes
+    top.plot(*points.line("lyapunov_V"), lw=1.0)
+    top.set_yscale("symlog", linthresh=1e-9)
+    top.set_ylabel("V = 1/2 s'Ms (J)")
+    bottom.plot(*points.line("lyapunov_V_dot"), lw=0.8, label="V' measured (per step)")
+    bottom.plot(*points.line("reaching_rate"), lw=1.0, label="-sum gamma s sigma(s)")
+    bottom.set_yscale("symlog", linthresh=1e-6)
+    bottom.set_ylabel("rate (W)")
+    bottom.legend(loc="upper right")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
 def _save(fig, path: Path) -> Path:
     # Under a private name, then renamed: a stopped run leaves no cut-short plot.
     partial = path.with_name(f".{path.name}.partial-{os.getpid()}")

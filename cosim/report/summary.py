@@ -95,7 +95,7 @@ def summarize(result: RunResult, metrics: RunMetrics) -> dict[str, Any]:
 
 
 RUN_FILES = ("results.csv", "metrics.json", "hil_report.json", "tracking.png", "errors.png",
-             "voltages.png", "disturbances.png", "sensing.png")
+             "voltages.png", "disturbances.png", "sensing.png", "lyapunov.png")
 """What a run writes into its folder."""
 
 
@@ -147,9 +147,11 @@ class RunFiles:
         return [self.results, self.metrics, self.hil_report,
                 *([self.points] if self.points is not None else [])]
 
-    def finish(self, result: RunResult, plots: bool = True) -> dict[str, Any]:
+    def finish(self, result: RunResult, plots: bool = True,
+               lyapunov: bool = False) -> dict[str, Any]:
         """metrics.json, the final hil_report.json and (with ``plots``) the PNG plots, each
-        put in place whole; returns the summary."""
+        put in place whole, lyapunov.png too with ``lyapunov`` (when the controller reports
+        its Lyapunov function); returns the summary."""
         summary = summarize(result, self.metrics)
         text = json.dumps(summary, indent=2, allow_nan=True) + "\n"
         replace_atomically(self.out_dir / "metrics.json", lambda handle: handle.write(text))
@@ -157,8 +159,10 @@ class RunFiles:
             report = hil_report_json({"status": result.status, **result.hil})
             replace_atomically(self.out_dir / "hil_report.json", lambda handle: handle.write(report))
         if plots and self.points is not None and result.steps_recorded > 1:
-            from .plots import plot_run
+            from .plots import plot_lyapunov, plot_run
             plot_run(result, self.out_dir, self.points)
+            if lyapunov and "lyapunov_V" in self.points.lines:
+                plot_lyapunov(result, self.points, self.out_dir / "lyapunov.png")
         return summary
 
 
