@@ -403,6 +403,10 @@ def test_compare_end_to_end(fmu_dir, tmp_path, capsys):
         for axis in ("theta", "psi"):
             assert (out / f"overlay_{case}_{axis}.png").stat().st_size > 0
     assert (out / "compare.md").read_text().startswith("| scenario | controller |")
+    paired = (out / "compare_paired.md").read_text().splitlines()
+    assert len(paired) == 2 + 3 * 3  # PID, LQR, SMC against IPBSMC, run by run, per case
+    assert all(f"| IPBSMC | {1 if row.startswith('| undisturbed') else 2} |" in row
+               for row in paired[2:])
 
 
 def test_compare_runs_the_passivity_ablation_on_its_trajectory(fmu_dir, tmp_path):

@@ -33,6 +33,8 @@ from cosim.studies.file import load_study
 from cosim.studies.study import Prepared, execute, prepare
 from cosim.studies.worker import RunOutcome, RunTask
 
+from .paired import compare_paired, encoder_counts, format_paired
+
 CONTROLLERS = ("IPBSMC", "PID", "LQR", "SMC")
 VARIANTS = {"IPBSMC_no_passivity": ("IPBSMC", {"passivity_term": False})}
 """Controllers that are another's FMU and gains with some parameters changed."""
@@ -137,8 +139,10 @@ def compare(args: argparse.Namespace) -> int:
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
+    paired = []
     overlays: dict[str, dict[str, dict[str, np.ndarray]]] = {}
     for case in args.scenarios:
+        by_controller: dict[str, list[RunOutcome]] = {}
         for controller in args.controllers:
             prepared, tasks = plan_case(case, controller, args)
             with make_engine(prepared.payload, args.workers, args.dask) as engine:
@@ -149,6 +153,7 @@ def compare(args: argparse.Namespace) -> int:
                 print(f"warning: {case} {controller}: {len(failed)} runs failed: {failed[0].error}")
             rows.append({"scenario": case, "controller": controller, "runs": len(outcomes),
                          "failed": len(failed), **summarize_case(outcomes)})
+            by_controller[controller] = outcomes
             first = tasks[0]
             scenario = first.scenario
             if first.disturbance_std is not None:  # the run's own noise, not a new calibration
@@ -156,9 +161,19 @@ def compare(args: argparse.Namespace) -> int:
                     disturbance=replace(scenario.disturbance, std=first.disturbance_std))
             result = run_scenario(scenario, prepared.spec, args.fmu_dir, progress=False)
             overlays.setdefault(case, {})[controller] = result.columns
+        plant = base_scenario(case, args.duration).plant_parameters()
+        counts = encoder_counts(plant.counts_pitch, plant.counts_yaw)
+        reference, *others = args.controllers
+        paired += [(case, other, reference, compare_paired(by_controller[other],
+                                                           by_controller[reference], counts))
+                   for other in others]
     write_tables(rows, out)
+    if paired:
+        (out / "compare_paired.md").write_text(format_paired(paired) + "\n", encoding="utf-8")
     print(format_brief(rows))
-    print("(means over the runs; compare.md has every column with its standard deviation)")
+    print("(means over the runs; compare.md has every column with its standard deviation"
+          + (f", compare_paired.md each controller against {args.controllers[0]} run by run"
+             if paired else "") + ")")
     if not args.no_plots:
         from .plots import plot_overlays
         for case, by_controller in overlays.items():
