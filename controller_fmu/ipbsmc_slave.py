@@ -38,8 +38,8 @@ class IPBSMC(ControllerSlave):
         *CONTROLLER_OUTPUTS,
         real_output("lyapunov_V", "J", "Lyapunov function V = 1/2 s^T M(theta) s of the "
                                        "controller's model, from the measurements"),
-        real_output("lyapunov_V_dot", "W", "V's rate over the last step, (V(t) - V(t - h)) / h "
-                                           "(0 until a step has been taken)"),
+        real_output("lyapunov_V_dot", "W", "V's rate since the previous evaluation, "
+                                           "(V(t) - V(t_prev)) / (t - t_prev) (0 at the first)"),
         real_output("reaching_rate", "W", "-sum gamma_i s_i sigma(s_i): V' with a perfect "
                                           "model and no limit; V' above it breaks the identity"),
         *gain_parameters(IPBSMCGains(), GAIN_DOC, positive=("phi",)),
@@ -48,7 +48,8 @@ class IPBSMC(ControllerSlave):
                          "0 on an axis with lambda_i = 0), or at 0"),
         *common_parameters(),
         *state_locals((("e_int_theta", "rad.s", "Integral of the pitch error (controller state)"),
-                       ("e_int_psi", "rad.s", "Integral of the yaw error (controller state)"))),
+                       ("e_int_psi", "rad.s", "Integral of the yaw error (controller state)"),
+                       ("lyapunov_t", "s", "Time of the last evaluation of lyapunov_V"))),
     )
 
     def make_controller(self, model, gains):
@@ -58,5 +59,9 @@ class IPBSMC(ControllerSlave):
         super()._evaluate(t, h)
         value, self.reaching_rate = self._controller.law.lyapunov(self.theta, self.s_theta,
                                                                   self.s_psi)
-        self.lyapunov_V_dot = (value - self.lyapunov_V) / h if h > 0 else 0.0
-        self.lyapunov_V = value
+        # Over the time since the last evaluation, not the step about to be taken: an
+        # importer may vary h, and the first doStep repeats the initialisation's instant
+        # (h = 0 is the initialisation itself: no earlier value to difference with).
+        elapsed = t - self.lyapunov_t
+        self.lyapunov_V_dot = (value - self.lyapunov_V) / elapsed if h > 0 and elapsed > 0 else 0.0
+        self.lyapunov_V, self.lyapunov_t = value, t

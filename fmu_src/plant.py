@@ -81,7 +81,8 @@ class Aero2Plant:
         """
         p = self.params
         if self.dynamics.gravity_torque != 0.0 or self.dynamics.coupling_inertia != 0.0:
-            raise ValueError("equilibrium_pitch needs m_h*g*l_cm = 0 and Jy_pitch = 0")
+            raise ValueError("equilibrium_pitch needs m_h = 0 and Jy_pitch = 0 (no gravity "
+                             "term, no yaw inertia that changes with pitch)")
         tau_p, _ = self.dynamics.torques(*self.rotor_inputs(Vp, Vy, 0.0, 0.0))
         ratio = tau_p / p.K_sp if p.K_sp > 0 else math.inf
         if abs(ratio) > 1.0:

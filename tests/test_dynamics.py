@@ -186,7 +186,7 @@ def test_aero2_equilibrium_under_constant_voltages(aero2):
 def test_equilibrium_pitch_limits(aero2, paper):
     """No equilibrium beyond K_sp, and none defined with the paper's gravity term or a
     pitch-dependent yaw inertia."""
-    with pytest.raises(ValueError, match="Jy_pitch = 0"):
+    with pytest.raises(ValueError, match="Jy_pitch = 0 "):
         Aero2Plant(aero2).equilibrium_pitch(1.0, 0.0)
     plant = Aero2Plant(aero2.with_values(Jy_pitch=0.0))
     # 0.16743*(0.00321 + 0.00137)*24 = 0.0184 N*m > K_sp = 0.00744 N*m: sin(theta) > 1.

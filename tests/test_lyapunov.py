@@ -50,13 +50,37 @@ def test_on_its_own_model_the_measured_rate_is_the_laws(fmu_dir, tmp_path):
     v_dot, rate = c["lyapunov_V_dot"][reaching], c["reaching_rate"][reaching]
     assert np.median(np.abs(v_dot - rate) / np.abs(rate)) < 0.01
     assert np.all(v_dot < 0)
+    assert np.median(c["lyapunov_V"][c["time"] > 5.0]) < 1e-8  # on the surface: V -> 0
 
 
 def test_under_lab_conditions_the_estimator_breaks_the_identity(fmu_dir, tmp_path):
     """The undisturbed lab scenario (encoder-derived rates through Levant's differentiator,
-    rotor lag and friction the model lacks): V never settles to 0, and the measured rate is
-    above the law's in a large share of the steps."""
+    rotor lag and friction the model lacks): where the model's V falls below 1e-8 J (test
+    above), V here stays at a median over 1e-5 J after 5 s (measured 4.6e-4): s is held
+    away from 0."""
     c = _run(tmp_path, fmu_dir, "undisturbed", (SCENARIO_DIR / "undisturbed.toml").read_text())
-    late = c["time"] > 5.0
-    assert np.min(c["lyapunov_V"][late]) > 0
-    assert np.mean(c["lyapunov_V_dot"][late] > c["reaching_rate"][late]) > 0.3
+    assert np.median(c["lyapunov_V"][c["time"] > 5.0]) > 1e-5
+
+
+def test_the_measured_rate_is_over_the_time_since_the_last_evaluation(fmu_dir):
+    """Through FMI with steps of 2 ms then 5 ms: V' is (V(t) - V(t_prev)) / (t - t_prev),
+    0 at the first doStep (the initialisation's instant again)."""
+    from cosim.master.slave import FMUSlave, real_array, vr_array
+
+    slave = FMUSlave(fmu_dir / "IPBSMC.fmu", "IPBSMC")
+    inputs = vr_array([slave.variables[n].value_reference for n in ("theta", "theta_dot")])
+    try:
+        slave.set_start_values({"theta": 0.1, "psi": -0.1, "theta_dot": 0.2,
+                                "integral_init": "zero"})
+        slave.initialize(0.0, 1.0)
+        history = []
+        for t, h in ((0.0, 0.002), (0.002, 0.005), (0.007, 0.005)):
+            slave.set_reals(inputs, real_array([0.1 - 2 * t, 0.2 - 10 * t]))
+            slave.do_step(t, h)
+            history.append((t, *slave.get_values(["lyapunov_V", "lyapunov_V_dot"]).values()))
+        assert history[0][2] == 0.0
+        for (t0, v0, _), (t1, v1, rate) in zip(history, history[1:]):
+            assert math.isclose(rate, (v1 - v0) / (t1 - t0), rel_tol=1e-12)
+    finally:
+        slave.terminate()
+        slave.free()

@@ -3,8 +3,10 @@ noise seeds and plant draws, run k against run k), with a 95 % confidence interv
 mean difference from the paired t distribution, and whether the difference is one the
 Aero 2 could see (at least one encoder count of the plant: 2 pi / counts rad).
 
-A difference is called *real* when its interval excludes 0 **and** its mean is at least one
-count: smaller ones are below what the hardware resolves, however many seeds agree.
+A difference is called *real* when its whole interval lies at least one count from 0: one
+whose interval reaches below a count may be smaller than what one encoder reading resolves,
+however many seeds agree on its sign. (Each cell is its own 95 % interval: among many
+cells, some will exclude 0 by chance.)
 """
 from __future__ import annotations
 
@@ -41,13 +43,9 @@ class PairedDifference:
         return self.low > 0 or self.high < 0
 
     @property
-    def visible(self) -> bool:
-        """At least one encoder count (False without counts: nothing to resolve it with)."""
-        return math.isfinite(self.count) and abs(self.mean) >= self.count
-
-    @property
     def real(self) -> bool:
-        return self.excludes_zero and self.visible
+        """The whole interval at least one encoder count from 0 (never without counts)."""
+        return math.isfinite(self.count) and (self.low >= self.count or self.high <= -self.count)
 
 
 def paired_difference(values: np.ndarray, reference: np.ndarray, count: float) -> PairedDifference:
@@ -83,7 +81,7 @@ def encoder_counts(counts_pitch: int, counts_yaw: int) -> dict[str, float]:
 
 def format_paired(rows: list[tuple[str, str, str, dict[str, PairedDifference]]]) -> str:
     """A Markdown table: per case and controller against the reference, each metric's mean
-    difference [95 % interval], marked * when real (interval excludes 0, >= one count)."""
+    difference [95 % interval], marked * when real (the interval a count or more from 0)."""
     labels = [label for label, _, _ in PAIRED_METRICS]
     lines = ["| scenario | controller | against | pairs | " + " | ".join(labels) + " |",
              "|" + "---|" * (4 + len(labels))]

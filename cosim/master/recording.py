@@ -191,13 +191,15 @@ class Recorder:
         self._carry = rows[-1].copy()
         start = time.perf_counter()
         try:
-            for sink in self._inline:
-                sink.add(chunk)
+            # The queued sinks first: what an inline sink hands to the thread (the HIL
+            # report's refresh) then comes after the rows it counts.
             if self._jobs is not None:
                 self._jobs.submit(lambda: [sink.add(chunk) for sink in self._queued])
             else:
                 for sink in self._queued:
                     sink.add(chunk)
+            for sink in self._inline:
+                sink.add(chunk)
         finally:
             self.sink_seconds += time.perf_counter() - start
         self.steps_done = end  # only once every sink has it (or has it queued)
