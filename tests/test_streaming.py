@@ -244,3 +244,46 @@ def test_timing_percentiles_from_bins_by_hand():
     assert report["lateness"]["p99_s"] == pytest.approx(3.201e-3)
     assert report["lateness"]["max_s"] == 0.05
     assert report["round_trip"]["median_s"] == report["round_trip"]["max_s"] == 0.5
+
+
+def test_a_sink_failing_on_the_thread_at_the_last_chunk_leaves_the_file_incomplete(tmp_path):
+    """A device run's sinks run on a thread; when one fails on the run's last chunk the loop
+    has nothing left to submit, so only close learns of it: the results file must then say
+    incomplete (with the reason), never complete, and close raises the error."""
+    import ctypes
+    from types import SimpleNamespace
+
+    from cosim.master.recording import Recorder
+
+    class FailsOnSecondChunk:
+        def __init__(self):
+            self.chunks = 0
+
+        def start(self, layout):
+            pass
+
+        def add(self, chunk):
+            self.chunks += 1
+            if self.chunks == 2:
+                raise OSError(28, "No space left on device")
+
+        def close(self, status):
+            pass
+
+    frame = (ctypes.c_double * 2)(0.0, 0.0)
+    port = SimpleNamespace(name="P", input_names=["u"], output_names=["y"],
+                           slave=SimpleNamespace(variables={"u": SimpleNamespace(unit="V"),
+                                                            "y": SimpleNamespace(unit="rad")}))
+    system = SimpleNamespace(spec=SimpleNamespace(connections=[], plant="P"), ports={"P": port},
+                             ordered_ports=lambda: [port], frame=frame, frame_size=2)
+    path = tmp_path / "results.csv"
+    recorder = Recorder(system, 20, 0.0, 0.002, [FailsOnSecondChunk(), ResultFile(path)],
+                        device_timing=object(), chunk=10, background=True)
+    for begin in (0, 10):
+        recorder.buffer[:] = begin
+        recorder.commit(begin, begin + 10)
+    with pytest.raises(OSError, match="No space"):
+        recorder.close("complete")
+    columns, status = read_result_csv(path)
+    assert status.startswith("incomplete: the results could not be written")
+    assert len(columns["time"]) == 10  # the chunk before the failure, nothing after it

@@ -209,10 +209,10 @@ class Recorder:
         before it fails, and the first error is raised after."""
         errors: list[BaseException] = []
 
-        def close_all(sinks: list[Sink]) -> None:
+        def close_all(sinks: list[Sink], how: str) -> None:
             for sink in sinks:
                 try:
-                    sink.close(status)
+                    sink.close(how)
                 except Exception as exc:  # noqa: BLE001 - raised after the others are closed
                     errors.append(exc)
 
@@ -221,17 +221,20 @@ class Recorder:
             if self._jobs is not None:
                 jobs, self._jobs = self._jobs, None
                 try:
-                    jobs.submit(lambda: close_all(self._queued))
-                except Exception as exc:  # a sink failed before: close the rest here
-                    errors.append(exc)
-                    close_all(self._queued)
+                    jobs.submit(lambda: close_all(self._queued, status))
+                except Exception:  # noqa: BLE001 - a sink failed on the thread: raised below
+                    pass
                 try:
                     jobs.close()
                 except Exception as exc:  # noqa: BLE001
+                    # A sink failed on the thread, and every job after it was skipped (its
+                    # chunks, the closing): the run may have ended as if all was well, but
+                    # the sinks must not say so.
                     errors.append(exc)
+                    close_all(self._queued, f"incomplete: the results could not be written: {exc}")
             else:
-                close_all(self._queued)
-            close_all(self._inline)
+                close_all(self._queued, status)
+            close_all(self._inline, status)
         finally:
             self.sink_seconds += time.perf_counter() - start
         self.sinks = self._inline = self._queued = []
