@@ -189,3 +189,26 @@ def test_a_library_others_could_have_replaced_is_not_loaded(tmp_path, monkeypatc
     monkeypatch.setattr(native_build, "_unavailable", None)
     assert native_build.load_library() is None
     assert "writable by others" in native_build.unavailable_reason()
+
+
+def test_auto_says_why_it_ran_the_python_loop(fmu_dir, tmp_path, monkeypatch, capsys):
+    """--loop auto where the native loop cannot be had (here: a planted library writable by
+    others in the cache): the run completes on the Python loop and says why, on stderr and
+    in metrics.json's notes; --loop python says nothing."""
+    import json
+
+    from cosim.cli import main
+
+    monkeypatch.setattr(native_build, "_library", None)
+    monkeypatch.setattr(native_build, "_unavailable", "library writable by others: not loaded")
+    scenario = tmp_path / "short.toml"
+    text = (Path(__file__).parents[1] / "cosim" / "scenarios" / "verify_undisturbed.toml").read_text()
+    scenario.write_text(text.replace("duration = 30.0", "duration = 0.5"))
+    for loop, expect_note in (("auto", True), ("python", False)):
+        out = tmp_path / loop
+        assert main(["run", "--scenario", str(scenario), "--fmu-dir", str(fmu_dir), "--out",
+                     str(out), "--no-progress", "--no-plots", "--loop", loop]) == 0
+        err = capsys.readouterr().err
+        notes = json.loads((out / "verify_undisturbed" / "metrics.json").read_text())["notes"]
+        said = "writable by others" in err and any("writable by others" in n for n in notes)
+        assert said == expect_note, (loop, err, notes)

@@ -13,6 +13,7 @@ from cosim.fmus.build import DEFAULT_FMU_DIR, FMUS
 from cosim.fmus.lookup import model_identifier
 from cosim.hil.options import HILOptions
 from cosim.hil.report import format_hil_report, hil_warnings
+from cosim.master.native.build import unavailable_reason
 from cosim.master.native.loop import LOOPS
 from cosim.master.runner import run_scenario
 from cosim.master.system import DEFAULT_SYSTEM, load_system
@@ -147,6 +148,10 @@ def run_cases(names: list[str], args) -> int:
                 result.notes.append(warning)
             hil_notes = hil_warnings(result.hil) if result.hil is not None else []
             result.notes.extend(hil_notes)
+            loop_note = _python_loop_note(args.loop, result)
+            if loop_note:
+                result.notes.append(loop_note)
+                print(f"note: {loop_note}", file=sys.stderr)
             summary = files.finish(result, plots=not interrupted, lyapunov=args.plot_lyapunov)
             summaries[label if len(variants) > 1 else variant.name] = summary
             rtf = summary["real_time_factor"]
@@ -166,6 +171,16 @@ def run_cases(names: list[str], args) -> int:
     print()
     print(comparison_table(summaries))
     return 1 if failed else 0
+
+
+def _python_loop_note(loop: str, result) -> str | None:
+    """Why ``--loop auto`` ran the Python loop where it could not build or load the native
+    one (None when it ran native, was asked for Python, or stepped a device)."""
+    if loop != "auto" or result.loop != "python" or result.hil is not None:
+        return None
+    reason = unavailable_reason()
+    return (f"the native step loop is unavailable ({reason}): the Python loop ran, the same "
+            f"results 1.25 to 1.65 times slower" if reason else None)
 
 
 def run_command(args) -> int:
