@@ -162,4 +162,4 @@ def test_an_unwritable_out_is_found_before_the_first_step(fmu_dir, tmp_path, cap
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")
     _refused(capsys, ["run", "--scenario", "verify_undisturbed", "--fmu-dir", str(fmu_dir),
-                      "--out", str(blocker / "out"), "--no-progress"], "a_file")
+                      "--out", str(blocker / "out"), "--no-progress"], "a_file", "--out ")

@@ -135,7 +135,11 @@ def run_cases(names: list[str], args) -> int:
             if warning:
                 print(f"WARNING: {warning}", file=sys.stderr)
             out_dir = args.out / label  # <out>/<scenario>/, for run and the default job alike
-            prepare_out_dir(out_dir)  # writable, and no earlier run's files left in it
+            try:  # writable, and no earlier run's files left in it
+                prepare_out_dir(out_dir)
+            except OSError as exc:
+                raise ConfigError(f"--out {args.out}: cannot write the run's folder {out_dir}: "
+                                  f"{exc.strerror or exc}") from None
             files = RunFiles(out_dir, variant, plots=not args.no_plots)
             interrupted = False
             try:  # the steps go to out_dir as they are recorded; memory stays flat
