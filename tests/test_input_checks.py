@@ -163,3 +163,11 @@ def test_an_unwritable_out_is_found_before_the_first_step(fmu_dir, tmp_path, cap
     blocker.write_text("not a folder")
     _refused(capsys, ["run", "--scenario", "verify_undisturbed", "--fmu-dir", str(fmu_dir),
                       "--out", str(blocker / "out"), "--no-progress"], "a_file", "--out ")
+
+
+@pytest.mark.parametrize("command", [["study", "noise_seeds"], ["tune", "tune_ipbsmc"],
+                                     ["compare", "--scenarios", "undisturbed", "--seeds", "1"]])
+def test_study_tune_and_compare_refuse_an_unwritable_out_in_one_line(tmp_path, capsys, command):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    _refused(capsys, [*command, "--out", str(blocker / "out")], "--out ", "a_file")

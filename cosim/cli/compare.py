@@ -8,7 +8,7 @@ from cosim.compare.comparison import (CONTROLLERS, DEFAULT_COMPARE_OUT, EXTRA_SC
                                       VARIANTS, compare)
 from cosim.exceptions import ConfigError
 
-from .study import add_engine_options, check_workers
+from .study import add_engine_options, check_out_dir, check_workers
 
 
 def register(subparsers) -> None:
@@ -43,4 +43,5 @@ def compare_command(args: argparse.Namespace) -> int:
         raise ConfigError(f"--seeds {args.seeds}: must be >= 1")
     if args.duration is not None and not args.duration > 0:
         raise ConfigError(f"--duration {args.duration}: must be > 0")
+    check_out_dir(args.out)
     return compare(args)

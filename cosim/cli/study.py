@@ -6,6 +6,7 @@ from pathlib import Path
 
 from cosim.exceptions import ConfigError
 from cosim.fmus.build import DEFAULT_FMU_DIR
+from cosim.master.results_file import ensure_writable_dir
 from cosim.master.system import DEFAULT_SYSTEM
 from cosim.studies.file import load_study, shipped_names
 from cosim.studies.study import DEFAULT_STUDY_OUT, run_study
@@ -43,8 +44,17 @@ def check_workers(args: argparse.Namespace) -> None:
         raise ConfigError(f"--workers {args.workers}: must be >= 1")
 
 
+def check_out_dir(path: Path) -> Path:
+    """``path`` made and shown to take files, before any run; else one line naming --out."""
+    try:
+        ensure_writable_dir(path)
+    except OSError as exc:
+        raise ConfigError(f"--out {path}: cannot write there: {exc.strerror or exc}") from None
+    return path
+
+
 def study_command(args: argparse.Namespace) -> int:
     """``python -m cosim study FILE``."""
     check_workers(args)
     study = load_study(args.file)
-    return run_study(study, args.out or DEFAULT_STUDY_OUT / study.name, args)
+    return run_study(study, check_out_dir(args.out or DEFAULT_STUDY_OUT / study.name), args)

@@ -7,7 +7,7 @@ from pathlib import Path
 from cosim.studies.file import shipped_names
 from cosim.studies.tune import DEFAULT_TUNE_OUT, load_tune, tune
 
-from .study import add_engine_options, check_workers
+from .study import add_engine_options, check_out_dir, check_workers
 
 
 def register(subparsers) -> None:
@@ -27,4 +27,4 @@ def tune_command(args: argparse.Namespace) -> int:
     """``python -m cosim tune FILE``."""
     check_workers(args)
     spec = load_tune(args.file)
-    return tune(spec, args.out or DEFAULT_TUNE_OUT / spec.name, args)
+    return tune(spec, check_out_dir(args.out or DEFAULT_TUNE_OUT / spec.name), args)

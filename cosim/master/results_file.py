@@ -113,6 +113,15 @@ def read_result_csv(path: Path) -> tuple[dict[str, np.ndarray], str]:
     return {n: data[:, i] for i, n in enumerate(names)}, status
 
 
+def ensure_writable_dir(path: Path) -> None:
+    """Make the folder ``path`` and show it takes files (a probe written and removed), so that
+    a run finds out before its first step; raises OSError if not."""
+    path.mkdir(parents=True, exist_ok=True)
+    probe = path / f".write-test-{os.getpid()}"
+    probe.write_bytes(b"")
+    probe.unlink()
+
+
 def replace_atomically(path: Path, write: Callable[[TextIO], None], durable: bool = True) -> Path:
     """Write ``path`` through ``write(handle)`` under a private name in the same folder,
     push it to disk (unless not ``durable``: a refresh that the next one replaces), then

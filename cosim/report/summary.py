@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 from typing import Any
 
 from cosim.hil.report import hil_report_json
 from cosim.master.recording import Layout
-from cosim.master.results_file import ResultFile, replace_atomically
+from cosim.master.results_file import ResultFile, ensure_writable_dir, replace_atomically
 from cosim.master.runner import RunResult
 from cosim.scenarios.scenario import Scenario
 
@@ -109,10 +108,7 @@ def prepare_out_dir(out_dir: Path) -> None:
     OSError
         If the folder cannot be made or written (the command line reports it in one line).
     """
-    out_dir.mkdir(parents=True, exist_ok=True)
-    probe = out_dir / f".write-test-{os.getpid()}"
-    probe.write_bytes(b"")
-    probe.unlink()
+    ensure_writable_dir(out_dir)
     for name in RUN_FILES:
         (out_dir / name).unlink(missing_ok=True)
         for partial in out_dir.glob(f".{name}.partial-*"):  # left by a killed run
