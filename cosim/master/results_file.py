@@ -49,7 +49,6 @@ class ResultFile:
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
-        self.rows = 0
         self._fd: int | None = None
         self._names: list[str] = []
 
@@ -72,7 +71,6 @@ class ResultFile:
         rows = np.column_stack([chunk[n] for n in self._names]).tolist()
         # repr: the shortest text that reads back as the same float (inf and nan as such).
         self._write("".join(",".join(map(repr, row)) + "\n" for row in rows).encode("ascii"))
-        self.rows += len(rows)
 
     def close(self, status: str) -> None:
         if self._fd is None:

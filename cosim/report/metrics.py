@@ -275,7 +275,7 @@ class RunMetrics:
             self._axes[axis] = {
                 "true": AxisMetrics(*track), "measured": AxisMetrics(*track),
                 "sliding": SlidingMetrics(self.h, boundary_layer),
-                "late": AxisMetrics(self.h, math.inf, self.late_from),
+                "late": -math.inf,  # max |e| for t >= late_from so far
                 "angle": f"{axis}_true" if f"{axis}_true" in names else axis,
                 "rate": (f"{axis}_dot", f"{axis}_dot_true")
                 if {f"{axis}_dot", f"{axis}_dot_true"} <= names else None,
@@ -288,7 +288,9 @@ class RunMetrics:
             reference = chunk[f"{axis}_ref"]
             e = chunk[tracked["angle"]] - reference
             tracked["true"].add(t, e)
-            tracked["late"].add(t, e)
+            late = np.abs(e[t >= self.late_from])
+            if len(late):
+                tracked["late"] = _max(tracked["late"], late)
             tracked["measured"].add(t, chunk[axis] - reference)
             rate = tracked["rate"]
             tracked["sliding"].add(chunk[tracked["s"]] if tracked["s"] else None,
@@ -314,8 +316,8 @@ class RunMetrics:
 
     def late_error(self) -> dict[str, float]:
         """max |e| of the true angle for t >= ``late_from``, per axis (nan: none so late)."""
-        return {axis: tracked["late"].result()["steady_state_band"] if tracked["late"].n
-                else math.nan for axis, tracked in self._axes.items()}
+        return {axis: tracked["late"] if tracked["late"] != -math.inf else math.nan
+                for axis, tracked in self._axes.items()}
 
 
 def run_metrics(result: dict[str, np.ndarray], h: float, v_max: float,
