@@ -4,8 +4,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cosim.compare.comparison import (CONTROLLERS, DEFAULT_COMPARE_OUT, EXTRA_SCENARIOS, SCENARIOS,
-                                      VARIANTS, compare)
+from cosim.compare.comparison import DEFAULT_COMPARE_OUT, EXTRA_SCENARIOS, SCENARIOS, compare
+from cosim.compare.controllers import CONTROLLERS, GAINS, VARIANTS
 from cosim.exceptions import ConfigError
 
 from .study import add_engine_options, check_out_dir, check_workers
@@ -27,7 +27,7 @@ def register(subparsers) -> None:
                              "IPBSMC without its passivity term, for the ablation)")
     parser.add_argument("--seeds", type=int, default=10,
                         help="noise seeds (and plant draws of 'mismatch') per case (default 10)")
-    parser.add_argument("--gains", choices=("default", "tuned"), default="tuned",
+    parser.add_argument("--gains", choices=GAINS, default="tuned",
                         help="each controller's defaults, or the shipped tuned gains (default)")
     parser.add_argument("--duration", type=float, help="shorten every scenario to this many s")
     parser.add_argument("--out", type=Path, default=DEFAULT_COMPARE_OUT,

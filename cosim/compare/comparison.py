@@ -9,11 +9,8 @@ Fairness, as implemented:
 - ``mismatch`` is the disturbed scenario on N plants drawn with the distributions of the
   ``robustness_mc`` study (inertias, damping, thrust gains uniform within +-20 %, its seed),
   draw k with noise seed k, the same draws for every controller, whose model stays nominal;
-- gains: ``default`` (each controller's defaults; IPBSMC's are the scenarios') or ``tuned``
-  (``cosim/compare/gains/<NAME>_tuned.toml``, each found by ``python -m cosim tune`` on the same
-  objective with the same budget, ``cosim/studies/tune_<name>.toml``);
-- a variant (:data:`VARIANTS`) is its FMU with its gains and one parameter changed: the
-  ablation ``IPBSMC_no_passivity`` is IPBSMC, tuned gains and all, without -1/2 M' s.
+- gains and variants as :mod:`cosim.compare.controllers` says (``default`` or ``tuned``;
+  the ablation ``IPBSMC_no_passivity``).
 """
 from __future__ import annotations
 
@@ -25,24 +22,20 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.exceptions import ConfigError
 from cosim.master.runner import run_scenario
-from cosim.scenarios.scenario import Scenario, apply_gains, load_scenario
+from cosim.scenarios.scenario import Scenario, load_scenario
 from cosim.studies.engine import make_engine
 from cosim.studies.file import load_study
 from cosim.studies.study import Prepared, execute, prepare
 from cosim.studies.worker import RunOutcome, RunTask
 
+from .controllers import controller_scenario
 from .paired import compare_paired, encoder_counts, format_paired
 
-CONTROLLERS = ("IPBSMC", "PID", "LQR", "SMC")
-VARIANTS = {"IPBSMC_no_passivity": ("IPBSMC", {"passivity_term": False})}
-"""Controllers that are another's FMU and gains with some parameters changed."""
 SCENARIOS = ("undisturbed", "disturbed", "mismatch")
 EXTRA_SCENARIOS = ("strong_disturbance", "passivity")
 """Also available: the lab case whose noise is comparable to gamma, and the one where the
 passivity term acts most (fast pitch while yawing)."""
-GAINS_DIR = Path(__file__).parent / "gains"
 DEFAULT_COMPARE_OUT = Path("results") / "compare"
 COLUMNS = (
     # (label, how to get it from a run's flat metrics)
@@ -55,16 +48,6 @@ COLUMNS = (
     ("total variation (V)", lambda m: m["Vp.total_variation"] + m["Vy.total_variation"]),
     ("saturated fraction", lambda m: max(m["Vp.saturated_fraction"], m["Vy.saturated_fraction"])),
 )
-
-
-def gains_file(controller: str, gains: str) -> Path | None:
-    """The shipped gains file of ``controller`` (None: its defaults)."""
-    if gains == "default":
-        return None
-    path = GAINS_DIR / f"{controller}_{gains}.toml"
-    if not path.is_file():
-        raise ConfigError(f"--gains {gains}: no {path.name} in {GAINS_DIR}")
-    return path
 
 
 def base_scenario(name: str, duration: float | None) -> Scenario:
@@ -107,13 +90,7 @@ def plan_case(case: str, controller: str, args: argparse.Namespace) -> tuple[Pre
     """The runs of one controller on one case. The noise level (calibrated on the system's
     own controller), the seeds and the plant draws do not depend on ``controller``."""
     base = base_scenario(case, args.duration)
-    fmu, changed = VARIANTS.get(controller, (controller, {}))
-    scenario = base.for_controller(fmu)
-    path = gains_file(fmu, args.gains)
-    if path is not None:
-        scenario = apply_gains(scenario, path)
-    if changed:
-        scenario = scenario.with_changes(controller_values={**scenario.controller_values, **changed})
+    scenario, fmu = controller_scenario(base, controller, args.gains)
     prepared = prepare(scenario, case_parameters(case), (), Path(f"compare {case}"), args.system,
                        args.fmu_dir, controller=fmu, noise_scenario=base)
     runs = case_values(case, args.seeds, prepared.nominal)

@@ -6,8 +6,9 @@ controller component, as its model description spells it: ``IPBSMC.lambda_theta`
 ``Aero2Plant.Jp``, the controller's model copy ``IPBSMC.Jp``) or ``disturbance.seed`` /
 ``disturbance.scale``. See ``cosim/studies/*.toml`` for examples.
 
-Grid values: a list, ``{start, stop, num}`` (evenly spaced, both ends) or ``{start, stop,
-step}`` (from start, up to stop inclusive). Monte Carlo draws, per run, from ``uniform``
+Grid values: a list, ``{start, stop, num}`` (evenly spaced, both ends), ``{start, stop,
+step}`` (from start, up to stop inclusive) or ``{factors = [...]}`` (the nominal value times
+each factor; ``scales = [...]`` lists parameters that take the same factor). Monte Carlo draws, per run, from ``uniform``
 (``relative = r``: nominal x U(1 - r, 1 + r); or ``low``/``high``) or ``normal``
 (``relative = r``: nominal x N(1, r); or ``mean`` (default nominal) and ``std``). A relative
 draw may list ``scales = ["Component.variable", ...]``: parameters that are parts of the
@@ -19,15 +20,18 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from cosim.compare.controllers import CONTROLLERS, GAINS, VARIANTS
 from cosim.exceptions import ConfigError
 from cosim.scenarios.scenario import Scenario, load_scenario
 from cosim.tomlfile import Fields, read_toml, resolve_shipped
+
+from .margins import MarginCriteria, read_criteria
 
 STUDY_DIR = Path(__file__).parent
 """Shipped study and tune files (``python -m cosim study robustness_mc``)."""
@@ -94,6 +98,14 @@ class Study:
     source: Path
     controller: str | None = None
     """A project controller FMU (PID, ...) or .fmu path that replaces the system's."""
+    relative: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    """Grid axes given as factors of the nominal value, each with the parameters it scales."""
+    controllers: tuple[str, ...] = ()
+    """Controllers (:data:`cosim.compare.controllers.CONTROLLERS`, variants) that each run
+    every run of the study, with ``gains``; empty: the system's (or ``controller``)."""
+    gains: str = "tuned"
+    margins: MarginCriteria | None = None
+    """The bounds of a margin study (:mod:`cosim.studies.margins`)."""
 
     def with_count(self, count: int) -> "Study":
         """The same study with ``count`` Monte Carlo samples (same distributions and seed;
@@ -102,8 +114,10 @@ class Study:
 
     @property
     def parameter_names(self) -> list[str]:
-        """Every varied parameter, grid first."""
-        return [name for name, _ in self.grid] + self.drawn_names
+        """Every varied parameter: the grid's (each followed by those it scales), then the
+        Monte Carlo ones."""
+        return [n for name, _ in self.grid for n in (name, *self.relative.get(name, ()))] \
+            + self.drawn_names
 
     @property
     def drawn_names(self) -> list[str]:
@@ -126,17 +140,39 @@ class Study:
                        for j in range(self.count)]
         names = [name for name, _ in self.grid]
         runs = []
-        for point in itertools.product(*(values for _, values in self.grid)):
+        for point in itertools.product(*(values for _, values in self.axis_values(nominal))):
+            values = dict(zip(names, point))
+            for name, factor in zip(names, point):
+                for scaled in self.relative.get(name, ()):
+                    values[scaled] = nominal[scaled] * factor / nominal[name] \
+                        if nominal[name] else nominal[scaled]
             for sample in samples:
-                runs.append({**dict(zip(names, point)), **sample})
+                runs.append({**values, **sample})
         return runs
 
+    def axis_values(self, nominal: dict[str, float]) -> list[tuple[str, tuple[Any, ...]]]:
+        """The grid axes with the values the runs take (factor axes times their nominal)."""
+        return [(name, tuple(nominal[name] * f for f in values) if name in self.relative
+                 else values) for name, values in self.grid]
 
-def _grid_values(f: Fields, key: str) -> tuple[Any, ...]:
+
+def _grid_values(f: Fields, key: str) -> tuple[tuple[Any, ...], tuple[str, ...] | None]:
+    """An axis' values, and for a ``factors`` axis the parameters it scales (else None)."""
     raw = f.data[key]
 
     def where(suffix: str = "") -> str:
         return f"{f.source}: field 'grid.{key}{suffix}'"
+
+    if isinstance(raw, dict) and "factors" in raw:
+        sub = f.table(key)
+        factors, scales = sub.get("factors", list), sub.get("scales", list, [])
+        sub.done()
+        if not factors or not all(isinstance(v, int | float) and not isinstance(v, bool)
+                                  and math.isfinite(v) and v >= 0 for v in factors):
+            raise ConfigError(f"{where('.factors')}: must list finite numbers >= 0, got {factors!r}")
+        if any(not isinstance(name, str) for name in scales):
+            raise ConfigError(f"{where('.scales')}: must list parameter names (strings), got {scales!r}")
+        return tuple(float(v) for v in factors), tuple(scales)
 
     if isinstance(raw, list):
         values = tuple(raw)
@@ -145,7 +181,7 @@ def _grid_values(f: Fields, key: str) -> tuple[Any, ...]:
         if not all(isinstance(v, bool | int | float) for v in values):
             raise ConfigError(f"{where()}: values must be numbers or booleans, got {raw!r}")
         f.get(key, list)
-        return values
+        return values, None
     sub = f.table(key)
     start, stop = sub.get("start", float), sub.get("stop", float)
     num, step = sub.get("num", int, None), sub.get("step", float, None)
@@ -171,7 +207,7 @@ def _grid_values(f: Fields, key: str) -> tuple[Any, ...]:
         values = start + step * np.arange(count)
     integral = all(isinstance(sub.data[k], int) for k in ("start", "stop") if k in sub.data) and \
         (step is None or float(step).is_integer())
-    return tuple(int(round(v)) if integral and num is None else float(v) for v in values)
+    return tuple(int(round(v)) if integral and num is None else float(v) for v in values), None
 
 
 def _distribution(f: Fields, key: str) -> Distribution:
@@ -253,8 +289,10 @@ def load_study(path: Path | str) -> Study:
     scenario = scenario_field(f, path)
     controller = f.get("controller", str, None)
     grid_fields = f.table("grid")
-    grid = tuple((key, _grid_values(grid_fields, key)) for key in grid_fields.data)
+    axes = {key: _grid_values(grid_fields, key) for key in list(grid_fields.data)}
     grid_fields.done()
+    grid = tuple((key, values) for key, (values, _) in axes.items())
+    relative = {key: scales for key, (_, scales) in axes.items() if scales is not None}
     mc = f.table("monte_carlo")
     distributions: tuple[Distribution, ...] = ()
     count = seed = 0
@@ -273,8 +311,11 @@ def load_study(path: Path | str) -> Study:
     study = Study(name=f.name("name", path.stem), description=f.get("description", str, ""),
                   scenario=scenario, grid=grid, distributions=distributions, count=count,
                   seed=seed, plot_metrics=tuple(f.get("plot_metrics", list, ["theta.iae", "psi.iae"])),
-                  source=path, controller=controller)
+                  source=path, controller=controller, relative=relative,
+                  controllers=_controllers(f, path), gains=f.get("gains", str, "tuned"),
+                  margins=read_criteria(f))
     f.done()
+    _check_combination(study, path)
     if not study.parameter_names:
         raise ConfigError(f"{path}: nothing to vary: give a [grid] or a [monte_carlo] table")
     duplicates = {n for n in study.parameter_names if study.parameter_names.count(n) > 1}
@@ -284,3 +325,40 @@ def load_study(path: Path | str) -> Study:
     if study.size > MAX_RUNS:
         raise ConfigError(f"{path}: {study.size} runs exceed the limit of {MAX_RUNS}")
     return study
+
+
+def _controllers(f: Fields, path: Path) -> tuple[str, ...]:
+    names = f.get("controllers", list, [])
+    known = (*CONTROLLERS, *VARIANTS)
+    for name in names:
+        if name not in known:
+            raise ConfigError(f"{path}: field 'controllers': unknown controller {name!r} "
+                              f"(use {', '.join(known)})")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"{path}: field 'controllers' lists a controller twice")
+    return tuple(names)
+
+
+def _check_combination(study: Study, path: Path) -> None:
+    if study.gains not in GAINS:
+        raise ConfigError(f"{path}: field 'gains' must be one of {', '.join(GAINS)}, "
+                          f"got {study.gains!r}")
+    if study.controller and study.controllers:
+        raise ConfigError(f"{path}: give 'controller' or 'controllers', not both")
+    if study.margins is None:
+        return
+    if study.distributions:
+        raise ConfigError(f"{path}: a margin study ([margins]) sweeps a grid: it takes no "
+                          f"[monte_carlo] table")
+    steady_from = study.scenario.metrics.steady_state_from
+    if steady_from >= study.scenario.duration:
+        raise ConfigError(f"{path}: field 'duration': a margin study judges the steady error from "
+                          f"{steady_from:g} s (the scenario's steady_state_from), so it must run "
+                          f"longer than that, got {study.scenario.duration:g} s")
+    if not 1 <= len(study.grid) <= 2:
+        raise ConfigError(f"{path}: a margin study sweeps one or two [grid] axes (a plot per "
+                          f"parameter pair), got {len(study.grid)}")
+    for name, values in study.grid:
+        if name in study.relative and 1.0 not in values:
+            raise ConfigError(f"{path}: field 'grid.{name}.factors': a margin sweep must include "
+                              f"the factor 1 (the nominal value, where the margins are read from)")

@@ -18,10 +18,15 @@ from cosim.report.metrics import METRIC_NAMES
 from cosim.scenarios.scenario import Scenario
 
 
+SAMPLE_TIME = "scenario.step"
+"""The study parameter that sets the loop's communication step (s): the controller's and
+the estimator's sample time."""
+
+
 @dataclass(frozen=True)
 class Target:
-    """Where a study parameter goes: ``role`` is ``plant``, ``controller``, ``estimator`` or
-    ``disturbance``."""
+    """Where a study parameter goes: ``role`` is ``plant``, ``controller``, ``estimator``,
+    ``disturbance`` or ``scenario`` (its ``step``, the sample time of the loop)."""
 
     name: str
     role: str
@@ -57,9 +62,12 @@ def check_names(names: list[str], plot_metrics: tuple[str, ...], spec: SystemSpe
             targets[name] = Target(name, "disturbance", name.split(".")[1],
                                    "Integer" if name.endswith("seed") else "Real", None)
             continue
+        if name == SAMPLE_TIME:
+            targets[name] = Target(name, "scenario", "step", "Real", None)
+            continue
         component, _, variable = name.partition(".")
         if component not in parameters:
-            allowed = ", ".join([*parameters, "disturbance"])
+            allowed = ", ".join([*parameters, "disturbance", SAMPLE_TIME])
             raise ConfigError(f"{source}: parameter {name!r}: unknown component {component!r} "
                               f"(use {allowed})")
         role, variables = parameters[component]
@@ -110,6 +118,8 @@ def nominal_values(scenario: Scenario, targets: dict[str, Target]) -> dict[str, 
     for name, t in targets.items():
         if t.role == "disturbance":
             values[name] = float(getattr(scenario.disturbance, t.variable))
+        elif t.role == "scenario":
+            values[name] = float(scenario.step)
         else:
             values[name] = _number(tables[t.role].get(t.variable, t.start), t.type)
     return values
@@ -129,6 +139,7 @@ def scenario_for_run(scenario: Scenario, targets: dict[str, Target], values: dic
     """The scenario of one run and its noise standard deviation (V, per motor)."""
     tables = {role: dict(_table(scenario, role)) for role in ("plant", "controller", "estimator")}
     disturbance = scenario.disturbance
+    step = scenario.step
     for name, value in values.items():
         t = targets[name]
         if t.type == "Integer" or t.role == "disturbance" and t.variable == "seed":
@@ -137,13 +148,28 @@ def scenario_for_run(scenario: Scenario, targets: dict[str, Target], values: dic
             value = bool(value)
         if t.role == "disturbance":
             disturbance = replace(disturbance, **{t.variable: value})
+        elif t.role == "scenario":
+            step = float(value)
         else:
             tables[t.role][t.variable] = value
     run = scenario.with_changes(plant_values=tables["plant"],
                                 controller_values=tables["controller"],
-                                estimator_values=tables["estimator"], disturbance=disturbance)
+                                estimator_values=tables["estimator"], disturbance=disturbance,
+                                step=step)
+    if step != scenario.step:
+        run.check_size(f"parameter {SAMPLE_TIME!r} = {step!r}")
     if not disturbance.enabled:
         return run, None
     if disturbance.std is not None:
         return run, disturbance.std
     return run, (disturbance.scale * calm_rms[0], disturbance.scale * calm_rms[1])
+
+
+def check_sample_times(scenario: Scenario, targets: dict[str, Target],
+                       runs: list[dict[str, Any]], source: Path) -> None:
+    """Each sample time a study sweeps must make a run of its scenario (checked before any
+    run, not found by the run that has it)."""
+    if SAMPLE_TIME not in targets:
+        return
+    for step in sorted({float(run[SAMPLE_TIME]) for run in runs}):
+        scenario.with_changes(step=step).check_size(f"{source}: parameter {SAMPLE_TIME!r} = {step!r}")

@@ -23,20 +23,22 @@ def _complete(table) -> np.ndarray:
     return np.array([s == "complete" for s in table["status"]], dtype=bool)
 
 
-def plot_study(study: Study, table_path: Path, out_dir: Path) -> list[Path]:
-    """The plots that fit the study's shape; returns the files written."""
+def plot_study(study: Study, table_path: Path, out_dir: Path,
+               nominal: dict[str, float]) -> list[Path]:
+    """The plots that fit the study's shape; returns the files written. ``nominal``: the
+    parameters' nominal values (the base of the grid's factor axes)."""
     table = read_table(table_path)
     if not table:
         return []
     ok = _complete(table)
-    axes = [name for name, _ in study.grid]
+    axes = study.axis_values(nominal)
     written = []
     for metric in study.plot_metrics:
         values = np.where(ok, table[metric], np.nan)
         if len(axes) == 2:
-            written.append(_heat_map(study, table, values, metric, out_dir))
+            written.append(_heat_map(study, axes, table, values, metric, out_dir))
         elif len(axes) == 1:
-            written.append(_line(study, table, values, metric, out_dir))
+            written.append(_line(study, axes, table, values, metric, out_dir))
         else:
             written.append(_distribution(values, metric, study.name, out_dir))
     return written
@@ -56,8 +58,8 @@ def _grid_statistic(table, values, names, points) -> np.ndarray:
     return out
 
 
-def _heat_map(study: Study, table, values, metric: str, out_dir: Path) -> Path:
-    (x_name, x_values), (y_name, y_values) = study.grid
+def _heat_map(study: Study, axes, table, values, metric: str, out_dir: Path) -> Path:
+    (x_name, x_values), (y_name, y_values) = axes
     grid = _grid_statistic(table, values, [x_name, y_name], [x_values, y_values])
     fig, ax = plt.subplots(figsize=(6.5, 5), constrained_layout=True)
     image = ax.imshow(grid.T, origin="lower", aspect="auto", cmap="viridis")
@@ -76,8 +78,8 @@ def _heat_map(study: Study, table, values, metric: str, out_dir: Path) -> Path:
     return path
 
 
-def _line(study: Study, table, values, metric: str, out_dir: Path) -> Path:
-    (name, points), = study.grid
+def _line(study: Study, axes, table, values, metric: str, out_dir: Path) -> Path:
+    (name, points), = axes
     fig, ax = plt.subplots(figsize=(6.5, 4), constrained_layout=True)
     x = np.array([float(p) for p in points])
     median, low, high = [], [], []

@@ -59,13 +59,15 @@ class Prepared:
 
 def prepare(scenario: Scenario, names: list[str], plot_metrics: tuple[str, ...], source: Path,
             system: Path, fmu_dir: Path, controller: str | None = None,
-            noise_scenario: Scenario | None = None) -> Prepared:
+            noise_scenario: Scenario | None = None, calibrate: bool = True) -> Prepared:
     """Check the names, find the nominal values, calibrate the noise, read the FMUs.
 
     ``controller`` (a project FMU name or a .fmu path) replaces the system's controller.
     ``noise_scenario`` is the scenario whose undisturbed run with the system's own
     controller sets the noise level (default: ``scenario``); comparisons pass the same one
-    for every controller and every gains file.
+    for every controller and every gains file. ``calibrate`` False leaves ``calm_rms``
+    None, for a caller that checks several studies before it runs anything and calibrates
+    once (:func:`calibrate_noise`).
     """
     base = load_system(system)
     spec = load_system(system)
@@ -78,7 +80,7 @@ def prepare(scenario: Scenario, names: list[str], plot_metrics: tuple[str, ...],
     check_scenario_values(scenario, spec, paths)
     targets = check_names(names, plot_metrics, spec, paths, source, scenario)
     nominal = nominal_values(scenario, targets)
-    calm_rms = calibrate_noise(noise_scenario or scenario, base, fmu_dir)
+    calm_rms = calibrate_noise(noise_scenario or scenario, base, fmu_dir) if calibrate else None
     blobs = tuple(FMUBlob.read(name, path) for name, path in paths.items())
     return Prepared(scenario, spec, targets, nominal, calm_rms, (spec, blobs))
 
@@ -143,56 +145,94 @@ def execute(engine: Engine, tasks: list[RunTask], table: ResultsTable | None, la
     return outcomes
 
 
-def run_study(study: Study, out_dir: Path, args: argparse.Namespace) -> int:
-    """Run (or resume) ``study`` into ``out_dir``; return the exit status."""
-    prepared = prepare(study.scenario, study.parameter_names, study.plot_metrics, study.source,
-                       args.system, args.fmu_dir, controller=study.controller)
+@dataclass
+class OpenStudy:
+    """A study's output folder opened for its runs: the plan, the table (resumed or new)
+    and the ids still to run."""
+
+    study: Study
+    prepared: Prepared
+    out_dir: Path
+    planned: dict[int, dict[str, Any]]
+    table: ResultsTable
+    missing: list[int]
+
+    def tasks(self, offset: int = 0) -> list[RunTask]:
+        """The missing runs' tasks, their ids shifted by ``offset`` (to share an engine)."""
+        return [self.prepared.task(offset + i, self.planned[i]) for i in self.missing]
+
+    def report_interruption(self, reason: str) -> None:
+        print(f"error: {reason}; {len(self.table.done_ids())} of {len(self.planned)} runs are in "
+              f"{self.table.path}: run again with --resume for the rest", file=sys.stderr)
+
+
+def open_study(study: Study, prepared: Prepared, out_dir: Path, resume: bool) -> OpenStudy:
+    """Write the plan (``study.json``), open ``runs.csv`` (checked against the plan when
+    resuming), and find the runs still to do."""
     planned = dict(enumerate(study.runs(prepared.nominal)))
     out_dir.mkdir(parents=True, exist_ok=True)
     plan = {"study": str(study.source), "runs": len(planned), "parameters": study.parameter_names,
             "nominal": prepared.nominal, "noise_base_of_nominal_V": prepared.calm_rms,
             "fingerprint": prepared.fingerprint()}
     plan_path = out_dir / "study.json"
-    if args.resume and plan_path.is_file():
+    if resume and plan_path.is_file():
         earlier = json.loads(plan_path.read_text(encoding="utf-8")).get("fingerprint")
         if earlier != plan["fingerprint"]:
             raise ConfigError(f"{plan_path}: the study on disk ran another scenario, system or "
                               f"FMUs than this one: use another --out")
-    table = ResultsTable(out_dir / "runs.csv", study.parameter_names, resume=args.resume)
-    status = 0
+    table = ResultsTable(out_dir / "runs.csv", study.parameter_names, resume=resume)
     try:
         table.check_planned(planned)
         missing = [i for i in planned if i not in table.done_ids()]
         plan_path.write_text(json.dumps(plan, indent=2) + "\n", encoding="utf-8")
-        print(f"{study.name}: {len(planned)} runs, {len(planned) - len(missing)} already done, "
-              f"{len(missing)} to run -> {out_dir}")
-        tasks = [prepared.task(i, planned[i]) for i in missing]
-        try:
-            with make_engine(prepared.payload, args.workers, args.dask) as engine:
-                execute(engine, tasks, table, study.name, len(planned),
-                        len(planned) - len(missing), progress=not args.no_progress)
-        except StudyInterrupted as exc:
-            print(f"error: {exc}; {len(table.done_ids())} of {len(planned)} runs are in "
-                  f"{table.path}: run again with --resume for the rest", file=sys.stderr)
-            status = 1
-        except KeyboardInterrupt:
-            print(f"error: interrupted; {len(table.done_ids())} of {len(planned)} runs are in "
-                  f"{table.path}: run again with --resume for the rest", file=sys.stderr)
-            status = 130
-    finally:
+    except BaseException:
         table.close()
-    summary = summarize_table(table.path)
-    write_summary(summary, out_dir)
-    if not args.no_plots and summary["complete"]:
+        raise
+    return OpenStudy(study, prepared, out_dir, planned, table, missing)
+
+
+def finish_study(opened: OpenStudy, plots: bool) -> dict[str, Any]:
+    """Close the table, write the summary and the plots, print the counts; the summary."""
+    opened.table.close()
+    summary = summarize_table(opened.table.path)
+    write_summary(summary, opened.out_dir)
+    if plots and summary["complete"]:
         from .plots import plot_study
-        plot_study(study, table.path, out_dir)
+        plot_study(opened.study, opened.table.path, opened.out_dir, opened.prepared.nominal)
     print(f"{summary['complete']} complete, {summary['failed']} failed of {summary['runs']} "
           f"on disk")
+    return summary
+
+
+def run_study(study: Study, out_dir: Path, args: argparse.Namespace) -> int:
+    """Run (or resume) ``study`` into ``out_dir``; return the exit status. A study with
+    ``controllers`` runs through :func:`cosim.studies.margin_run.run_studies`."""
+    if study.controllers or study.margins is not None:
+        from .margin_run import run_studies
+        return run_studies([study], out_dir, args, nested=False)
+    prepared = prepare(study.scenario, study.parameter_names, study.plot_metrics, study.source,
+                       args.system, args.fmu_dir, controller=study.controller)
+    opened = open_study(study, prepared, out_dir, args.resume)
+    status = 0
+    print(f"{study.name}: {len(opened.planned)} runs, {len(opened.planned) - len(opened.missing)} "
+          f"already done, {len(opened.missing)} to run -> {out_dir}")
+    try:
+        with make_engine(prepared.payload, args.workers, args.dask) as engine:
+            execute(engine, opened.tasks(), opened.table, study.name, len(opened.planned),
+                    len(opened.planned) - len(opened.missing), progress=not args.no_progress)
+    except StudyInterrupted as exc:
+        opened.report_interruption(str(exc))
+        status = 1
+    except KeyboardInterrupt:
+        opened.report_interruption("interrupted")
+        status = 130
+    except BaseException:
+        opened.table.close()
+        raise
+    summary = finish_study(opened, plots=not args.no_plots)
     for metric in study.plot_metrics:
         stats = summary["metrics"].get(metric)
         if stats:
             print(f"  {metric}: median {stats['p50']:.4g} (5-95 %: {stats['p5']:.4g} .. "
                   f"{stats['p95']:.4g})")
     return status
-
-

@@ -1,0 +1,152 @@
+"""Robustness margins: which runs of a study meet the paper's bounds, and, per controller,
+the largest mismatch of each swept parameter it tolerates.
+
+A run **passes** when it completed, the steady-state error of both true angles (max |e| from
+the scenario's ``steady_state_from``, ``theta.steady_state_band`` / ``psi.steady_state_band``)
+is at most ``bound``, and neither motor spent more than ``max_saturated_fraction`` of the
+run at the ±V_max limit ("within ±24 V": a law that rides the limit is not the law).
+
+The **margin** of a parameter is read on the line of the grid through the nominal point
+(every other axis at its nominal value): from the nominal value, outwards in each direction,
+the last value before the first failing one. A margin at the end of the sweep is a lower
+bound on the true one (``at_edge``); a controller that fails at the nominal point has no
+margin.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+from cosim.exceptions import ConfigError
+from cosim.tomlfile import Fields
+
+BOUND_METRICS = ("theta.steady_state_band", "psi.steady_state_band")
+SATURATION_METRICS = ("Vp.saturated_fraction", "Vy.saturated_fraction")
+
+
+@dataclass(frozen=True)
+class MarginCriteria:
+    """The ``[margins]`` table of a study file.
+
+    Attributes
+    ----------
+    bound : float
+        rad: the largest steady-state |e| of either true angle a passing run may have (the
+        paper's 0.05 undisturbed, 0.08 disturbed).
+    max_saturated_fraction : float
+        The largest fraction of the run either motor may spend at the voltage limit.
+    """
+
+    bound: float
+    max_saturated_fraction: float
+
+    def passes(self, status: str, metrics: dict[str, float]) -> bool:
+        """Whether a run of ``status`` with these flat metrics meets the bounds (a metric that
+        is nan, as after a failed run, fails)."""
+        if status != "complete":
+            return False
+        errors = [metrics.get(name, math.nan) for name in BOUND_METRICS]
+        saturated = [metrics.get(name, math.nan) for name in SATURATION_METRICS]
+        return (all(e <= self.bound for e in errors)
+                and all(s <= self.max_saturated_fraction for s in saturated))
+
+
+def read_criteria(f: Fields) -> MarginCriteria | None:
+    """The study file's ``[margins]`` table (None without one)."""
+    sub = f.table("margins")
+    if not sub.data:
+        return None
+    bound = sub.positive("bound")
+    saturated = sub.get("max_saturated_fraction", float, 0.0)
+    sub.done()
+    if not (math.isfinite(bound)):
+        raise ConfigError(f"{f.source}: field 'margins.bound' must be finite, got {bound}")
+    if not 0.0 <= saturated <= 1.0:
+        raise ConfigError(f"{f.source}: field 'margins.max_saturated_fraction' must be from 0 "
+                          f"to 1, got {saturated}")
+    return MarginCriteria(bound, saturated)
+
+
+@dataclass(frozen=True)
+class Margin:
+    """The range of one parameter a controller tolerates around its nominal value.
+
+    ``low``/``high`` are the furthest passing values contiguous with the nominal one (None:
+    the nominal point itself fails); ``low_at_edge``/``high_at_edge``: that value is the
+    end of the sweep, so the true margin is at least as wide.
+    """
+
+    parameter: str
+    nominal: float
+    low: float | None
+    high: float | None
+    low_at_edge: bool
+    high_at_edge: bool
+
+
+def margin_along(parameter: str, values: Sequence[float], nominal: float,
+                 passed: Sequence[bool]) -> Margin:
+    """The margin on a line of a sweep: ``values`` (any order) with ``passed`` for each, one
+    of them the ``nominal`` value."""
+    order = sorted(range(len(values)), key=lambda i: values[i])
+    xs = [float(values[i]) for i in order]
+    ok = [bool(passed[i]) for i in order]
+    centre = min(range(len(xs)), key=lambda i: abs(xs[i] - nominal))
+    if not math.isclose(xs[centre], nominal, rel_tol=1e-9, abs_tol=1e-15):
+        raise ValueError(f"{parameter}: the sweep has no run at the nominal value {nominal}")
+    if not ok[centre]:
+        return Margin(parameter, nominal, None, None, False, False)
+    lo = centre
+    while lo > 0 and ok[lo - 1]:
+        lo -= 1
+    hi = centre
+    while hi < len(xs) - 1 and ok[hi + 1]:
+        hi += 1
+    return Margin(parameter, nominal, xs[lo], xs[hi], lo == 0, hi == len(xs) - 1)
+
+
+def grid_margins(axes: Sequence[tuple[str, Sequence[float]]], nominal: dict[str, float],
+                 rows: Sequence[tuple[dict[str, float], bool]]) -> list[Margin]:
+    """The margin of each grid axis, on the line through the nominal point.
+
+    ``axes``: (name, absolute values) per axis; ``rows``: (the run's parameter values,
+    passed) per run.
+    """
+    margins = []
+    for name, values in axes:
+        others = [n for n, _ in axes if n != name]
+        line = {}
+        for params, passed in rows:
+            if all(math.isclose(params[o], nominal[o], rel_tol=1e-9, abs_tol=1e-15) for o in others):
+                line[float(params[name])] = passed
+        missing = [v for v in values if float(v) not in line]
+        if missing:
+            raise ValueError(f"{name}: no run at {missing[0]} on the line through the nominal point")
+        margins.append(margin_along(name, list(line), nominal[name], list(line.values())))
+    return margins
+
+
+def check_axes_hold_nominal(source: Any, axes: Sequence[tuple[str, Sequence[float]]],
+                            nominal: dict[str, float]) -> None:
+    """A margin is read from the nominal point: each axis must hold its nominal value."""
+    for name, values in axes:
+        if not any(math.isclose(float(v), nominal[name], rel_tol=1e-9, abs_tol=1e-15) for v in values):
+            raise ConfigError(f"{source}: field 'grid.{name}': a margin sweep must include the "
+                              f"nominal value {nominal[name]:.6g} (the margins are read from it)")
+
+
+def format_range(margin: Margin, relative: bool) -> str:
+    """``0.5x .. ≥4x`` (factors of the nominal value) or ``0 .. 0.3`` (values); ``fails``
+    when the nominal point fails."""
+    if margin.low is None:
+        return "fails at nominal"
+
+    def show(value: float) -> str:
+        if relative and margin.nominal != 0:
+            return f"{value / margin.nominal:.3g}x"
+        return f"{value:.3g}"
+
+    low = ("≤" if margin.low_at_edge else "") + show(margin.low)
+    high = ("≥" if margin.high_at_edge else "") + show(margin.high)
+    return f"{low} .. {high}"
