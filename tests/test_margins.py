@@ -235,3 +235,12 @@ def test_study_command_runs_a_margin_study_alone(fmu_dir, tmp_path, capsys):
     table = (out / "margins.md").read_text(encoding="utf-8")
     assert "| tiny | Aero2Plant.D_t (x nominal) | 0.1674 | 1x .. " in table, table
     assert (out / "region.png").stat().st_size > 0  # the 1-D sweep's line plot
+
+
+def test_margin_study_on_a_dask_local_cluster_agrees_with_the_local_pool(fmu_dir, tmp_path):
+    text = TINY.replace('controllers = ["IPBSMC", "PID"]', 'controllers = ["LQR"]')
+    path = write_study(tmp_path, text)
+    assert margins(fmu_dir, tmp_path / "pool", path) == 0
+    assert margins(fmu_dir, tmp_path / "dask", path, extra=("--dask", "local")) == 0
+    for name in ("margins.csv", "tiny/LQR/summary.json"):
+        assert (tmp_path / "pool" / name).read_text() == (tmp_path / "dask" / name).read_text(), name
