@@ -177,6 +177,12 @@ def test_ssd_content(ssp_file, scenario):
     step = experiment.find(".//osp:FixedStepAlgorithm", NS)
     assert float(step.get("baseStepSize")) == scenario.step
     assert step.get("numWorkerThreads") == "0"  # steps in the caller's thread (one GIL)
+    # OMSimulator's importer: the system's kind and step from its own annotation, with the
+    # 'oms' prefix its parser looks for.
+    master = root.find("ssd:System/ssd:Annotations/ssc:Annotation[@type='org.openmodelica']"
+                       "/oms:Annotations/oms:SimulationInformation/oms:FixedStepMaster", NS)
+    assert float(master.get("stepSize")) == scenario.step
+    assert b"<oms:FixedStepMaster " in etree.tostring(root)
 
 
 def test_disturbed_scenario_is_refused(tmp_path, fmu_dir):

@@ -13,9 +13,12 @@ references become the controller's internal sinusoids (``internal_reference = tr
 refused. libcosim reads its step from the DefaultExperiment's ``osp:FixedStepAlgorithm``
 annotation, which asks for no worker threads: pythonfmu FMUs share one interpreter and its
 lock, so threads cannot step them in parallel, and with its default worker threads libcosim
-ran 10 times slower (30 s scenario: 3 s instead of 0.3 s). Element names are written with
-the prefixes ``ssd``, ``ssc``, ``ssv`` and ``osp``: libcosim reads the file with a parser
-that is not namespace-aware and looks for exactly these prefixes.
+ran 10 times slower (30 s scenario: 3 s instead of 0.3 s). OMSimulator's importer takes the
+system's kind and step only from its own annotation on the system (``org.openmodelica``:
+``oms:FixedStepMaster`` with ``stepSize``, a weakly coupled system of FMUs), which is
+written too. Element names are written with the prefixes ``ssd``, ``ssc``, ``ssv``, ``osp``
+and ``oms``: libcosim and OMSimulator read the file with parsers that are not
+namespace-aware and look for exactly these prefixes.
 """
 from __future__ import annotations
 
@@ -35,7 +38,8 @@ from fmu_src.reference import Sinusoid
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
       "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
-      "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations"}
+      "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+      "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"}
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 SSD_NAME = "SystemStructure.ssd"
 REFERENCE_FIELDS = ("amplitude", "frequency", "phase", "offset")
@@ -235,7 +239,7 @@ def build_ssd(scenario: Scenario, spec: SystemSpec, components: list[ExportedCom
     root = etree.Element(f"{ssd}SystemStructureDescription", version="1.0",
                          name=f"{spec.source.stem}_{scenario.name}",
                          generationTool="ipbsmc-aero2 cosim.ssp",
-                         nsmap={k: NS[k] for k in ("ssd", "ssc", "ssv", "osp")})
+                         nsmap=NS)
     if scenario.description:
         root.set("description", scenario.description)
     system = etree.SubElement(root, f"{ssd}System", name=spec.source.stem)
@@ -270,6 +274,16 @@ def build_ssd(scenario: Scenario, spec: SystemSpec, components: list[ExportedCom
             etree.SubElement(connections, f"{ssd}Connection", startElement=conn.source,
                              startConnector=conn.source_var, endElement=conn.target,
                              endConnector=conn.target_var)
+    oms = f"{{{NS['oms']}}}"
+    annotation = etree.SubElement(etree.SubElement(system, f"{ssd}Annotations"),
+                                  f"{ssc}Annotation", type="org.openmodelica")
+    information = etree.SubElement(etree.SubElement(annotation, f"{oms}Annotations"),
+                                   f"{oms}SimulationInformation")
+    # The tolerances are required attributes of OMSimulator's master; a fixed-step master
+    # of FMUs without event iteration does not use them.
+    etree.SubElement(information, f"{oms}FixedStepMaster", description="oms-ma",
+                     stepSize=_xs_double(scenario.step), absoluteTolerance="0.0001",
+                     relativeTolerance="0.0001")
     if used_units:
         root.append(_units_element(f"{ssd}Units", used_units, all_units))
     experiment = etree.SubElement(root, f"{ssd}DefaultExperiment", startTime="0.0",
