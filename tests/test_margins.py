@@ -110,12 +110,13 @@ def test_factor_axes_scale_their_nominal_and_what_they_scale(tmp_path):
 
 
 @pytest.mark.parametrize("edit, named", [
-    (("factors = [0.01, 1.0, 1.1]", "factors = [0.01, 1.1]"), "include the factor 1"),
     (("factors = [0.01, 1.0, 1.1]", "factors = [-1.0, 1.0]"), "grid.Aero2Plant.D_t.factors"),
     (('"PID"]', '"PDI"]'), "unknown controller 'PDI'"),
     (('"PID"]', '"PID"]\ncontroller = "PID"'), "not both"),
     (("plot_metrics = []", 'plot_metrics = []\ngains = "best"'), "field 'gains'"),
     (("bound = 0.09", "bound = -1"), "margins.bound"),
+    (("bound = 0.09\nmax_saturated_fraction = 0.05\n", ""), "margins.bound"),  # [margins] empty
+    (('scales = ["Aero2Plant.Jy_pitch"]', 'scales = ["Aero2Plant.D_t"]'), "grid.Aero2Plant.Jy.scales"),
     (("max_saturated_fraction = 0.05", "max_saturated_fraction = 2"), "max_saturated_fraction"),
     (("duration = 2.5", "duration = 1.0"), "steady_state_from"),
     (('"Aero2Plant.Jy"', '"Aero2Plant.Dy" = [1.0]\n"Aero2Plant.Jy"'), "one or two [grid] axes"),
@@ -143,6 +144,16 @@ def margins(fmu_dir: Path, out: Path, *files: Path, extra: tuple[str, ...] = ())
       '"Aero2Plant.Fc_yaw" = [0.0, 0.01]'), "must include the nominal value 0.0029"),
     (('"Aero2Plant.Jy" = { factors = [1.0, 1.2], scales = ["Aero2Plant.Jy_pitch"] }',
       '"scenario.step" = [0.002, 3.0]'), "scenario.step"),
+    (("factors = [0.01, 1.0, 1.1]", "factors = [0.01, 1.1]"), "must include the nominal value"),
+    # Jy without the part of it that turns with pitch: at 0.5x no plant (Jy_pitch < Jy).
+    (('[1.0, 1.2], scales = ["Aero2Plant.Jy_pitch"] }', '[0.5, 1.0] }'), "Jy_pitch"),
+    (("factors = [0.01, 1.0, 1.1]", "factors = [0.0, 1.0]"), "D_t = 0.0"),
+    # A run whose last sample (1.498 s) comes before the steady error's window (from 1.5 s).
+    (("duration = 2.5", "duration = 1.501"), "before the steady error's window"),
+    (('"Aero2Plant.Jy" = { factors = [1.0, 1.2], scales = ["Aero2Plant.Jy_pitch"] }',
+      '"Aero2Plant.theta_0" = { factors = [1.0, 2.0] }'), "factors cannot scale"),
+    (('"Aero2Plant.Jy" = { factors = [1.0, 1.2], scales = ["Aero2Plant.Jy_pitch"] }',
+      '"IPBSMC.phi" = { factors = [1.0, 2.0] }'), "(PID.fmu) has no parameter 'phi'"),
 ])
 def test_margin_study_refused_before_any_run(fmu_dir, tmp_path, capsys, edit, named):
     assert edit[0] in TINY
@@ -150,7 +161,19 @@ def test_margin_study_refused_before_any_run(fmu_dir, tmp_path, capsys, edit, na
     assert margins(fmu_dir, out, write_study(tmp_path, TINY.replace(*edit))) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and named in err, err
-    assert not list(out.rglob("runs.csv"))
+    assert not list(out.rglob("runs.csv")) and not list(out.rglob("study.json"))
+
+
+def test_a_later_part_that_cannot_write_leaves_no_file_of_the_earlier_ones(fmu_dir, tmp_path,
+                                                                          capsys):
+    first = write_study(tmp_path)
+    second = write_study(tmp_path, TINY.replace('name = "tiny"', 'name = "tiny_b"'), "b.toml")
+    out = tmp_path / "out"
+    (out / "tiny_b" / "PID").mkdir(parents=True)
+    (out / "tiny_b" / "PID" / "runs.csv").write_text("run_id\n0\n")
+    assert margins(fmu_dir, out, first, second) == 2
+    assert "a table is already there" in capsys.readouterr().err
+    assert not (out / "tiny").exists()
 
 
 def test_margins_refuses_a_study_without_margins(fmu_dir, tmp_path, capsys):

@@ -62,3 +62,13 @@ def test_optimizer_seeds_must_be_positive(tmp_path, capsys):
     path.write_text(SHORT_TUNE)
     assert main(["tune", str(path), "--optimizer-seeds", "0", "--out", str(tmp_path / "o")]) == 2
     assert "--optimizer-seeds 0" in capsys.readouterr().err
+
+
+def test_an_occupied_seed_folder_is_refused_before_any_seed_runs(tmp_path, capsys):
+    path = tmp_path / "short_tune.toml"
+    path.write_text(SHORT_TUNE)
+    (tmp_path / "tune" / "seed_5").mkdir(parents=True)
+    (tmp_path / "tune" / "seed_5" / "history.csv").write_text("run_id\n0\n")
+    assert main(["tune", str(path), "--optimizer-seeds", "2", "--out", str(tmp_path / "tune")]) == 2
+    assert "seed_5/history.csv: a table is already there" in capsys.readouterr().err
+    assert not (tmp_path / "tune" / "seed_4").exists()

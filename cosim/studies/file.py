@@ -98,8 +98,9 @@ class Study:
     source: Path
     controller: str | None = None
     """A project controller FMU (PID, ...) or .fmu path that replaces the system's."""
-    relative: dict[str, tuple[str, ...]] = field(default_factory=dict)
-    """Grid axes given as factors of the nominal value, each with the parameters it scales."""
+    factor_axes: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    """The grid axes given as factors of the nominal value, each with the parameters that
+    take the same factor."""
     controllers: tuple[str, ...] = ()
     """Controllers (:data:`cosim.compare.controllers.CONTROLLERS`, variants) that each run
     every run of the study, with ``gains``; empty: the system's (or ``controller``)."""
@@ -116,7 +117,7 @@ class Study:
     def parameter_names(self) -> list[str]:
         """Every varied parameter: the grid's (each followed by those it scales), then the
         Monte Carlo ones."""
-        return [n for name, _ in self.grid for n in (name, *self.relative.get(name, ()))] \
+        return [n for name, _ in self.grid for n in (name, *self.factor_axes.get(name, ()))] \
             + self.drawn_names
 
     @property
@@ -142,17 +143,23 @@ class Study:
         runs = []
         for point in itertools.product(*(values for _, values in self.axis_values(nominal))):
             values = dict(zip(names, point))
-            for name, factor in zip(names, point):
-                for scaled in self.relative.get(name, ()):
-                    values[scaled] = nominal[scaled] * factor / nominal[name] \
-                        if nominal[name] else nominal[scaled]
+            for name, value in zip(names, point):
+                for scaled in self.factor_axes.get(name, ()):  # the axis' factor, again
+                    values[scaled] = nominal[scaled] * (value / nominal[name])
             for sample in samples:
                 runs.append({**values, **sample})
         return runs
 
+    def check_nominal(self, nominal: dict[str, float]) -> None:
+        """A factor axis needs a nominal value that factors can scale (not 0)."""
+        for name in self.factor_axes:
+            if not (nominal[name] != 0 and math.isfinite(nominal[name])):
+                raise ConfigError(f"{self.source}: field 'grid.{name}.factors': its nominal value "
+                                  f"is {nominal[name]!r}, which factors cannot scale: give values")
+
     def axis_values(self, nominal: dict[str, float]) -> list[tuple[str, tuple[Any, ...]]]:
         """The grid axes with the values the runs take (factor axes times their nominal)."""
-        return [(name, tuple(nominal[name] * f for f in values) if name in self.relative
+        return [(name, tuple(nominal[name] * f for f in values) if name in self.factor_axes
                  else values) for name, values in self.grid]
 
 
@@ -292,7 +299,7 @@ def load_study(path: Path | str) -> Study:
     axes = {key: _grid_values(grid_fields, key) for key in list(grid_fields.data)}
     grid_fields.done()
     grid = tuple((key, values) for key, (values, _) in axes.items())
-    relative = {key: scales for key, (_, scales) in axes.items() if scales is not None}
+    factor_axes = {key: scales for key, (_, scales) in axes.items() if scales is not None}
     mc = f.table("monte_carlo")
     distributions: tuple[Distribution, ...] = ()
     count = seed = 0
@@ -311,7 +318,7 @@ def load_study(path: Path | str) -> Study:
     study = Study(name=f.name("name", path.stem), description=f.get("description", str, ""),
                   scenario=scenario, grid=grid, distributions=distributions, count=count,
                   seed=seed, plot_metrics=tuple(f.get("plot_metrics", list, ["theta.iae", "psi.iae"])),
-                  source=path, controller=controller, relative=relative,
+                  source=path, controller=controller, factor_axes=factor_axes,
                   controllers=_controllers(f, path), gains=f.get("gains", str, "tuned"),
                   margins=read_criteria(f))
     f.done()
@@ -319,6 +326,11 @@ def load_study(path: Path | str) -> Study:
     if not study.parameter_names:
         raise ConfigError(f"{path}: nothing to vary: give a [grid] or a [monte_carlo] table")
     duplicates = {n for n in study.parameter_names if study.parameter_names.count(n) > 1}
+    for axis, scales in factor_axes.items():
+        for name in scales:
+            if name in duplicates or name == axis:
+                raise ConfigError(f"{path}: field 'grid.{axis}.scales' names {name!r}, which "
+                                  f"is varied by itself as well")
     if duplicates:
         raise ConfigError(f"{path}: parameter {sorted(duplicates)[0]!r} is both in the grid "
                           f"and in the Monte Carlo part")
@@ -358,7 +370,3 @@ def _check_combination(study: Study, path: Path) -> None:
     if not 1 <= len(study.grid) <= 2:
         raise ConfigError(f"{path}: a margin study sweeps one or two [grid] axes (a plot per "
                           f"parameter pair), got {len(study.grid)}")
-    for name, values in study.grid:
-        if name in study.relative and 1.0 not in values:
-            raise ConfigError(f"{path}: field 'grid.{name}.factors': a margin sweep must include "
-                              f"the factor 1 (the nominal value, where the margins are read from)")

@@ -6,7 +6,6 @@ steady error over the bound, the nominal point is framed. A 1-D sweep is one lin
 controller of that ratio, with the bound at 1."""
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -26,6 +25,7 @@ if TYPE_CHECKING:
     from .margin_run import Part
 
 PASS, OVER_BOUND, SATURATED, FAILED, MISSING = range(5)
+VERDICTS = {"pass": PASS, "over_bound": OVER_BOUND, "saturated": SATURATED, "failed": FAILED}
 COLOURS = ListedColormap(["#4caf50", "#ff9800", "#e53935", "#9e9e9e", "#ffffff"])
 
 
@@ -35,26 +35,19 @@ def _cells(study: Study, part: "Part", axes) -> tuple[np.ndarray, np.ndarray]:
     shape = tuple(len(v) for _, v in axes)
     kind = np.full(shape, MISSING)
     ratio = np.full(shape, np.nan)
-    criteria = study.margins
     for i, status in enumerate(table.get("status", [])):
         index = tuple(int(np.argmin([abs(float(v) - table[name][i]) for v in values]))
                       for name, values in axes)
-        errors = max(table[m][i] for m in BOUND_METRICS)
-        saturated = max(table[m][i] for m in SATURATION_METRICS)
-        ratio[index] = errors / criteria.bound
-        if status != "complete" or not math.isfinite(errors):
-            kind[index] = FAILED
-        elif saturated > criteria.max_saturated_fraction:
-            kind[index] = SATURATED
-        else:
-            kind[index] = PASS if errors <= criteria.bound else OVER_BOUND
+        metrics = {name: float(table[name][i]) for name in (*BOUND_METRICS, *SATURATION_METRICS)}
+        ratio[index] = max(metrics[m] for m in BOUND_METRICS) / study.margins.bound
+        kind[index] = VERDICTS[study.margins.verdict(status, metrics)]
     return kind, ratio
 
 
 def _axis(study: Study, axis: int, nominal: dict[str, float]) -> tuple[str, list[str]]:
     """The label and tick labels of a grid axis: factor axes in factors of their nominal."""
     name, values = study.grid[axis]
-    if name in study.relative:
+    if name in study.factor_axes:
         return f"{name} (x {nominal[name]:.3g})", [f"{float(v):g}x" for v in values]
     return name, [f"{float(v):.3g}" for v in values]
 

@@ -18,9 +18,9 @@ CSV_COLUMNS = ("study", "parameter", "scales", "relative", "nominal", "controlle
 
 
 def _label(study: Study, name: str) -> str:
-    scaled = study.relative.get(name, ())
+    scaled = study.factor_axes.get(name, ())
     with_ = f" (with {', '.join(s.split('.', 1)[1] for s in scaled)})" if scaled else ""
-    unit = " (x nominal)" if name in study.relative else ""
+    unit = " (x nominal)" if name in study.factor_axes else ""
     return f"{name}{with_}{unit}"
 
 
@@ -33,24 +33,28 @@ def format_margins(studies: list[Study], controllers: list[str],
         by_controller = margins[study.name]
         for axis, (name, _) in enumerate(study.grid):
             cells = []
-            nominal = None
+            nominals = set()
             for controller in controllers:
                 found = by_controller.get(controller)
                 if not found:
                     cells.append("-" if controller not in by_controller else "incomplete")
                     continue
-                nominal = found[axis].nominal
-                cells.append(format_range(found[axis], name in study.relative))
-            lines.append("| " + " | ".join([study.name, _label(study, name),
-                                            "-" if nominal is None else f"{nominal:.4g}",
-                                            *cells]) + " |")
-    bounds = sorted({(s.margins.bound, s.margins.max_saturated_fraction) for s in studies})
-    notes = "; ".join(f"steady |e| <= {b:g} rad on both true angles, at the voltage limit at "
-                      f"most {sat:.0%} of the time" for b, sat in bounds)
-    return ("\n".join(lines) + "\n\nEach cell: the range of the plant's value around the "
-            "nominal one (the other swept parameter at its nominal value) in which the "
-            f"controller meets the bounds ({notes}); ≤ / ≥: the end of the sweep, so the "
-            "margin is at least that wide. The controllers' models keep the nominal values.")
+                nominals.add(found[axis].nominal)
+                cells.append(format_range(found[axis], name in study.factor_axes))
+            nominal = (f"{nominals.pop():.4g}" if len(nominals) == 1
+                       else "per controller" if nominals else "-")
+            lines.append("| " + " | ".join([study.name, _label(study, name), nominal, *cells]) + " |")
+    by_bound: dict[tuple[float, float], list[str]] = {}
+    for s in studies:
+        by_bound.setdefault((s.margins.bound, s.margins.max_saturated_fraction), []).append(s.name)
+    bounds = "; ".join(f"{', '.join(names)}: steady |e| <= {bound:g} rad on both true angles, "
+                       f"at the voltage limit at most {saturated:.0%} of the run"
+                       for (bound, saturated), names in by_bound.items())
+    return ("\n".join(lines) + "\n\nEach cell: the range of the swept value around its nominal "
+            "one (the other swept parameter at its nominal value) over which the controller "
+            f"meets the bounds ({bounds}); ≤ / ≥: the end of the sweep, so the margin is at "
+            "least that wide. The controllers' models keep their nominal values: a swept plant "
+            "parameter is a mismatch.")
 
 
 def write_margins(studies: list[Study], parts: list["Part"],
@@ -82,8 +86,8 @@ def _write(folder: Path, studies: list[Study], controllers: list[str],
         for study in studies:
             for controller, found in margins[study.name].items():
                 for (name, _), m in zip(study.grid, found):
-                    writer.writerow([study.name, name, " ".join(study.relative.get(name, ())),
-                                     name in study.relative, repr(m.nominal), controller,
+                    writer.writerow([study.name, name, " ".join(study.factor_axes.get(name, ())),
+                                     name in study.factor_axes, repr(m.nominal), controller,
                                      m.low is not None, "" if m.low is None else repr(m.low),
                                      "" if m.high is None else repr(m.high),
                                      m.low_at_edge, m.high_at_edge])

@@ -31,10 +31,10 @@ from cosim.master.system import load_system
 
 from .engine import make_engine
 from .file import Study
-from .margins import Margin, check_axes_hold_nominal, grid_margins
+from .margins import IncompleteSweep, Margin, check_axes_hold_nominal, grid_margins
 from .margin_report import write_margins
-from .plan import check_sample_times
-from .results import read_table
+from .plan import check_runs
+from .results import check_table_free, read_table
 from .study import OpenStudy, Prepared, RunBar, calibrate_noise, finish_study, open_study, prepare
 
 
@@ -62,13 +62,18 @@ def plan_parts(studies: list[Study], out: Path, args: argparse.Namespace,
             prepared = prepare(scenario, study.parameter_names, study.plot_metrics, study.source,
                                args.system, args.fmu_dir, controller=fmu,
                                noise_scenario=study.scenario, calibrate=False)
-            label = controller or prepared.spec.controller
-            runs = study.runs(prepared.nominal)
-            check_sample_times(scenario, prepared.targets, runs, study.source)
+            label = controller or (Path(fmu).stem if fmu else prepared.spec.controller)
+            study.check_nominal(prepared.nominal)
+            judged_from = None
             if study.margins is not None:
                 check_axes_hold_nominal(study.source, study.axis_values(prepared.nominal),
                                         prepared.nominal)
+                judged_from = scenario.metrics.steady_state_from
+            check_runs(scenario, prepared.targets, study.runs(prepared.nominal), study.source,
+                       judged_from)
             parts.append(Part(study, label, prepared, study_dir / label))
+    for part in parts:  # before any file is written, as every other check
+        check_table_free(part.out_dir / "runs.csv", args.resume)
     base = load_system(args.system)
     calibrations: dict[str, tuple[float, float] | None] = {}
     for part in parts:
@@ -159,6 +164,6 @@ def study_margins(study: Study, parts: list[Part]) -> dict[str, list[Margin]]:
         axes = study.axis_values(part.prepared.nominal)
         try:
             out[part.controller] = grid_margins(axes, part.prepared.nominal, rows)
-        except ValueError:  # runs missing (an interrupted study): no margin to read yet
+        except IncompleteSweep:  # an interrupted study: no margin to read yet
             out[part.controller] = []
     return out

@@ -35,37 +35,45 @@ class MarginCriteria:
         rad: the largest steady-state |e| of either true angle a passing run may have (the
         paper's 0.05 undisturbed, 0.08 disturbed).
     max_saturated_fraction : float
-        The largest fraction of the run either motor may spend at the voltage limit.
+        The largest fraction of the run either motor may spend at the voltage limit (default
+        0: a single sample at the limit fails the run).
     """
 
     bound: float
     max_saturated_fraction: float
 
-    def passes(self, status: str, metrics: dict[str, float]) -> bool:
-        """Whether a run of ``status`` with these flat metrics meets the bounds (a metric that
-        is nan, as after a failed run, fails)."""
-        if status != "complete":
-            return False
+    def verdict(self, status: str, metrics: dict[str, float]) -> str:
+        """``pass``, ``failed`` (the run did not complete, or a metric is nan),
+        ``saturated`` (a motor at the limit too long) or ``over_bound``."""
         errors = [metrics.get(name, math.nan) for name in BOUND_METRICS]
         saturated = [metrics.get(name, math.nan) for name in SATURATION_METRICS]
-        return (all(e <= self.bound for e in errors)
-                and all(s <= self.max_saturated_fraction for s in saturated))
+        if status != "complete" or not all(math.isfinite(v) for v in errors + saturated):
+            return "failed"
+        if any(s > self.max_saturated_fraction for s in saturated):
+            return "saturated"
+        return "over_bound" if any(e > self.bound for e in errors) else "pass"
+
+    def passes(self, status: str, metrics: dict[str, float]) -> bool:
+        """Whether a run of ``status`` with these flat metrics meets the bounds."""
+        return self.verdict(status, metrics) == "pass"
 
 
 def read_criteria(f: Fields) -> MarginCriteria | None:
     """The study file's ``[margins]`` table (None without one)."""
-    sub = f.table("margins")
-    if not sub.data:
+    if "margins" not in f.data:
         return None
+    sub = f.table("margins")
     bound = sub.positive("bound")
     saturated = sub.get("max_saturated_fraction", float, 0.0)
     sub.done()
-    if not (math.isfinite(bound)):
-        raise ConfigError(f"{f.source}: field 'margins.bound' must be finite, got {bound}")
     if not 0.0 <= saturated <= 1.0:
         raise ConfigError(f"{f.source}: field 'margins.max_saturated_fraction' must be from 0 "
                           f"to 1, got {saturated}")
     return MarginCriteria(bound, saturated)
+
+
+class IncompleteSweep(ValueError):
+    """Runs of the line through the nominal point are missing (an interrupted study)."""
 
 
 @dataclass(frozen=True)
@@ -122,7 +130,8 @@ def grid_margins(axes: Sequence[tuple[str, Sequence[float]]], nominal: dict[str,
                 line[float(params[name])] = passed
         missing = [v for v in values if float(v) not in line]
         if missing:
-            raise ValueError(f"{name}: no run at {missing[0]} on the line through the nominal point")
+            raise IncompleteSweep(f"{name}: no run at {missing[0]} on the line through the "
+                                  f"nominal point")
         margins.append(margin_along(name, list(line), nominal[name], list(line.values())))
     return margins
 
@@ -133,7 +142,8 @@ def check_axes_hold_nominal(source: Any, axes: Sequence[tuple[str, Sequence[floa
     for name, values in axes:
         if not any(math.isclose(float(v), nominal[name], rel_tol=1e-9, abs_tol=1e-15) for v in values):
             raise ConfigError(f"{source}: field 'grid.{name}': a margin sweep must include the "
-                              f"nominal value {nominal[name]:.6g} (the margins are read from it)")
+                              f"nominal value {nominal[name]!r} (factor 1; the margins are read "
+                              f"from it)")
 
 
 def format_range(margin: Margin, relative: bool) -> str:

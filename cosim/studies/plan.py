@@ -45,7 +45,8 @@ def check_names(names: list[str], plot_metrics: tuple[str, ...], spec: SystemSpe
     for role in _roles(spec):
         component = getattr(spec, role)
         md = read_model_description(str(fmu_paths[component]), validate=False)
-        entry = (role, {v.name: v for v in md.modelVariables if v.causality == "parameter"})
+        entry = (role, {v.name: v for v in md.modelVariables if v.causality == "parameter"},
+                 f"{component} ({md.coSimulation.modelIdentifier}.fmu)")
         # A parameter is named after its component or after the FMU in it (PID.kp_theta
         # when the controller component runs PID.fmu).
         parameters[component] = entry
@@ -70,10 +71,10 @@ def check_names(names: list[str], plot_metrics: tuple[str, ...], spec: SystemSpe
             allowed = ", ".join([*parameters, "disturbance", SAMPLE_TIME])
             raise ConfigError(f"{source}: parameter {name!r}: unknown component {component!r} "
                               f"(use {allowed})")
-        role, variables = parameters[component]
+        role, variables, fmu = parameters[component]
         var = variables.get(variable)
         if var is None:
-            raise ConfigError(f"{source}: parameter {name!r}: {component} has no parameter "
+            raise ConfigError(f"{source}: parameter {name!r}: {fmu} has no parameter "
                               f"{variable!r}")
         if var.type not in ("Real", "Integer", "Boolean"):
             raise ConfigError(f"{source}: parameter {name!r} is a {var.type}: only numbers vary")
@@ -137,6 +138,16 @@ def _number(value: Any, kind: str) -> float:
 def scenario_for_run(scenario: Scenario, targets: dict[str, Target], values: dict[str, Any],
                      calm_rms: tuple[float, float] | None) -> tuple[Scenario, tuple[float, float] | None]:
     """The scenario of one run and its noise standard deviation (V, per motor)."""
+    run = _run_scenario(scenario, targets, values)
+    disturbance = run.disturbance
+    if not disturbance.enabled:
+        return run, None
+    if disturbance.std is not None:
+        return run, disturbance.std
+    return run, (disturbance.scale * calm_rms[0], disturbance.scale * calm_rms[1])
+
+
+def _run_scenario(scenario: Scenario, targets: dict[str, Target], values: dict[str, Any]) -> Scenario:
     tables = {role: dict(_table(scenario, role)) for role in ("plant", "controller", "estimator")}
     disturbance = scenario.disturbance
     step = scenario.step
@@ -152,24 +163,44 @@ def scenario_for_run(scenario: Scenario, targets: dict[str, Target], values: dic
             step = float(value)
         else:
             tables[t.role][t.variable] = value
-    run = scenario.with_changes(plant_values=tables["plant"],
-                                controller_values=tables["controller"],
-                                estimator_values=tables["estimator"], disturbance=disturbance,
-                                step=step)
-    if step != scenario.step:
-        run.check_size(f"parameter {SAMPLE_TIME!r} = {step!r}")
-    if not disturbance.enabled:
-        return run, None
-    if disturbance.std is not None:
-        return run, disturbance.std
-    return run, (disturbance.scale * calm_rms[0], disturbance.scale * calm_rms[1])
+    return scenario.with_changes(plant_values=tables["plant"],
+                                 controller_values=tables["controller"],
+                                 estimator_values=tables["estimator"], disturbance=disturbance,
+                                 step=step)
 
 
-def check_sample_times(scenario: Scenario, targets: dict[str, Target],
-                       runs: list[dict[str, Any]], source: Path) -> None:
-    """Each sample time a study sweeps must make a run of its scenario (checked before any
-    run, not found by the run that has it)."""
-    if SAMPLE_TIME not in targets:
-        return
-    for step in sorted({float(run[SAMPLE_TIME]) for run in runs}):
-        scenario.with_changes(step=step).check_size(f"{source}: parameter {SAMPLE_TIME!r} = {step!r}")
+def check_runs(scenario: Scenario, targets: dict[str, Target], runs: list[dict[str, Any]],
+               source: Path, judged_from: float | None = None, models: bool = True) -> None:
+    """Every planned run must be one that can run, found before any run rather than by the
+    run that has it: its sample time fits the scenario; with ``models``, its plant and the
+    controller's model are valid parameter sets (not a yaw inertia below the part that turns
+    with pitch, nor an inertia of 0: values chosen on a grid; random draws that leave the
+    valid set are recorded as failed runs instead); with ``judged_from`` (s), it records a
+    sample at or after that time.
+
+    Raises
+    ------
+    ConfigError
+        Naming the study file and the run's values.
+    """
+    varied = {t.role for t in targets.values()}
+    checked_steps: set[float] = set()
+    for values in runs:
+        where = f"{source}: the run with " + ", ".join(f"{k} = {v!r}" for k, v in values.items())
+        run = _run_scenario(scenario, targets, values)
+        if run.step not in checked_steps:
+            run.check_size(where)
+            last = (run.steps - 1) * run.step
+            if judged_from is not None and last < judged_from:
+                raise ConfigError(f"{where}: its last sample is at {last:g} s, before the steady "
+                                  f"error's window starts ({judged_from:g} s)")
+            checked_steps.add(run.step)
+        if not models:
+            continue
+        try:
+            if "plant" in varied:
+                run.plant_parameters()
+            if varied & {"controller", "estimator"}:
+                run.controller_model()
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from None

@@ -43,6 +43,13 @@ def _cell(value: Any) -> str:
     return str(value)
 
 
+def check_table_free(path: Path, resume: bool, resumable: bool = True) -> None:
+    """A table already at ``path`` is a :class:`ConfigError` unless the study resumes it."""
+    if not resume and path.exists() and path.stat().st_size > 0:
+        raise ConfigError(f"{path}: a table is already there: use another --out"
+                          + (" or --resume to complete it" if resumable else ""))
+
+
 class ResultsTable:
     """``runs.csv`` of a study, opened for appending."""
 
@@ -56,9 +63,8 @@ class ResultsTable:
         if path.exists() and resume:
             _cut_partial_line(path)
             self.rows = self._read()
-        elif path.exists() and path.stat().st_size > 0:
-            raise ConfigError(f"{path}: a table is already there: use another --out"
-                              + (" or --resume to complete it" if resumable else ""))
+        else:
+            check_table_free(path, resume, resumable)
         path.parent.mkdir(parents=True, exist_ok=True)
         new = not path.exists() or path.stat().st_size == 0
         self.handle = path.open("a", newline="", encoding="utf-8")

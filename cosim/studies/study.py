@@ -26,7 +26,8 @@ from cosim.scenarios.scenario import Scenario
 
 from .engine import Engine, make_engine
 from .file import Study
-from .plan import Target, check_names, check_scenario_values, nominal_values, scenario_for_run
+from .plan import (Target, check_names, check_runs, check_scenario_values, nominal_values,
+                   scenario_for_run)
 from .results import ResultsTable, summarize_table, write_summary
 from .worker import FMUBlob, RunOutcome, RunTask
 
@@ -212,6 +213,9 @@ def run_study(study: Study, out_dir: Path, args: argparse.Namespace) -> int:
         return run_studies([study], out_dir, args, nested=False)
     prepared = prepare(study.scenario, study.parameter_names, study.plot_metrics, study.source,
                        args.system, args.fmu_dir, controller=study.controller)
+    study.check_nominal(prepared.nominal)
+    check_runs(study.scenario, prepared.targets, study.runs(prepared.nominal), study.source,
+               models=not study.distributions)
     opened = open_study(study, prepared, out_dir, args.resume)
     status = 0
     print(f"{study.name}: {len(opened.planned)} runs, {len(opened.planned) - len(opened.missing)} "

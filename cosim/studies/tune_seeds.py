@@ -17,14 +17,18 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from .results import check_table_free
 from .tune import TuneSpec, tune
 
 
 def tune_over_seeds(spec: TuneSpec, out_dir: Path, args: argparse.Namespace, count: int) -> int:
     """Tune with optimiser seeds ``spec.seed`` .. ``spec.seed + count - 1``; the exit status
     (the first non-zero one stops the series: what finished is on disk)."""
+    seeds = range(spec.seed, spec.seed + count)
+    for seed in seeds:  # every seed's folder free before the first one runs
+        check_table_free(out_dir / f"seed_{seed}" / "history.csv", resume=False, resumable=False)
     results = []
-    for seed in range(spec.seed, spec.seed + count):
+    for seed in seeds:
         print(f"{spec.name}: optimiser seed {seed} ({seed - spec.seed + 1} of {count})")
         folder = out_dir / f"seed_{seed}"
         status = tune(replace(spec, seed=seed), folder, args)
