@@ -5,7 +5,7 @@ from __future__ import annotations
 import csv
 
 from cosim.cli import main
-from cosim.compare.controllers import CONTROLLERS
+from cosim.scenarios.controllers import CONTROLLERS
 
 BASELINES = tuple(c for c in CONTROLLERS if c != "IPBSMC")
 

@@ -5,7 +5,7 @@ import argparse
 from pathlib import Path
 
 from cosim.compare.comparison import DEFAULT_COMPARE_OUT, EXTRA_SCENARIOS, SCENARIOS, compare
-from cosim.compare.controllers import CONTROLLERS, GAINS, VARIANTS
+from cosim.scenarios.controllers import CONTROLLERS, GAINS, VARIANTS
 from cosim.exceptions import ConfigError
 
 from .study import add_engine_options, check_out_dir, check_workers

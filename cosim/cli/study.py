@@ -9,6 +9,7 @@ from cosim.fmus.build import DEFAULT_FMU_DIR
 from cosim.master.results_file import ensure_writable_dir
 from cosim.master.system import DEFAULT_SYSTEM
 from cosim.studies.file import load_study, shipped_names
+from cosim.studies.margin_run import run_studies
 from cosim.studies.study import DEFAULT_STUDY_OUT, run_study
 
 
@@ -57,4 +58,7 @@ def study_command(args: argparse.Namespace) -> int:
     """``python -m cosim study FILE``."""
     check_workers(args)
     study = load_study(args.file)
-    return run_study(study, check_out_dir(args.out or DEFAULT_STUDY_OUT / study.name), args)
+    out = check_out_dir(args.out or DEFAULT_STUDY_OUT / study.name)
+    if study.controllers or study.margins is not None:
+        return run_studies([study], out, args, nested=False)
+    return run_study(study, out, args)

@@ -9,7 +9,7 @@ Fairness, as implemented:
 - ``mismatch`` is the disturbed scenario on N plants drawn with the distributions of the
   ``robustness_mc`` study (inertias, damping, thrust gains uniform within +-20 %, its seed),
   draw k with noise seed k, the same draws for every controller, whose model stays nominal;
-- gains and variants as :mod:`cosim.compare.controllers` says (``default`` or ``tuned``;
+- gains and variants as :mod:`cosim.scenarios.controllers` says (``default`` or ``tuned``;
   the ablation ``IPBSMC_no_passivity``).
 """
 from __future__ import annotations
@@ -23,13 +23,13 @@ from pathlib import Path
 import numpy as np
 
 from cosim.master.runner import run_scenario
+from cosim.scenarios.controllers import controller_scenario
 from cosim.scenarios.scenario import Scenario, load_scenario
 from cosim.studies.engine import make_engine
 from cosim.studies.file import load_study
 from cosim.studies.study import Prepared, execute, prepare
 from cosim.studies.worker import RunOutcome, RunTask
 
-from .controllers import controller_scenario
 from .paired import compare_paired, encoder_counts, format_paired
 
 SCENARIOS = ("undisturbed", "disturbed", "mismatch")

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from cosim.compare.controllers import CONTROLLERS, GAINS, VARIANTS
+from cosim.scenarios.controllers import CONTROLLERS, GAINS, VARIANTS
 from cosim.exceptions import ConfigError
 from cosim.scenarios.scenario import Scenario, load_scenario
 from cosim.tomlfile import Fields, read_toml, resolve_shipped
@@ -102,7 +102,7 @@ class Study:
     """The grid axes given as factors of the nominal value, each with the parameters that
     take the same factor."""
     controllers: tuple[str, ...] = ()
-    """Controllers (:data:`cosim.compare.controllers.CONTROLLERS`, variants) that each run
+    """Controllers (:data:`cosim.scenarios.controllers.CONTROLLERS`, variants) that each run
     every run of the study, with ``gains``; empty: the system's (or ``controller``)."""
     gains: str = "tuned"
     margins: MarginCriteria | None = None

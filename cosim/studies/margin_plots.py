@@ -7,7 +7,6 @@ controller of that ratio, with the bound at 1."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -18,18 +17,17 @@ from matplotlib.colors import ListedColormap  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from .file import Study  # noqa: E402
+from .margin_part import Part  # noqa: E402
 from .margins import BOUND_METRICS, SATURATION_METRICS  # noqa: E402
 from .results import read_table  # noqa: E402
 
-if TYPE_CHECKING:
-    from .margin_run import Part
 
 PASS, OVER_BOUND, SATURATED, FAILED, MISSING = range(5)
 VERDICTS = {"pass": PASS, "over_bound": OVER_BOUND, "saturated": SATURATED, "failed": FAILED}
 COLOURS = ListedColormap(["#4caf50", "#ff9800", "#e53935", "#9e9e9e", "#ffffff"])
 
 
-def _cells(study: Study, part: "Part", axes) -> tuple[np.ndarray, np.ndarray]:
+def _cells(study: Study, part: Part, axes) -> tuple[np.ndarray, np.ndarray]:
     """Per grid point: its class (PASS ...) and the worse steady error over the bound."""
     table = read_table(part.out_dir / "runs.csv")
     shape = tuple(len(v) for _, v in axes)
@@ -52,7 +50,7 @@ def _axis(study: Study, axis: int, nominal: dict[str, float]) -> tuple[str, list
     return name, [f"{float(v):.3g}" for v in values]
 
 
-def plot_region(study: Study, parts: list["Part"], path: Path) -> Path:
+def plot_region(study: Study, parts: list[Part], path: Path) -> Path:
     """``region.png`` of ``study`` over its ``parts`` (one per controller)."""
     axes = study.axis_values(parts[0].prepared.nominal)
     nominal = parts[0].prepared.nominal
@@ -85,7 +83,7 @@ def plot_region(study: Study, parts: list["Part"], path: Path) -> Path:
     return path
 
 
-def _plot_line(study: Study, parts: list["Part"], axes, path: Path) -> Path:
+def _plot_line(study: Study, parts: list[Part], axes, path: Path) -> Path:
     (name, values), = axes
     fig, ax = plt.subplots(figsize=(6.5, 4), constrained_layout=True)
     x = np.array([float(v) for v in values])

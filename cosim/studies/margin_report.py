@@ -5,13 +5,11 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from .file import Study
+from .margin_part import Part
 from .margins import Margin, format_range
 
-if TYPE_CHECKING:
-    from .margin_run import Part
 
 CSV_COLUMNS = ("study", "parameter", "scales", "relative", "nominal", "controller",
                "passes_at_nominal", "low", "high", "low_at_edge", "high_at_edge")
@@ -57,7 +55,7 @@ def format_margins(studies: list[Study], controllers: list[str],
             "parameter is a mismatch.")
 
 
-def write_margins(studies: list[Study], parts: list["Part"],
+def write_margins(studies: list[Study], parts: list[Part],
                   margins: dict[str, dict[str, list[Margin]]], out: Path, nested: bool,
                   plots: bool) -> str:
     """Write margins.md/.csv (per study, and combined in ``out`` when ``nested``) and the

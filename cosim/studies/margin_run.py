@@ -22,30 +22,21 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
-from cosim.compare.controllers import controller_scenario
+from cosim.scenarios.controllers import controller_scenario
 from cosim.exceptions import StudyInterrupted
 from cosim.master.system import load_system
 
 from .engine import make_engine
 from .file import Study
 from .margins import IncompleteSweep, Margin, check_axes_hold_nominal, grid_margins
+from .margin_part import Part
 from .margin_report import write_margins
 from .plan import check_runs
 from .results import check_table_free, read_table
-from .study import OpenStudy, Prepared, RunBar, calibrate_noise, finish_study, open_study, prepare
-
-
-@dataclass
-class Part:
-    """One study run by one controller."""
-
-    study: Study
-    controller: str
-    prepared: Prepared
-    out_dir: Path
+from .study import OpenStudy, RunBar, calibrate_noise, finish_study, open_study, prepare
 
 
 def plan_parts(studies: list[Study], out: Path, args: argparse.Namespace,

@@ -206,11 +206,8 @@ def finish_study(opened: OpenStudy, plots: bool) -> dict[str, Any]:
 
 
 def run_study(study: Study, out_dir: Path, args: argparse.Namespace) -> int:
-    """Run (or resume) ``study`` into ``out_dir``; return the exit status. A study with
-    ``controllers`` runs through :func:`cosim.studies.margin_run.run_studies`."""
-    if study.controllers or study.margins is not None:
-        from .margin_run import run_studies
-        return run_studies([study], out_dir, args, nested=False)
+    """Run (or resume) ``study`` into ``out_dir``; return the exit status. (A study with
+    ``controllers`` or ``[margins]`` runs through :func:`cosim.studies.margin_run.run_studies`.)"""
     prepared = prepare(study.scenario, study.parameter_names, study.plot_metrics, study.source,
                        args.system, args.fmu_dir, controller=study.controller)
     study.check_nominal(prepared.nominal)

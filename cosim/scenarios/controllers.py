@@ -2,7 +2,7 @@
 gains (``default`` or ``tuned``) and, for a variant, the parameters it changes.
 
 - ``default``: each controller's own defaults (IPBSMC's are the scenarios');
-- ``tuned``: ``cosim/compare/gains/<NAME>_tuned.toml``, each found by ``python -m cosim
+- ``tuned``: ``cosim/scenarios/gains/<NAME>_tuned.toml``, each found by ``python -m cosim
   tune`` on the same objective with the same budget (``cosim/studies/tune_<name>.toml``);
 - a variant (:data:`VARIANTS`) is its FMU with its gains and some parameters changed: the
   ablation ``IPBSMC_no_passivity`` is IPBSMC, tuned gains and all, without -1/2 M' s.
@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from cosim.exceptions import ConfigError
-from cosim.scenarios.scenario import Scenario, apply_gains
+from .scenario import Scenario, apply_gains
 
 CONTROLLERS = ("IPBSMC", "PID", "LQR", "SMC")
 VARIANTS = {"IPBSMC_no_passivity": ("IPBSMC", {"passivity_term": False})}
