@@ -5,6 +5,10 @@ module has the same name as the first's silently runs the first one's code. Ever
 therefore gets its own copy of ``fmu_src`` and ``fmu_slave``, renamed with the FMU's prefix
 (``aero2plant_fmu_src``, ...), and the absolute imports of those packages in the copy are
 rewritten to the new names (the way vendoring tools rename packages).
+
+pythonfmu's FMU is then finished by :func:`cosim.fmus.native.finish_fmu`: the native loader
+as its linux64 library, so that hosts with no Python in them load it, and what it needs on
+the target declared in its model description.
 """
 from __future__ import annotations
 
@@ -23,6 +27,8 @@ from importlib.metadata import version
 from pathlib import Path
 
 from cosim.exceptions import BuildError
+
+from . import native
 
 LIBRARIES = ("fmu_src", "fmu_slave")
 DEFAULT_FMU_DIR = Path("fmus")
@@ -49,12 +55,16 @@ class FMUSpec:
         Slave module (unique across the project's FMUs).
     options : dict
         pythonfmu model options (``canGetAndSetFMUstate`` ...).
+    packages : tuple of str
+        What the slave imports beyond the standard library and its bundled copies, which
+        the target's CPython must have (declared in the model description).
     """
 
     name: str
     package: str
     module: str
     options: tuple[tuple[str, bool], ...]
+    packages: tuple[str, ...] = ()
 
     @property
     def prefix(self) -> str:
@@ -72,7 +82,7 @@ FMUS = {
     "Aero2Plant": FMUSpec("Aero2Plant", "plant_fmu", "aero2plant_slave", _STATEFUL),
     "IPBSMC": FMUSpec("IPBSMC", "controller_fmu", "ipbsmc_slave", _STATEFUL),
     "PID": FMUSpec("PID", "controller_fmu", "pid_slave", _STATEFUL),
-    "LQR": FMUSpec("LQR", "controller_fmu", "lqr_slave", _STATEFUL),
+    "LQR": FMUSpec("LQR", "controller_fmu", "lqr_slave", _STATEFUL, ("numpy", "scipy")),
     "SMC": FMUSpec("SMC", "controller_fmu", "smc_slave", _STATEFUL),
     "Aero2Estimator": FMUSpec("Aero2Estimator", "controller_fmu", "aero2estimator_slave", _STATEFUL),
     "Aero2HIL": FMUSpec("Aero2HIL", "plant_fmu", "aero2hil_slave", _HARDWARE),
@@ -112,12 +122,15 @@ def _stage(spec: FMUSpec, stage: Path) -> tuple[Path, list[Path]]:
 @functools.cache
 def source_fingerprint(name: str) -> str:
     """A hash of what FMU ``name`` is built from: its slave module, the files of the
-    libraries it bundles, this module (which stages them), its options and pythonfmu's
-    version (the sources do not change while a process runs)."""
+    libraries it bundles, this module (which stages them), the native loader and the module
+    that installs it, its options and pythonfmu's version (the sources do not change while a
+    process runs)."""
     spec = FMUS[name]
     digest = hashlib.sha256(f"{spec}|pythonfmu {version('pythonfmu')}".encode())
     files = [(f"{spec.module}.py", _package_dir(spec.package) / f"{spec.module}.py"),
-             ("cosim/fmus/build.py", Path(__file__))]
+             ("cosim/fmus/build.py", Path(__file__)),
+             ("cosim/fmus/native.py", Path(native.__file__)),
+             ("cosim/fmus/loader.c", native.SOURCE)]
     for library in LIBRARIES:
         root = _package_dir(library)
         files += sorted((f"{library}/{p.relative_to(root).as_posix()}", p) for p in root.rglob("*")
@@ -204,6 +217,11 @@ def build_fmu(name: str, out_dir: Path | str = DEFAULT_FMU_DIR) -> Path:
         finally:
             sys.path[:] = saved_path
             _forget_modules((spec.module, f"{spec.prefix}_"))
+    try:
+        native.finish_fmu(built, spec.name, spec.packages)
+    except (OSError, zipfile.BadZipFile) as exc:
+        built.unlink(missing_ok=True)
+        raise BuildError(f"building {spec.name}.fmu failed: {exc}") from exc
     os.replace(built, target)
     return target
 

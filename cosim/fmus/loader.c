@@ -1,0 +1,558 @@
+/* The native loader of the project's FMUs: binaries/linux64/<id>.so.
+ *
+ * pythonfmu's library (moved beside this one as <id>_pythonfmu.so) has undefined CPython
+ * symbols and no dependency on libpython: it loads only into a process that already has a
+ * CPython, so a native FMI host (one with no Python in it, loading the FMU with
+ * dlopen(RTLD_LOCAL)) fails with "undefined symbol: _Py_NoneStruct". This library exports
+ * every FMI 2.0 function and forwards it to pythonfmu's, which it loads at the first
+ * fmi2Instantiate, once a CPython is there:
+ *
+ * - if the process has an initialised CPython (FMPy, libcosimpy, any Python host), nothing
+ *   more is loaded: never a second interpreter;
+ * - else the libpython named by $AERO2_FMU_LIBPYTHON, or the one of the CPython that built
+ *   the FMU (resources/python_runtime.txt, written at build time), is loaded RTLD_GLOBAL
+ *   (extension modules such as math and numpy resolve CPython's symbols from the global
+ *   scope), checked to be CPython 3.<REQUIRED_MINOR> or newer, and initialised. A libpython
+ *   that the process has but nobody initialised (LD_PRELOAD) is initialised the same way.
+ *
+ * The interpreter this library initialises is never finalised (pythonfmu finalises only an
+ * interpreter it initialised itself, which it never does here): it lives to the end of the
+ * process, and CPython's own exit work (atexit functions) does not run.
+ *
+ * pythonfmu's library is loaded once and stays (it has STB_GNU_UNIQUE symbols, so glibc
+ * never unloads it). At exit() it would free a block twice: exit's handlers run its static
+ * destructors first, destroying its global interpreter guard (a std::shared_ptr), and the
+ * loader's fini hook then releases that same shared_ptr again (valgrind: an invalid read in
+ * pythonfmu's finalizePythonInterpreter). With scipy loaded, libgfortran's exit code then
+ * aborted the host ("free(): corrupted unsorted chunks"), in 10 of 10 runs of LQR.fmu. So
+ * at exit this library runs pythonfmu's fini functions first, in the order dlclose would
+ * (the hook, which empties the shared_ptr, then the destructors): what exit runs of them
+ * afterwards finds nothing left to free (checked on pythonfmu 0.7's library, which the
+ * project pins: its hook and crtstuff's destructor runner both tolerate a second call).
+ *
+ * A failure is one line through the host's logger (fmi2Error, category logStatusError, or
+ * stderr when the host gave no logger) and fmi2Instantiate returns NULL; no call here ever
+ * crashes the host for want of a library or a symbol. Linux (glibc) only: dladdr finds
+ * this library's own path.
+ *
+ * The FMI types are declared here from the FMI 2.0 standard (fmi2TypesPlatform.h,
+ * fmi2FunctionTypes.h); CPython is reached only through dlsym, so no Python headers are
+ * needed and any CPython >= 3.<REQUIRED_MINOR> can be loaded.
+ */
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <errno.h>
+#include <limits.h>
+#include <link.h>
+#include <pthread.h>
+#include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#ifndef REQUIRED_MINOR
+#error "compile with -DREQUIRED_MINOR=<the oldest CPython 3 minor version the FMUs run on>"
+#endif
+
+#define EXPORT __attribute__((visibility("default")))
+#define LIBPYTHON_VARIABLE "AERO2_FMU_LIBPYTHON"
+#define RECORD_NAME "python_runtime.txt"
+#define MESSAGE_SIZE 2048
+#define ORIGIN_SIZE (PATH_MAX + 128)
+#define STRING(x) #x
+#define VALUE(x) STRING(x)
+#define REQUIRED "3." VALUE(REQUIRED_MINOR)
+
+/* --- FMI 2.0 types -------------------------------------------------------------------- */
+typedef void *fmi2Component;
+typedef void *fmi2ComponentEnvironment;
+typedef void *fmi2FMUstate;
+typedef unsigned int fmi2ValueReference;
+typedef double fmi2Real;
+typedef int fmi2Integer;
+typedef int fmi2Boolean;
+typedef char fmi2Char;
+typedef const fmi2Char *fmi2String;
+typedef char fmi2Byte;
+typedef enum { fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending } fmi2Status;
+typedef enum { fmi2ModelExchange, fmi2CoSimulation } fmi2Type;
+typedef enum { fmi2DoStepStatus, fmi2PendingStatus, fmi2LastSuccessfulTime, fmi2Terminated } fmi2StatusKind;
+typedef struct {
+    void (*logger)(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String, fmi2String, ...);
+    void *(*allocateMemory)(size_t, size_t);
+    void (*freeMemory)(void *);
+    void (*stepFinished)(fmi2ComponentEnvironment, fmi2Status);
+    fmi2ComponentEnvironment componentEnvironment;
+} fmi2CallbackFunctions;
+
+/* Every FMI 2.0 call that takes an instance and returns a status: (name, parameters,
+ * arguments). fmi2Instantiate, fmi2FreeInstance, fmi2GetTypesPlatform and fmi2GetVersion
+ * are written out below. */
+#define FORWARDED(X) \
+    X(fmi2SetDebugLogging, (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]), (c, on, n, cat)) \
+    X(fmi2SetupExperiment, (fmi2Component c, fmi2Boolean tol_defined, fmi2Real tol, fmi2Real t0, fmi2Boolean stop_defined, fmi2Real stop), (c, tol_defined, tol, t0, stop_defined, stop)) \
+    X(fmi2EnterInitializationMode, (fmi2Component c), (c)) \
+    X(fmi2ExitInitializationMode, (fmi2Component c), (c)) \
+    X(fmi2Terminate, (fmi2Component c), (c)) \
+    X(fmi2Reset, (fmi2Component c), (c)) \
+    X(fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (c, vr, n, v)) \
+    X(fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]), (c, vr, n, v)) \
+    X(fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]), (c, vr, n, v)) \
+    X(fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]), (c, vr, n, v)) \
+    X(fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]), (c, vr, n, v)) \
+    X(fmi2SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]), (c, vr, n, v)) \
+    X(fmi2SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]), (c, vr, n, v)) \
+    X(fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]), (c, vr, n, v)) \
+    X(fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s)) \
+    X(fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate s), (c, s)) \
+    X(fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s)) \
+    X(fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *size), (c, s, size)) \
+    X(fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate s, fmi2Byte bytes[], size_t size), (c, s, bytes, size)) \
+    X(fmi2DeSerializeFMUstate, (fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *s), (c, bytes, size, s)) \
+    X(fmi2GetDirectionalDerivative, (fmi2Component c, const fmi2ValueReference u[], size_t nu, const fmi2ValueReference z[], size_t nz, const fmi2Real du[], fmi2Real dz[]), (c, u, nu, z, nz, du, dz)) \
+    X(fmi2SetRealInputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[], const fmi2Real v[]), (c, vr, n, order, v)) \
+    X(fmi2GetRealOutputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[], fmi2Real v[]), (c, vr, n, order, v)) \
+    X(fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean discard_before), (c, t, h, discard_before)) \
+    X(fmi2CancelStep, (fmi2Component c), (c)) \
+    X(fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status *v), (c, k, v)) \
+    X(fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Real *v), (c, k, v)) \
+    X(fmi2GetIntegerStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Integer *v), (c, k, v)) \
+    X(fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v), (c, k, v)) \
+    X(fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind k, fmi2String *v), (c, k, v))
+
+typedef fmi2Component (*instantiate_fn)(fmi2String, fmi2Type, fmi2String, fmi2String,
+                                        const fmi2CallbackFunctions *, fmi2Boolean, fmi2Boolean);
+
+/* pythonfmu's library and its functions, set once by load_pythonfmu (under `lock`) before
+ * the first instance exists; a call with no instance behind it gets fmi2Error. */
+static void *pythonfmu_library;
+static struct {
+    instantiate_fn fmi2Instantiate;
+    void (*fmi2FreeInstance)(fmi2Component);
+#define POINTER(name, params, args) fmi2Status (*name) params;
+    FORWARDED(POINTER)
+#undef POINTER
+} real;
+
+static pthread_mutex_t lock = PTHREAD_MUTEX_INITIALIZER;
+static int python_ready;
+static char init_failure[MESSAGE_SIZE];  /* a failed initialisation is not tried again */
+
+/* --- CPython, through dlsym ----------------------------------------------------------- */
+
+/* PyStatus as CPython 3.8 and later lay it out (cpython/initconfig.h). */
+typedef struct {
+    int type;
+    const char *func;
+    const char *err_msg;
+    int exitcode;
+} py_status;
+
+/* Storage for a PyConfig, whose size and layout change between CPython versions (424 bytes
+ * in 3.11, 448 in 3.13): it is only ever passed by address to CPython's own functions,
+ * which fill and read it, so a buffer much larger than any version's struct will do. */
+static union {
+    max_align_t align;
+    unsigned char bytes[16384];
+} py_config;
+
+struct python_api {
+    int (*is_initialized)(void);
+    void (*init_isolated_config)(void *);
+    py_status (*set_bytes_argv)(void *, ptrdiff_t, char *const *);
+    py_status (*initialize_from_config)(const void *);
+    void (*clear_config)(void *);
+    int (*status_exception)(py_status);
+    void *(*save_thread)(void);
+};
+
+/* What the build recorded in resources/python_runtime.txt (empty strings if absent). */
+struct record {
+    char libpython[PATH_MAX];
+    char executable[PATH_MAX];
+    char version[64];
+};
+
+/* --- messages ------------------------------------------------------------------------- */
+
+static void report(const fmi2CallbackFunctions *functions, fmi2String instance, const char *message)
+{
+    if (functions != NULL && functions->logger != NULL)
+        functions->logger(functions->componentEnvironment, instance ? instance : "", fmi2Error,
+                          "logStatusError", "%s", message);  /* "%s": a path may hold a '%' */
+    else
+        fprintf(stderr, "%s: %s\n", instance ? instance : "", message);
+}
+
+/* The model identifier (this library's file name without ".so") and pythonfmu's library
+ * beside it, from this library's own path. */
+static int own_names(char *model, size_t model_size, char *pythonfmu, size_t pythonfmu_size,
+                     char *problem)
+{
+    Dl_info info;
+    if (dladdr((void *)&own_names, &info) == 0 || info.dli_fname == NULL) {
+        snprintf(problem, MESSAGE_SIZE, "the FMU's loader cannot find its own file (dladdr failed)");
+        return 0;
+    }
+    const char *base = strrchr(info.dli_fname, '/');
+    base = base ? base + 1 : info.dli_fname;
+    size_t dir_length = (size_t)(base - info.dli_fname);
+    size_t stem_length = strlen(base);
+    if (stem_length > 3 && strcmp(base + stem_length - 3, ".so") == 0)
+        stem_length -= 3;
+    if (stem_length >= model_size || dir_length + stem_length + 14 >= pythonfmu_size) {
+        snprintf(problem, MESSAGE_SIZE, "%s: path too long", info.dli_fname);
+        return 0;
+    }
+    snprintf(model, model_size, "%.*s", (int)stem_length, base);
+    snprintf(pythonfmu, pythonfmu_size, "%.*s%s_pythonfmu.so", (int)dir_length, info.dli_fname, model);
+    return 1;
+}
+
+/* --- the build's record --------------------------------------------------------------- */
+
+static int hex_value(char c)
+{
+    if (c >= '0' && c <= '9') return c - '0';
+    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+    return -1;
+}
+
+/* fmuResourceLocation (file:///dir, file://localhost/dir or file:/dir, percent-encoded)
+ * as a path; 0 if it is not a local file URI. */
+static int uri_to_path(const char *uri, char *path, size_t size)
+{
+    if (uri == NULL || strncmp(uri, "file:", 5) != 0)
+        return 0;
+    uri += 5;
+    if (strncmp(uri, "//localhost/", 12) == 0)
+        uri += 11;
+    else if (strncmp(uri, "///", 3) == 0)
+        uri += 2;
+    else if (uri[0] != '/' || uri[1] == '/')
+        return 0;  /* file://host/...: not this machine's */
+    size_t n = 0;
+    for (; *uri != '\0'; uri++) {
+        char c = *uri;
+        if (c == '%' && hex_value(uri[1]) >= 0 && hex_value(uri[2]) >= 0) {
+            c = (char)(hex_value(uri[1]) * 16 + hex_value(uri[2]));
+            uri += 2;
+        }
+        if (n + 1 >= size)
+            return 0;
+        path[n++] = c;
+    }
+    path[n] = '\0';
+    return 1;
+}
+
+static void copy_field(char *field, size_t size, const char *value)
+{
+    snprintf(field, size, "%.*s", (int)strcspn(value, "\r\n"), value);
+}
+
+/* Read resources/python_runtime.txt (lines "key=value"); on failure say why in `problem`.
+ * Its buffers, as ensure_python's, are static (used under `lock`): off the host's stack. */
+static int read_record(const char *resource_uri, struct record *rec, char *problem)
+{
+    static char dir[PATH_MAX], file[PATH_MAX + sizeof(RECORD_NAME) + 1], line[PATH_MAX + 32];
+    if (!uri_to_path(resource_uri, dir, sizeof dir)) {
+        snprintf(problem, MESSAGE_SIZE, "fmuResourceLocation %s is not a local file URI",
+                 resource_uri ? resource_uri : "(null)");
+        return 0;
+    }
+    size_t length = strlen(dir);
+    snprintf(file, sizeof file, "%s%s" RECORD_NAME, dir, length && dir[length - 1] == '/' ? "" : "/");
+    FILE *f = fopen(file, "r");
+    if (f == NULL) {
+        snprintf(problem, MESSAGE_SIZE, "%s cannot be read (%s)", file, strerror(errno));
+        return 0;
+    }
+    while (fgets(line, sizeof line, f) != NULL) {
+        if (strncmp(line, "libpython=", 10) == 0)
+            copy_field(rec->libpython, sizeof rec->libpython, line + 10);
+        else if (strncmp(line, "executable=", 11) == 0)
+            copy_field(rec->executable, sizeof rec->executable, line + 11);
+        else if (strncmp(line, "version=", 8) == 0)
+            copy_field(rec->version, sizeof rec->version, line + 8);
+    }
+    fclose(f);
+    if (rec->libpython[0] == '\0') {
+        snprintf(problem, MESSAGE_SIZE, "the CPython %s that built the FMU (%s) has no shared "
+                 "libpython", rec->version, rec->executable);
+        return 0;
+    }
+    return 1;
+}
+
+/* --- finding and initialising CPython -------------------------------------------------- */
+
+/* Take CPython's functions (besides Py_GetVersion) from `lib`; the name of the first one
+ * missing, or NULL. */
+static const char *resolve_python(void *lib, struct python_api *api)
+{
+    struct {
+        const char *name;
+        void **slot;
+    } symbols[] = {
+        {"Py_IsInitialized", (void **)&api->is_initialized},
+        {"PyConfig_InitIsolatedConfig", (void **)&api->init_isolated_config},
+        {"PyConfig_SetBytesArgv", (void **)&api->set_bytes_argv},
+        {"Py_InitializeFromConfig", (void **)&api->initialize_from_config},
+        {"PyConfig_Clear", (void **)&api->clear_config},
+        {"PyStatus_Exception", (void **)&api->status_exception},
+        {"PyEval_SaveThread", (void **)&api->save_thread},
+    };
+    for (size_t i = 0; i < sizeof symbols / sizeof *symbols; i++)
+        if ((*symbols[i].slot = dlsym(lib, symbols[i].name)) == NULL)
+            return symbols[i].name;
+    return NULL;
+}
+
+static void status_text(py_status status, char *text, size_t size)
+{
+    snprintf(text, size, "%s%s%s", status.func ? status.func : "", status.func ? ": " : "",
+             status.err_msg ? status.err_msg : "no message");
+}
+
+/* Initialise CPython isolated (no PYTHON* variables, no user site, no signal handlers: the
+ * host owns its signals). With the executable of the interpreter that built the FMU as
+ * argv[0], CPython finds its standard library and, through the venv's pyvenv.cfg, the
+ * build environment's site-packages (numpy, scipy for LQR) as that interpreter would;
+ * without one, it finds its library from where it was installed. */
+static int initialise(struct python_api *api, const char *executable, char *problem)
+{
+    char status_message[MESSAGE_SIZE / 2];
+    py_status status;
+    api->init_isolated_config(&py_config);
+    if (executable != NULL && executable[0] != '\0') {
+        char *argv[] = {(char *)executable, NULL};
+        status = api->set_bytes_argv(&py_config, 1, argv);
+        if (api->status_exception(status)) {
+            status_text(status, status_message, sizeof status_message);
+            snprintf(problem, MESSAGE_SIZE, "configuring CPython failed: %s", status_message);
+            api->clear_config(&py_config);
+            return 0;
+        }
+    }
+    status = api->initialize_from_config(&py_config);
+    api->clear_config(&py_config);
+    if (api->status_exception(status) || !api->is_initialized()) {
+        status_text(status, status_message, sizeof status_message);
+        snprintf(problem, MESSAGE_SIZE, "initialising CPython failed: %s", status_message);
+        return 0;
+    }
+    /* Release the GIL: pythonfmu takes it with PyGILState_Ensure around each call. The
+     * main thread state is never restored, since the interpreter is never finalised. */
+    (void)api->save_thread();
+    return 1;
+}
+
+/* The libpython to use when the process has no initialised CPython: the process's own
+ * (linked or preloaded, never initialised), else $AERO2_FMU_LIBPYTHON, else the build's.
+ * `present` is the process's Py_IsInitialized or NULL. Sets `lib` (RTLD_DEFAULT for the
+ * process's own), `path`, `origin` (where the choice came from) and `advice` (what the user
+ * can do about a failure); on failure says why in `problem`. */
+static int open_libpython(const char *model, int (*present)(void), const struct record *rec,
+                          int recorded, const char *record_problem, void **lib, char *path,
+                          char *origin, const char **advice, char *problem)
+{
+    const char *chosen = getenv(LIBPYTHON_VARIABLE);
+    *advice = "set " LIBPYTHON_VARIABLE " to the path of the libpython3.X.so of a CPython >= " REQUIRED;
+    if (present != NULL) {
+        Dl_info info;
+        *lib = RTLD_DEFAULT;
+        snprintf(path, PATH_MAX, "%s", dladdr(*(void **)&present, &info) && info.dli_fname
+                 ? info.dli_fname : "libpython");
+        snprintf(origin, ORIGIN_SIZE, "already in the process");
+        *advice = "the host process loaded it (LD_PRELOAD?): let it load a CPython >= " REQUIRED
+                  " or none";
+        return 1;
+    }
+    if (chosen != NULL && chosen[0] != '\0') {
+        snprintf(path, PATH_MAX, "%s", chosen);
+        snprintf(origin, ORIGIN_SIZE, "from " LIBPYTHON_VARIABLE);
+    } else if (recorded) {
+        snprintf(path, PATH_MAX, "%s", rec->libpython);
+        snprintf(origin, ORIGIN_SIZE, "the CPython %s that built the FMU, %s", rec->version,
+                 rec->executable);
+    } else {
+        snprintf(problem, MESSAGE_SIZE, "%s needs CPython >= " REQUIRED ": %s, and "
+                 LIBPYTHON_VARIABLE " is not set: %s", model, record_problem, *advice);
+        return 0;
+    }
+    *lib = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
+    if (*lib == NULL) {
+        snprintf(problem, MESSAGE_SIZE, "%s needs CPython >= " REQUIRED ": cannot load %s (%s): "
+                 "%s; %s", model, path, origin, dlerror(), *advice);
+        return 0;
+    }
+    return 1;
+}
+
+/* Make sure the process has an initialised CPython >= 3.REQUIRED_MINOR (see the top). */
+static int ensure_python(const char *model, const char *resource_uri, char *problem)
+{
+    if (python_ready)
+        return 1;
+    if (init_failure[0] != '\0') {
+        snprintf(problem, MESSAGE_SIZE, "%s", init_failure);
+        return 0;
+    }
+    int (*present)(void);
+    *(void **)&present = dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    if (present != NULL && present()) {  /* a Python host */
+        python_ready = 1;
+        return 1;
+    }
+    static struct record rec;
+    static char record_problem[MESSAGE_SIZE], path[PATH_MAX], origin[ORIGIN_SIZE];
+    memset(&rec, 0, sizeof rec);
+    const char *advice;
+    void *lib;
+    int recorded = read_record(resource_uri, &rec, record_problem);
+    if (!open_libpython(model, present, &rec, recorded, record_problem, &lib, path, origin, &advice, problem))
+        return 0;
+
+    const char *(*get_version)(void);
+    *(void **)&get_version = dlsym(lib, "Py_GetVersion");
+    const char *version = get_version != NULL ? get_version() : "";
+    int version_length = (int)strcspn(version, " "), major = 0, minor = 0;
+    struct python_api api;
+    const char *missing;
+    if (get_version == NULL) {
+        snprintf(problem, MESSAGE_SIZE, "%s needs CPython >= " REQUIRED ": %s (%s) is not a "
+                 "CPython library (no Py_GetVersion): %s", model, path, origin, advice);
+    } else if (sscanf(version, "%d.%d", &major, &minor) != 2 || major != 3 || minor < REQUIRED_MINOR) {
+        snprintf(problem, MESSAGE_SIZE, "%s needs CPython >= " REQUIRED "; %s (%s) is %.*s: %s",
+                 model, path, origin, version_length, version, advice);
+    } else if ((missing = resolve_python(lib, &api)) != NULL) {
+        snprintf(problem, MESSAGE_SIZE, "%s: %s (%s), CPython %.*s, has no %s: %s", model, path,
+                 origin, version_length, version, missing, advice);
+    } else if (api.is_initialized()) {  /* dlopen found the process's own, initialised copy */
+        python_ready = 1;
+        return 1;
+    } else {
+        /* The recorded executable belongs to the recorded libpython only. */
+        int own = recorded && strcmp(path, rec.libpython) == 0;
+        char cause[MESSAGE_SIZE];
+        if (initialise(&api, own ? rec.executable : NULL, cause)) {
+            python_ready = 1;
+            return 1;
+        }
+        snprintf(init_failure, sizeof init_failure, "%s: CPython %.*s, %s (%s): %s", model,
+                 version_length, version, path, origin, cause);
+        snprintf(problem, MESSAGE_SIZE, "%s", init_failure);
+        return 0;  /* a half-initialised CPython stays loaded */
+    }
+    if (lib != RTLD_DEFAULT)
+        dlclose(lib);  /* never initialised: the next fmi2Instantiate may try another */
+    return 0;
+}
+
+/* At exit, before exit's handlers reach pythonfmu's static destructors (this one is
+ * registered after that library was loaded, and exit runs the last registered first): run
+ * the library's fini functions as dlclose would (see the top). This library is pinned
+ * (RTLD_NODELETE) when it registers this, so that it runs at exit only, never at a dlclose
+ * by the host while the process goes on with pythonfmu's library still loaded. */
+static void finish_pythonfmu(void)
+{
+    struct link_map *map;
+    if (pythonfmu_library == NULL || dlinfo(pythonfmu_library, RTLD_DI_LINKMAP, &map) != 0)
+        return;
+    ElfW(Addr) array = 0;
+    size_t size = 0;
+    for (const ElfW(Dyn) *d = map->l_ld; d->d_tag != DT_NULL; d++) {
+        if (d->d_tag == DT_FINI_ARRAY)
+            array = d->d_un.d_ptr;
+        else if (d->d_tag == DT_FINI_ARRAYSZ)
+            size = d->d_un.d_val;
+    }
+    if (array == 0)
+        return;
+    void (*const *fini)(void) = (void (*const *)(void))(map->l_addr + array);
+    for (size_t i = size / sizeof *fini; i-- > 0;)  /* last first, as glibc does */
+        fini[i]();
+}
+
+/* Load pythonfmu's library and take every FMI function from it. */
+static int load_pythonfmu(const char *path, char *problem)
+{
+    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (lib == NULL) {
+        snprintf(problem, MESSAGE_SIZE, "cannot load %s: %s", path, dlerror());
+        return 0;
+    }
+    const char *missing = NULL;
+    if ((*(void **)&real.fmi2Instantiate = dlsym(lib, "fmi2Instantiate")) == NULL)
+        missing = "fmi2Instantiate";
+    if ((*(void **)&real.fmi2FreeInstance = dlsym(lib, "fmi2FreeInstance")) == NULL)
+        missing = "fmi2FreeInstance";
+#define RESOLVE(name, params, args) \
+    if ((*(void **)&real.name = dlsym(lib, #name)) == NULL) missing = #name;
+    FORWARDED(RESOLVE)
+#undef RESOLVE
+    if (missing != NULL) {
+        memset(&real, 0, sizeof real);
+        snprintf(problem, MESSAGE_SIZE, "%s has no %s", path, missing);
+        return 0;
+    }
+    Dl_info self;
+    if (dladdr((void *)&finish_pythonfmu, &self) == 0
+        || dlopen(self.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE) == NULL
+        || atexit(finish_pythonfmu) != 0) {
+        memset(&real, 0, sizeof real);
+        snprintf(problem, MESSAGE_SIZE, "cannot arrange the clean-up of %s at exit", path);
+        return 0;
+    }
+    pythonfmu_library = lib;
+    return 1;
+}
+
+/* --- the FMI functions ---------------------------------------------------------------- */
+
+EXPORT const char *fmi2GetTypesPlatform(void)
+{
+    return "default";
+}
+
+EXPORT const char *fmi2GetVersion(void)
+{
+    return "2.0";
+}
+
+EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                                     fmi2String fmuResourceLocation,
+                                     const fmi2CallbackFunctions *functions, fmi2Boolean visible,
+                                     fmi2Boolean loggingOn)
+{
+    static char model[NAME_MAX + 1], pythonfmu[PATH_MAX];  /* under `lock` */
+    char problem[MESSAGE_SIZE] = "";
+    pthread_mutex_lock(&lock);
+    int ready = real.fmi2Instantiate != NULL
+        || (own_names(model, sizeof model, pythonfmu, sizeof pythonfmu, problem)
+            && ensure_python(model, fmuResourceLocation, problem)
+            && load_pythonfmu(pythonfmu, problem));
+    pthread_mutex_unlock(&lock);
+    if (!ready) {
+        report(functions, instanceName, problem);
+        return NULL;
+    }
+    return real.fmi2Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, functions,
+                                visible, loggingOn);
+}
+
+EXPORT void fmi2FreeInstance(fmi2Component c)
+{
+    if (real.fmi2FreeInstance != NULL)
+        real.fmi2FreeInstance(c);
+}
+
+#define FORWARD(name, params, args) \
+    EXPORT fmi2Status name params \
+    { \
+        return real.name != NULL ? real.name args : fmi2Error; \
+    }
+FORWARDED(FORWARD)
+#undef FORWARD
