@@ -14,12 +14,13 @@
  *   leave                    exit at the end without freeing the instances
  *
  * Prints "python in the process before loading: yes|no", then a line "k v..." per step
- * (%.17g, exact). Every message an FMU logs goes to stderr as "log STATUS CATEGORY: TEXT".
+ * (%.17g, exact), then "SIGINT: unchanged|changed" (whether the FMUs left Ctrl-C alone). Every message an FMU logs goes to stderr as "log STATUS CATEGORY: TEXT".
  * Exit status: 0 done, 2 bad plan, 3 fmi2Instantiate returned NULL, 4 a call returned
  * fmi2Error or worse, 5 an FMU's library or function is missing.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
+#include <signal.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -208,6 +209,8 @@ int main(int argc, char **argv)
         perror(argv[1]);
         return 2;
     }
+    struct sigaction sigint_before, sigint_after;
+    sigaction(SIGINT, NULL, &sigint_before);
     printf("python in the process before loading: %s\n",
            dlsym(RTLD_DEFAULT, "Py_IsInitialized") ? "yes" : "no");
     fflush(stdout);
@@ -245,6 +248,8 @@ int main(int argc, char **argv)
         }
     }
     fclose(plan);
+    sigaction(SIGINT, NULL, &sigint_after);
+    printf("SIGINT: %s\n", sigint_after.sa_handler == sigint_before.sa_handler ? "unchanged" : "changed");
     for (i = 0; i < n_fmus && !leave; i++)
         fmus[i].free_instance(fmus[i].c);
     return 0;

@@ -32,6 +32,7 @@ from fmu_helpers import BuiltFMU
 HOST_SOURCE = Path(__file__).with_name("native_host.c")
 ROOT = Path(__file__).resolve().parent.parent
 NO_PYTHON = "python in the process before loading: no"
+SIGINT_KEPT = "SIGINT: unchanged"
 REQUIRED = f"{REQUIRED_PYTHON[0]}.{REQUIRED_PYTHON[1]}"
 LOOP_OUTPUTS = {"Aero2Plant": ("theta", "psi", "theta_dot", "psi_dot"),
                 "IPBSMC": ("Vp", "Vy", "s_theta", "s_psi", "e_theta", "e_psi")}
@@ -91,9 +92,12 @@ def _run(host: Path, plan: str, tmp_path: Path,
 
 
 def _rows(proc: subprocess.CompletedProcess) -> np.ndarray:
+    """The host's rows, after checking that it had no Python before loading the FMUs and
+    that they left its SIGINT as it was."""
     lines = proc.stdout.splitlines()
     assert lines[0] == NO_PYTHON, proc.stdout[:200]
-    return np.array([[float(v) for v in line.split()[1:]] for line in lines[1:]])
+    assert lines[-1] == SIGINT_KEPT, lines[-1]
+    return np.array([[float(v) for v in line.split()[1:]] for line in lines[1:-1]])
 
 
 def _logged_errors(proc: subprocess.CompletedProcess) -> list[str]:
@@ -121,14 +125,15 @@ def test_aero2hil_instantiates_in_a_host_without_python(host, built_fmus, tmp_pa
     """The device FMU needs a device to step: it is instantiated and freed."""
     proc = _run(host, _plan([built_fmus["Aero2HIL"]]), tmp_path)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.splitlines() == [NO_PYTHON]
+    assert proc.stdout.splitlines() == [NO_PYTHON, SIGINT_KEPT]
 
 
 @pytest.mark.parametrize("leave", [False, True], ids=["freed", "left-at-exit"])
 def test_lqr_exits_cleanly(host, built_fmus, tmp_path, leave):
     """LQR imports numpy and scipy (from the build's venv) and aborted native hosts at exit
     (``free(): corrupted unsorted chunks``, 10 of 10 runs): now exit 0, whether the host
-    frees its instance or exits with it alive, in each of 3 runs."""
+    frees its instance or exits with it alive, in each of 3 runs; and the host's SIGINT is
+    its own (numpy's import of Python's signal module took it)."""
     fmu = built_fmus["LQR"]
     plan = _plan([fmu], outputs=[(0, "Vp"), (0, "K_Vp_e_theta")], run=(0.0, 0.002, 100, 0.2),
                  leave=leave)
@@ -209,8 +214,9 @@ def test_a_preloaded_libpython_is_the_one_initialised(host, built_fmus, tmp_path
     proc = _run(host, _plan([built_fmus["IPBSMC"]], outputs=[(0, "Vp")], run=(0.0, 0.002, 5, 0.1)),
                 tmp_path, {"LD_PRELOAD": libpython()})
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.splitlines()[0] == "python in the process before loading: yes"
-    assert len(proc.stdout.splitlines()) == 6
+    lines = proc.stdout.splitlines()
+    assert lines[0] == "python in the process before loading: yes"
+    assert len(lines) == 7 and lines[-1] == SIGINT_KEPT
 
 
 def test_a_python_host_gets_no_second_interpreter(controller_fmu, tmp_path):

@@ -45,6 +45,7 @@
 #include <limits.h>
 #include <link.h>
 #include <pthread.h>
+#include <signal.h>
 #include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -163,6 +164,9 @@ struct python_api {
     py_status (*initialize_from_config)(const void *);
     void (*clear_config)(void *);
     int (*status_exception)(py_status);
+    void *(*import_module)(const char *);
+    void (*decref)(void *);
+    void (*clear_error)(void);
     void *(*save_thread)(void);
 };
 
@@ -302,6 +306,9 @@ static const char *resolve_python(void *lib, struct python_api *api)
         {"Py_InitializeFromConfig", (void **)&api->initialize_from_config},
         {"PyConfig_Clear", (void **)&api->clear_config},
         {"PyStatus_Exception", (void **)&api->status_exception},
+        {"PyImport_ImportModule", (void **)&api->import_module},
+        {"Py_DecRef", (void **)&api->decref},
+        {"PyErr_Clear", (void **)&api->clear_error},
         {"PyEval_SaveThread", (void **)&api->save_thread},
     };
     for (size_t i = 0; i < sizeof symbols / sizeof *symbols; i++)
@@ -317,7 +324,7 @@ static void status_text(py_status status, char *text, size_t size)
 }
 
 /* Initialise CPython isolated (no PYTHON* variables, no user site, no signal handlers: the
- * host owns its signals). With the executable of the interpreter that built the FMU as
+ * host owns its signals; see below for SIGINT). With the executable of the interpreter that built the FMU as
  * argv[0], CPython finds its standard library and, through the venv's pyvenv.cfg, the
  * build environment's site-packages (numpy, scipy for LQR) as that interpreter would;
  * without one, it finds its library from where it was installed. */
@@ -325,6 +332,8 @@ static int initialise(struct python_api *api, const char *executable, char *prob
 {
     char status_message[MESSAGE_SIZE / 2];
     py_status status;
+    struct sigaction host_sigint;
+    sigaction(SIGINT, NULL, &host_sigint);
     api->init_isolated_config(&py_config);
     if (executable != NULL && executable[0] != '\0') {
         char *argv[] = {(char *)executable, NULL};
@@ -343,6 +352,15 @@ static int initialise(struct python_api *api, const char *executable, char *prob
         snprintf(problem, MESSAGE_SIZE, "initialising CPython failed: %s", status_message);
         return 0;
     }
+    /* CPython's signal module takes SIGINT when it is first imported (numpy and scipy import
+     * it), if the host left SIGINT at its default: Ctrl-C then became an FMU error and the
+     * host ran on. Import it now and give SIGINT back to the host; it is imported once. */
+    void *module = api->import_module("_signal");
+    if (module != NULL)
+        api->decref(module);
+    else
+        api->clear_error();
+    sigaction(SIGINT, &host_sigint, NULL);
     /* Release the GIL: pythonfmu takes it with PyGILState_Ensure around each call. The
      * main thread state is never restored, since the interpreter is never finalised. */
     (void)api->save_thread();
