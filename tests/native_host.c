@@ -14,7 +14,8 @@
  *   leave                    exit at the end without freeing the instances
  *
  * Prints "python in the process before loading: yes|no", then a line "k v..." per step
- * (%.17g, exact), then "SIGINT: unchanged|changed" (whether the FMUs left Ctrl-C alone). Every message an FMU logs goes to stderr as "log STATUS CATEGORY: TEXT".
+ * (%.17g, exact), then "SIGINT: unchanged|changed" (whether the FMUs left Ctrl-C alone).
+ * Every message an FMU logs goes to stderr as "log STATUS CATEGORY: TEXT".
  * Exit status: 0 done, 2 bad plan, 3 fmi2Instantiate returned NULL, 4 a call returned
  * fmi2Error or worse, 5 an FMU's library or function is missing.
  */
@@ -43,9 +44,11 @@ typedef fmi2Component (*instantiate_fn)(const char *, int, const char *, const c
 typedef fmi2Status (*setup_fn)(fmi2Component, int, double, double, int, double);
 typedef fmi2Status (*call_fn)(fmi2Component);
 typedef fmi2Status (*get_real_fn)(fmi2Component, const fmi2ValueReference *, size_t, double *);
-typedef fmi2Status (*set_real_fn)(fmi2Component, const fmi2ValueReference *, size_t, const double *);
+typedef fmi2Status (*set_real_fn)(fmi2Component, const fmi2ValueReference *, size_t,
+                                  const double *);
 typedef fmi2Status (*set_int_fn)(fmi2Component, const fmi2ValueReference *, size_t, const int *);
-typedef fmi2Status (*set_string_fn)(fmi2Component, const fmi2ValueReference *, size_t, const char *const *);
+typedef fmi2Status (*set_string_fn)(fmi2Component, const fmi2ValueReference *, size_t,
+                                    const char *const *);
 typedef fmi2Status (*do_step_fn)(fmi2Component, double, double, int);
 
 #define MAX_FMUS 4
@@ -143,25 +146,27 @@ static void load(const char *dir, const char *id, const char *guid)
 
 static void read_sources(int fmu)
 {
+    struct fmu *f = &fmus[fmu];
     for (int i = 0; i < n_links; i++)
         if (links[i].source == fmu)
-            check(fmus[fmu].get_real(fmus[fmu].c, &links[i].source_vr, 1, &links[i].value), "fmi2GetReal");
+            check(f->get_real(f->c, &links[i].source_vr, 1, &links[i].value), "fmi2GetReal");
 }
 
 static void set_inputs(int fmu)
 {
+    struct fmu *f = &fmus[fmu];
     for (int i = 0; i < n_links; i++)
         if (links[i].target == fmu)
-            check(fmus[fmu].set_real(fmus[fmu].c, &links[i].target_vr, 1, &links[i].value), "fmi2SetReal");
+            check(f->set_real(f->c, &links[i].target_vr, 1, &links[i].value), "fmi2SetReal");
 }
 
 static void print_row(long k)
 {
     printf("%ld", k);
     for (int i = 0; i < n_outputs; i++) {
+        struct fmu *f = &fmus[outputs[i].source];
         double v;
-        check(fmus[outputs[i].source].get_real(fmus[outputs[i].source].c, &outputs[i].source_vr, 1, &v),
-              "fmi2GetReal");
+        check(f->get_real(f->c, &outputs[i].source_vr, 1, &v), "fmi2GetReal");
         printf(" %.17g", v);
     }
     putchar('\n');
@@ -236,7 +241,8 @@ int main(int argc, char **argv)
         } else if (sscanf(line, "connect %d %u %d %u", &i, &vr, &j, &vr2) == 4 && valid(i)
                    && valid(j) && n_links < MAX_LINKS) {
             links[n_links++] = (struct link){i, j, vr, vr2, 0.0};
-        } else if (sscanf(line, "output %d %u", &i, &vr) == 2 && valid(i) && n_outputs < MAX_LINKS) {
+        } else if (sscanf(line, "output %d %u", &i, &vr) == 2 && valid(i)
+                   && n_outputs < MAX_LINKS) {
             outputs[n_outputs++] = (struct link){i, -1, vr, 0, 0.0};
         } else if (sscanf(line, "run %lf %lf %ld %lf", &x, &y, &steps, &z) == 4) {
             run(x, y, steps, z);
@@ -249,7 +255,8 @@ int main(int argc, char **argv)
     }
     fclose(plan);
     sigaction(SIGINT, NULL, &sigint_after);
-    printf("SIGINT: %s\n", sigint_after.sa_handler == sigint_before.sa_handler ? "unchanged" : "changed");
+    printf("SIGINT: %s\n",
+           sigint_after.sa_handler == sigint_before.sa_handler ? "unchanged" : "changed");
     for (i = 0; i < n_fmus && !leave; i++)
         fmus[i].free_instance(fmus[i].c);
     return 0;

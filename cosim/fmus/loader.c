@@ -77,7 +77,9 @@ typedef const fmi2Char *fmi2String;
 typedef char fmi2Byte;
 typedef enum { fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending } fmi2Status;
 typedef enum { fmi2ModelExchange, fmi2CoSimulation } fmi2Type;
-typedef enum { fmi2DoStepStatus, fmi2PendingStatus, fmi2LastSuccessfulTime, fmi2Terminated } fmi2StatusKind;
+typedef enum {
+    fmi2DoStepStatus, fmi2PendingStatus, fmi2LastSuccessfulTime, fmi2Terminated
+} fmi2StatusKind;
 typedef struct {
     void (*logger)(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String, fmi2String, ...);
     void *(*allocateMemory)(size_t, size_t);
@@ -90,30 +92,66 @@ typedef struct {
  * arguments). fmi2Instantiate, fmi2FreeInstance, fmi2GetTypesPlatform and fmi2GetVersion
  * are written out below. */
 #define FORWARDED(X) \
-    X(fmi2SetDebugLogging, (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]), (c, on, n, cat)) \
-    X(fmi2SetupExperiment, (fmi2Component c, fmi2Boolean tol_defined, fmi2Real tol, fmi2Real t0, fmi2Boolean stop_defined, fmi2Real stop), (c, tol_defined, tol, t0, stop_defined, stop)) \
+    X(fmi2SetDebugLogging, \
+      (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]), \
+      (c, on, n, cat)) \
+    X(fmi2SetupExperiment, \
+      (fmi2Component c, fmi2Boolean tol_defined, fmi2Real tol, fmi2Real t0, \
+       fmi2Boolean stop_defined, fmi2Real stop), \
+      (c, tol_defined, tol, t0, stop_defined, stop)) \
     X(fmi2EnterInitializationMode, (fmi2Component c), (c)) \
     X(fmi2ExitInitializationMode, (fmi2Component c), (c)) \
     X(fmi2Terminate, (fmi2Component c), (c)) \
     X(fmi2Reset, (fmi2Component c), (c)) \
-    X(fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (c, vr, n, v)) \
-    X(fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]), (c, vr, n, v)) \
-    X(fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]), (c, vr, n, v)) \
-    X(fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]), (c, vr, n, v)) \
-    X(fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]), (c, vr, n, v)) \
-    X(fmi2SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]), (c, vr, n, v)) \
-    X(fmi2SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]), (c, vr, n, v)) \
-    X(fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]), (c, vr, n, v)) \
+    X(fmi2GetReal, \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), \
+      (c, vr, n, v)) \
+    X(fmi2GetInteger, \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]), \
+      (c, vr, n, v)) \
+    X(fmi2GetBoolean, \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]), \
+      (c, vr, n, v)) \
+    X(fmi2GetString, \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]), \
+      (c, vr, n, v)) \
+    X(fmi2SetReal, \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]), \
+      (c, vr, n, v)) \
+    X(fmi2SetInteger, \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]), \
+      (c, vr, n, v)) \
+    X(fmi2SetBoolean, \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]), \
+      (c, vr, n, v)) \
+    X(fmi2SetString, \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]), \
+      (c, vr, n, v)) \
     X(fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s)) \
     X(fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate s), (c, s)) \
     X(fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s)) \
     X(fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *size), (c, s, size)) \
-    X(fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate s, fmi2Byte bytes[], size_t size), (c, s, bytes, size)) \
-    X(fmi2DeSerializeFMUstate, (fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *s), (c, bytes, size, s)) \
-    X(fmi2GetDirectionalDerivative, (fmi2Component c, const fmi2ValueReference u[], size_t nu, const fmi2ValueReference z[], size_t nz, const fmi2Real du[], fmi2Real dz[]), (c, u, nu, z, nz, du, dz)) \
-    X(fmi2SetRealInputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[], const fmi2Real v[]), (c, vr, n, order, v)) \
-    X(fmi2GetRealOutputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[], fmi2Real v[]), (c, vr, n, order, v)) \
-    X(fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean discard_before), (c, t, h, discard_before)) \
+    X(fmi2SerializeFMUstate, \
+      (fmi2Component c, fmi2FMUstate s, fmi2Byte bytes[], size_t size), \
+      (c, s, bytes, size)) \
+    X(fmi2DeSerializeFMUstate, \
+      (fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *s), \
+      (c, bytes, size, s)) \
+    X(fmi2GetDirectionalDerivative, \
+      (fmi2Component c, const fmi2ValueReference u[], size_t nu, const fmi2ValueReference z[], \
+       size_t nz, const fmi2Real du[], fmi2Real dz[]), \
+      (c, u, nu, z, nz, du, dz)) \
+    X(fmi2SetRealInputDerivatives, \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[], \
+       const fmi2Real v[]), \
+      (c, vr, n, order, v)) \
+    X(fmi2GetRealOutputDerivatives, \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[], \
+       fmi2Real v[]), \
+      (c, vr, n, order, v)) \
+    X(fmi2DoStep, \
+      (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean discard_before), \
+      (c, t, h, discard_before)) \
     X(fmi2CancelStep, (fmi2Component c), (c)) \
     X(fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status *v), (c, k, v)) \
     X(fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Real *v), (c, k, v)) \
@@ -195,7 +233,7 @@ static int own_names(char *model, size_t model_size, char *pythonfmu, size_t pyt
 {
     Dl_info info;
     if (dladdr((void *)&own_names, &info) == 0 || info.dli_fname == NULL) {
-        snprintf(problem, MESSAGE_SIZE, "the FMU's loader cannot find its own file (dladdr failed)");
+        snprintf(problem, MESSAGE_SIZE, "the FMU's loader cannot find its own file (dladdr)");
         return 0;
     }
     const char *base = strrchr(info.dli_fname, '/');
@@ -209,7 +247,8 @@ static int own_names(char *model, size_t model_size, char *pythonfmu, size_t pyt
         return 0;
     }
     snprintf(model, model_size, "%.*s", (int)stem_length, base);
-    snprintf(pythonfmu, pythonfmu_size, "%.*s%s_pythonfmu.so", (int)dir_length, info.dli_fname, model);
+    snprintf(pythonfmu, pythonfmu_size, "%.*s%s_pythonfmu.so", (int)dir_length, info.dli_fname,
+             model);
     return 1;
 }
 
@@ -267,7 +306,8 @@ static int read_record(const char *resource_uri, struct record *rec, char *probl
         return 0;
     }
     size_t length = strlen(dir);
-    snprintf(file, sizeof file, "%s%s" RECORD_NAME, dir, length && dir[length - 1] == '/' ? "" : "/");
+    snprintf(file, sizeof file, "%s%s" RECORD_NAME, dir,
+             length && dir[length - 1] == '/' ? "" : "/");
     FILE *f = fopen(file, "r");
     if (f == NULL) {
         snprintf(problem, MESSAGE_SIZE, "%s cannot be read (%s)", file, strerror(errno));
@@ -324,10 +364,10 @@ static void status_text(py_status status, char *text, size_t size)
 }
 
 /* Initialise CPython isolated (no PYTHON* variables, no user site, no signal handlers: the
- * host owns its signals; see below for SIGINT). With the executable of the interpreter that built the FMU as
- * argv[0], CPython finds its standard library and, through the venv's pyvenv.cfg, the
- * build environment's site-packages (numpy, scipy for LQR) as that interpreter would;
- * without one, it finds its library from where it was installed. */
+ * host owns its signals; see below for SIGINT). With the executable of the interpreter that
+ * built the FMU as argv[0], CPython finds its standard library and, through a venv's
+ * pyvenv.cfg, the build environment's site-packages (numpy, scipy for LQR) as that
+ * interpreter would; without one, it finds its library from where it was installed. */
 static int initialise(struct python_api *api, const char *executable, char *problem)
 {
     char status_message[MESSAGE_SIZE / 2];
@@ -377,7 +417,8 @@ static int open_libpython(const char *model, int (*present)(void), const struct 
                           char *origin, const char **advice, char *problem)
 {
     const char *chosen = getenv(LIBPYTHON_VARIABLE);
-    *advice = "set " LIBPYTHON_VARIABLE " to the path of the libpython3.X.so of a CPython >= " REQUIRED;
+    *advice = "set " LIBPYTHON_VARIABLE " to the path of the libpython3.X.so of a CPython >= "
+              REQUIRED;
     if (present != NULL) {
         Dl_info info;
         *lib = RTLD_DEFAULT;
@@ -430,7 +471,8 @@ static int ensure_python(const char *model, const char *resource_uri, char *prob
     const char *advice;
     void *lib;
     int recorded = read_record(resource_uri, &rec, record_problem);
-    if (!open_libpython(model, present, &rec, recorded, record_problem, &lib, path, origin, &advice, problem))
+    if (!open_libpython(model, present, &rec, recorded, record_problem, &lib, path, origin,
+                        &advice, problem))
         return 0;
 
     const char *(*get_version)(void);
@@ -442,7 +484,8 @@ static int ensure_python(const char *model, const char *resource_uri, char *prob
     if (get_version == NULL) {
         snprintf(problem, MESSAGE_SIZE, "%s needs CPython >= " REQUIRED ": %s (%s) is not a "
                  "CPython library (no Py_GetVersion): %s", model, path, origin, advice);
-    } else if (sscanf(version, "%d.%d", &major, &minor) != 2 || major != 3 || minor < REQUIRED_MINOR) {
+    } else if (sscanf(version, "%d.%d", &major, &minor) != 2 || major != 3
+               || minor < REQUIRED_MINOR) {
         snprintf(problem, MESSAGE_SIZE, "%s needs CPython >= " REQUIRED "; %s (%s) is %.*s: %s",
                  model, path, origin, version_length, version, advice);
     } else if ((missing = resolve_python(lib, &api)) != NULL) {
