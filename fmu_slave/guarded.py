@@ -141,16 +141,29 @@ class GuardedSlave(Fmi2Slave):
         self.report_error(f"{where} failed: {type(exc).__name__}: {exc}{place}")
 
     # --- FMI calls ----------------------------------------------------------------------
+    def _out_of_sequence(self, call: str, allowed: str) -> bool:
+        # FMI 2.0's call sequence: a call in the wrong mode is an error, not ignored.
+        if self._phase == allowed:
+            return False
+        self.report_error(f"{call} called in {self._phase} mode: it is allowed only in "
+                          f"{allowed} mode (FMI 2.0 call sequence)")
+        return True
+
     def setup_experiment(self, start_time: float, stop_time: float | None = None,
                          tolerance: float | None = None) -> None:
+        if self._out_of_sequence("setupExperiment", "instantiated"):
+            return
         if not math.isfinite(start_time):
             self.report_error(f"setupExperiment: start time {start_time!r} is not finite")
         self._time = float(start_time)
 
     def enter_initialization_mode(self) -> None:
-        self._phase = "initialization"
+        if not self._out_of_sequence("enterInitializationMode", "instantiated"):
+            self._phase = "initialization"
 
     def exit_initialization_mode(self) -> None:
+        if self._out_of_sequence("exitInitializationMode", "initialization"):
+            return
         self._phase = "step"
         try:
             problem = self.configure()
