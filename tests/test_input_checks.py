@@ -171,3 +171,20 @@ def test_study_tune_and_compare_refuse_an_unwritable_out_in_one_line(tmp_path, c
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")
     _refused(capsys, [*command, "--out", str(blocker / "out")], "--out ", "a_file")
+
+
+DIRECT = str(DEFAULT_SYSTEM.with_name("aero2_ipbsmc_direct.toml"))
+
+
+def test_the_pass_through_estimator_runs_on_the_two_fmu_system(fmu_dir, tmp_path):
+    # What wiring the plant to the controller already does: verify_undisturbed asks for it.
+    path = _copy(tmp_path, "verify_undisturbed", "duration = 30.0", "duration = 0.1")
+    assert main(["run", "--scenario", str(path), "--system", DIRECT, "--fmu-dir", str(fmu_dir),
+                 "--out", str(tmp_path / "out"), "--no-plots", "--no-progress"]) == 0
+
+
+def test_another_estimator_on_the_two_fmu_system_is_refused(fmu_dir, tmp_path, capsys):
+    path = _copy(tmp_path, "verify_undisturbed", 'method = "rate_channels"', 'method = "levant"')
+    _refused(capsys, ["run", "--scenario", str(path), "--system", DIRECT, "--fmu-dir",
+                      str(fmu_dir), "--out", str(tmp_path / "out"), "--no-plots"],
+             "table [estimator]", "has no estimator component")

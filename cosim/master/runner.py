@@ -35,6 +35,9 @@ from .system import DEFAULT_SYSTEM, System, SystemSpec, load_system
 
 
 SWITCHING = ("gamma_theta", "gamma_psi", "phi")
+PASS_THROUGH = {"method": "rate_channels"}
+"""The estimator that gives the plant's outputs as they are: a scenario that asks for it
+runs on a system without an estimator too (the two-FMU system wires them so)."""
 """Controller parameters a run reports (:attr:`RunResult.switching`)."""
 
 
@@ -260,7 +263,8 @@ def simulate(scenario: Scenario, system: System, std: tuple[float, float] | None
         if spec.estimator is not None:
             _apply_values(slaves[spec.estimator], scenario.estimator_start_values(),
                           scenario.estimator_values, scenario, "estimator")
-        elif scenario.estimator_values:
+        elif scenario.estimator_values and scenario.estimator_values != PASS_THROUGH:
+            # Only the pass-through is what wiring the plant to the controller already does.
             raise ConfigError(f"{scenario.source}: table [estimator]: the system "
                               f"{spec.source} has no estimator component")
         system.initialize(0.0, scenario.duration, signals(0, 1)[0].tolist())
