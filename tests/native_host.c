@@ -12,6 +12,13 @@
  *   output I VR              printed after every step
  *   run T0 H STEPS STOP      set up, initialise, step STEPS times at t_k = T0 + k*H
  *   leave                    exit at the end without freeing the instances
+ *   threads                  (first) the FMUs are instantiated all at once, one thread each,
+ *                            at the first line that is not "fmu"
+ *   null-calls I             FMU I's functions called with a NULL instance: prints
+ *                            "null calls: N not fmi2Error" (and fmi2FreeInstance(NULL))
+ *   instantiate I HOW        a further fmi2Instantiate of FMU I, with HOW: null-resources,
+ *                            no-resources (a folder that is not there), null-name or ok;
+ *                            prints "instantiate HOW: NULL|instance" (an instance is freed)
  *
  * Prints "python in the process before loading: yes|no", then a line "k v..." per step
  * (%.17g, exact), then "SIGINT: unchanged|changed" (whether the FMUs left Ctrl-C alone).
@@ -21,6 +28,7 @@
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
+#include <pthread.h>
 #include <signal.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -56,6 +64,8 @@ typedef fmi2Status (*do_step_fn)(fmi2Component, double, double, int);
 
 struct fmu {
     fmi2Component c;
+    instantiate_fn instantiate;
+    char id[256], guid[256], resources[4200];
     setup_fn setup;
     call_fn enter, exit, terminate;
     get_real_fn get_real;
@@ -113,18 +123,56 @@ static void *symbol(void *lib, const char *name)
     return found;
 }
 
+static int threads;  /* the "threads" directive */
+static int n_pending;  /* FMUs loaded but not yet instantiated (threads) */
+static pthread_barrier_t barrier;
+
+static void instantiate(struct fmu *f)
+{
+    f->c = f->instantiate(f->id, 1 /* fmi2CoSimulation */, f->guid, f->resources, &callbacks, 0,
+                          1);
+    if (f->c == NULL) {
+        fprintf(stderr, "fmi2Instantiate of %s returned NULL\n", f->id);
+        exit(3);
+    }
+}
+
+static void *instantiate_at_once(void *f)
+{
+    pthread_barrier_wait(&barrier);  /* every thread calls fmi2Instantiate at the same time */
+    instantiate(f);
+    return NULL;
+}
+
+/* The FMUs loaded since the "threads" directive, instantiated from one thread each. */
+static void instantiate_pending(void)
+{
+    pthread_t thread[MAX_FMUS];
+    if (n_pending == 0)
+        return;
+    pthread_barrier_init(&barrier, NULL, (unsigned)n_pending);
+    for (int i = 0; i < n_pending; i++)
+        pthread_create(&thread[i], NULL, instantiate_at_once, &fmus[n_fmus - n_pending + i]);
+    for (int i = 0; i < n_pending; i++)
+        pthread_join(thread[i], NULL);
+    pthread_barrier_destroy(&barrier);
+    n_pending = 0;
+}
+
 static void load(const char *dir, const char *id, const char *guid)
 {
-    char path[4096], resources[4200];
+    char path[4096];
     snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
-    snprintf(resources, sizeof resources, "file://%s/resources", dir);
     void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (lib == NULL) {
         fprintf(stderr, "cannot load %s: %s\n", path, dlerror());
         exit(5);
     }
     struct fmu *f = &fmus[n_fmus];
-    instantiate_fn instantiate = (instantiate_fn)symbol(lib, "fmi2Instantiate");
+    snprintf(f->id, sizeof f->id, "%s", id);
+    snprintf(f->guid, sizeof f->guid, "%s", guid);
+    snprintf(f->resources, sizeof f->resources, "file://%s/resources", dir);
+    f->instantiate = (instantiate_fn)symbol(lib, "fmi2Instantiate");
     f->setup = (setup_fn)symbol(lib, "fmi2SetupExperiment");
     f->enter = (call_fn)symbol(lib, "fmi2EnterInitializationMode");
     f->exit = (call_fn)symbol(lib, "fmi2ExitInitializationMode");
@@ -136,12 +184,44 @@ static void load(const char *dir, const char *id, const char *guid)
     f->set_string = (set_string_fn)symbol(lib, "fmi2SetString");
     f->do_step = (do_step_fn)symbol(lib, "fmi2DoStep");
     f->free_instance = (void (*)(fmi2Component))symbol(lib, "fmi2FreeInstance");
-    f->c = instantiate(id, 1 /* fmi2CoSimulation */, guid, resources, &callbacks, 0, 1);
-    if (f->c == NULL) {
-        fprintf(stderr, "fmi2Instantiate of %s returned NULL\n", id);
-        exit(3);
-    }
     n_fmus++;
+    if (threads)
+        n_pending++;
+    else
+        instantiate(f);
+}
+
+/* Every call with a NULL instance must say fmi2Error, not crash. */
+static void null_calls(struct fmu *f)
+{
+    fmi2ValueReference vr = 0;
+    double x = 0.0;
+    int n = 0;
+    const char *s = "";
+    fmi2Status got[] = {
+        f->setup(NULL, 0, 0.0, 0.0, 0, 0.0), f->enter(NULL), f->exit(NULL), f->terminate(NULL),
+        f->get_real(NULL, &vr, 1, &x), f->set_real(NULL, &vr, 1, &x),
+        f->set_integer(NULL, &vr, 1, &n), f->set_boolean(NULL, &vr, 1, &n),
+        f->set_string(NULL, &vr, 1, &s), f->do_step(NULL, 0.0, 0.002, 1),
+    };
+    int wrong = 0;
+    for (size_t i = 0; i < sizeof got / sizeof *got; i++)
+        wrong += got[i] != fmi2Error;
+    f->free_instance(NULL);
+    printf("null calls: %d not fmi2Error\n", wrong);
+}
+
+static void instantiate_again(struct fmu *f, const char *how)
+{
+    char missing[4300];
+    snprintf(missing, sizeof missing, "%s-not-there", f->resources);
+    const char *name = strcmp(how, "null-name") == 0 ? NULL : f->id;
+    const char *resources = strcmp(how, "null-resources") == 0 ? NULL
+        : strcmp(how, "no-resources") == 0 ? missing : f->resources;
+    fmi2Component c = f->instantiate(name, 1, f->guid, resources, &callbacks, 0, 1);
+    printf("instantiate %s: %s\n", how, c == NULL ? "NULL" : "instance");
+    if (c != NULL)
+        f->free_instance(c);
 }
 
 static void read_sources(int fmu)
@@ -227,7 +307,11 @@ int main(int argc, char **argv)
     int leave = 0;
     while (fgets(line, sizeof line, plan) != NULL) {
         line[strcspn(line, "\n")] = '\0';
-        if (sscanf(line, "fmu %4095s %255s %4095s", a, b, text) == 3 && n_fmus < MAX_FMUS) {
+        if (strncmp(line, "fmu ", 4) != 0)
+            instantiate_pending();
+        if (strcmp(line, "threads") == 0 && n_fmus == 0) {
+            threads = 1;
+        } else if (sscanf(line, "fmu %4095s %255s %4095s", a, b, text) == 3 && n_fmus < MAX_FMUS) {
             load(a, b, text);
         } else if (sscanf(line, "real %d %u %lf", &i, &vr, &x) == 3 && valid(i)) {
             check(fmus[i].set_real(fmus[i].c, &vr, 1, &x), "fmi2SetReal");
@@ -246,6 +330,10 @@ int main(int argc, char **argv)
             outputs[n_outputs++] = (struct link){i, -1, vr, 0, 0.0};
         } else if (sscanf(line, "run %lf %lf %ld %lf", &x, &y, &steps, &z) == 4) {
             run(x, y, steps, z);
+        } else if (sscanf(line, "null-calls %d", &i) == 1 && valid(i)) {
+            null_calls(&fmus[i]);
+        } else if (sscanf(line, "instantiate %d %255s", &i, b) == 2 && valid(i)) {
+            instantiate_again(&fmus[i], b);
         } else if (strcmp(line, "leave") == 0) {
             leave = 1;
         } else {
@@ -254,6 +342,7 @@ int main(int argc, char **argv)
         }
     }
     fclose(plan);
+    instantiate_pending();
     sigaction(SIGINT, NULL, &sigint_after);
     printf("SIGINT: %s\n",
            sigint_after.sa_handler == sigint_before.sa_handler ? "unchanged" : "changed");

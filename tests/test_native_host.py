@@ -54,7 +54,7 @@ def _compile(source: Path, target: Path, *flags: str) -> Path:
 def host(tmp_path_factory) -> Path:
     """The compiled host (no fused multiply-add: its t0 + k h rounds as the master's)."""
     return _compile(HOST_SOURCE, tmp_path_factory.mktemp("host") / "native_host", "-O2",
-                    "-ffp-contract=off")
+                    "-ffp-contract=off", "-pthread")
 
 
 def _value_line(fmu: BuiltFMU, index: int, name: str, value) -> str:
@@ -65,11 +65,14 @@ def _value_line(fmu: BuiltFMU, index: int, name: str, value) -> str:
 
 
 def _plan(fmus: list[BuiltFMU], values: list[dict] = (), connections=(), outputs=(),
-          run: tuple | None = None, leave: bool = False) -> str:
-    """A plan for the host (see native_host.c): the FMUs in stepping order, their start
-    values, ``connections`` ((i, output, j, input) by name), ``outputs`` ((i, name)) and the
-    run (t0, h, steps, stop)."""
-    lines = [f"fmu {f.unzip_dir} {f.model_description.coSimulation.modelIdentifier} "
+          run: tuple | None = None, leave: bool = False, threads: bool = False,
+          then: tuple[str, ...] = ()) -> str:
+    """A plan for the host (see native_host.c): the FMUs in stepping order (instantiated at
+    once from one thread each if ``threads``), their start values, ``connections`` ((i,
+    output, j, input) by name), ``outputs`` ((i, name)), the run (t0, h, steps, stop) and
+    the directives ``then``."""
+    lines = ["threads"] if threads else []
+    lines += [f"fmu {f.unzip_dir} {f.model_description.coSimulation.modelIdentifier} "
              f"{f.model_description.guid}" for f in fmus]
     for i, fmu_values in enumerate(values):
         lines += [_value_line(fmus[i], i, name, value) for name, value in fmu_values.items()]
@@ -77,6 +80,7 @@ def _plan(fmus: list[BuiltFMU], values: list[dict] = (), connections=(), outputs
     lines += [f"output {i} {fmus[i].vr(name)}" for i, name in outputs]
     if run is not None:
         lines.append("run {!r} {!r} {} {!r}".format(*run))
+    lines += then
     if leave:
         lines.append("leave")
     return "\n".join(lines) + "\n"
@@ -143,6 +147,45 @@ def test_lqr_exits_cleanly(host, built_fmus, tmp_path, leave):
         assert "corrupted" not in proc.stderr
         rows = _rows(proc)
         assert rows.shape == (100, 2) and rows[0, 1] != 0.0  # K from scipy's Riccati solver
+
+
+def test_two_fmus_instantiated_at_once_from_two_threads(host, built_fmus, tmp_path):
+    """Aero2Plant and IPBSMC, each with its own copy of the loader, instantiated at the same
+    moment from two threads (both copies found no CPython and initialised one: the host
+    crashed): in each of 5 runs exit 0 and both step."""
+    fmus = [built_fmus["Aero2Plant"], built_fmus["IPBSMC"]]
+    plan = _plan(fmus, outputs=[(0, "theta"), (1, "Vp")], run=(0.0, 0.002, 5, 0.1), threads=True)
+    for _ in range(5):
+        proc = _run(host, plan, tmp_path)
+        assert proc.returncode == 0, proc.stderr
+        assert _rows(proc).shape == (5, 2)
+        assert not _logged_errors(proc), proc.stderr
+
+
+def test_calls_without_an_instance_say_error(host, built_fmus, tmp_path):
+    """Once pythonfmu's library is loaded, every call with a NULL instance returns fmi2Error
+    (pythonfmu's own dereferenced it) and fmi2FreeInstance(NULL) does nothing."""
+    proc = _run(host, _plan([built_fmus["IPBSMC"]], then=("null-calls 0",)), tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines()[1] == "null calls: 0 not fmi2Error"
+
+
+def test_instantiate_refuses_what_pythonfmu_crashes_on(host, built_fmus, tmp_path):
+    """A second fmi2Instantiate with no resource location, with a resources folder that is
+    not there, or with no instance name: NULL after one logged line each; the FMU still
+    instantiates after them."""
+    fmu = built_fmus["IPBSMC"]
+    hows = ("null-resources", "no-resources", "null-name", "ok")
+    proc = _run(host, _plan([fmu], then=tuple(f"instantiate 0 {how}" for how in hows)), tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines()[1:-1] == [f"instantiate {how}: NULL" for how in hows[:3]] + [
+        "instantiate ok: instance"]
+    resources = f"file://{fmu.unzip_dir}/resources-not-there"
+    assert _logged_errors(proc) == [
+        "log error logStatusError: fmi2Instantiate: fmuResourceLocation is NULL",
+        f"log error logStatusError: fmuResourceLocation {resources} is not the FMU's resources "
+        "folder: its slavemodule.txt cannot be read (No such file or directory)",
+        "log error logStatusError: fmi2Instantiate: instanceName is NULL"]
 
 
 # --- the closed loop against the master ------------------------------------------------------
@@ -238,6 +281,106 @@ def test_a_python_host_gets_no_second_interpreter(controller_fmu, tmp_path):
                           env={LIBPYTHON_VARIABLE: str(tmp_path / "nowhere.so"), "PYTHONPATH": str(ROOT)})
     assert proc.returncode == 0, proc.stderr
     assert int(proc.stdout) <= 1, proc.stdout  # none for a CPython linked statically
+
+
+PYTHON_310 = Path("/root/.pyenv/versions/3.10.13/bin/python")
+CTYPES_HOST = """
+import ctypes, sys
+folder, ident, guid = sys.argv[1:4]
+lib = ctypes.CDLL(f"{folder}/binaries/linux64/{ident}.so", mode=ctypes.RTLD_LOCAL)
+# The logger's format is "%s": its one variadic argument, the text, comes as a 6th (x86-64).
+LOGGER = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int,
+                          ctypes.c_char_p, ctypes.c_char_p, ctypes.c_char_p)
+logger = LOGGER(lambda env, name, status, category, form, text: print(text.decode()))
+class Callbacks(ctypes.Structure):
+    _fields_ = [("logger", LOGGER), ("allocate", ctypes.c_void_p), ("free", ctypes.c_void_p),
+                ("step_finished", ctypes.c_void_p), ("environment", ctypes.c_void_p)]
+callbacks = Callbacks(logger, None, None, None, None)
+lib.fmi2Instantiate.restype = ctypes.c_void_p
+lib.fmi2Instantiate.argtypes = [ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p,
+                                ctypes.c_char_p, ctypes.POINTER(Callbacks), ctypes.c_int,
+                                ctypes.c_int]
+c = lib.fmi2Instantiate(ident.encode(), 1, guid.encode(),
+                        f"file://{folder}/resources".encode(), ctypes.byref(callbacks), 0, 0)
+print("instance" if c else "NULL")
+"""
+
+
+@pytest.mark.skipif(not PYTHON_310.is_file(), reason=f"no CPython 3.10 at {PYTHON_310}")
+def test_a_python_host_too_old_is_refused(controller_fmu, tmp_path):
+    """A Python host's own CPython is checked too: a ctypes host run by CPython 3.10 gets
+    NULL after one line saying so (pythonfmu's library would run the 3.11 code in it)."""
+    (tmp_path / "host.py").write_text(CTYPES_HOST)
+    md = controller_fmu.model_description
+    proc = subprocess.run([str(PYTHON_310), str(tmp_path / "host.py"),
+                           str(controller_fmu.unzip_dir), md.coSimulation.modelIdentifier, md.guid],
+                          capture_output=True, text=True, timeout=600, env={})
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines() == [
+        f"IPBSMC needs CPython >= {REQUIRED}; the host process's CPython is 3.10.13: run the FMU "
+        f"in a CPython >= {REQUIRED}", "NULL"]
+
+
+EMBEDDER = r"""
+#include <dlfcn.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+typedef void *(*instantiate_fn)(const char *, int, const char *, const char *, const void *,
+                                int, int);
+int main(int argc, char **argv)  /* embedder LIBPYTHON DIR ID GUID */
+{
+    (void)argc;
+    void *py = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
+    ((void (*)(void))dlsym(py, "Py_Initialize"))();
+    ((void *(*)(void))dlsym(py, "PyEval_SaveThread"))();
+    char path[4096], resources[4200], line[4096], last[4096] = "";
+    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", argv[2], argv[3]);
+    snprintf(resources, sizeof resources, "file://%s/resources", argv[2]);
+    instantiate_fn instantiate = (instantiate_fn)dlsym(dlopen(path, RTLD_NOW | RTLD_LOCAL),
+                                                       "fmi2Instantiate");
+    void *callbacks[5] = {(void *)printf, (void *)calloc, (void *)free, NULL, NULL};
+    void *c = instantiate(argv[3], 1, argv[4], resources, callbacks, 0, 0);
+    printf("%s\n", c ? "instance" : "NULL");
+    FILE *maps = fopen("/proc/self/maps", "r");
+    int n = 0;
+    while (fgets(line, sizeof line, maps))
+        if (strstr(line, "/libpython3") && strcmp(strrchr(line, ' '), last) != 0)
+            n++, snprintf(last, sizeof last, "%s", strrchr(line, ' '));
+    printf("libpython files mapped: %d\n", n);
+    return 0;
+}
+"""
+
+
+def test_a_host_private_libpython_is_the_one_used(built_fmus, tmp_path):
+    """A native host that embeds CPython with dlopen(RTLD_LOCAL), out of the global scope:
+    the loader uses that interpreter, and the process maps no second libpython."""
+    (tmp_path / "embedder.c").write_text(EMBEDDER)
+    embedder = _compile(tmp_path / "embedder.c", tmp_path / "embedder")
+    fmu = built_fmus["IPBSMC"]
+    proc = subprocess.run([str(embedder), libpython(), str(fmu.unzip_dir), "IPBSMC",
+                           fmu.model_description.guid], capture_output=True, text=True,
+                          timeout=600, env={})
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines() == ["instance", "libpython files mapped: 1"], proc.stdout
+
+
+def test_a_python_host_unloads_what_it_frees(controller_fmu, tmp_path):
+    """FMPy extracts a fresh copy of the FMU for every simulation and unloads it after: the
+    loader lets pythonfmu's library go with it (it pinned both to the end of the process:
+    every copy ever extracted stayed mapped, 2 files a run); at most the first copy of
+    pythonfmu's library stays (its STB_GNU_UNIQUE symbols pin it), as without the loader."""
+    code = ("from pathlib import Path\n"
+            "from fmpy import simulate_fmu\n"
+            "for _ in range(5):\n"
+            f"    simulate_fmu({str(controller_fmu.path)!r}, stop_time=0.004, step_size=0.002)\n"
+            "print(len({line.split(None, 5)[-1] for line in Path('/proc/self/maps').read_text()"
+            ".splitlines() if 'binaries/linux64' in line}))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=600, cwd=ROOT, env={"PYTHONPATH": str(ROOT)})
+    assert proc.returncode == 0, proc.stderr
+    assert int(proc.stdout) <= 1, proc.stdout
 
 
 # --- what the FMUs declare ------------------------------------------------------------------

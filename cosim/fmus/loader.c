@@ -8,30 +8,39 @@
  * fmi2Instantiate, once a CPython is there:
  *
  * - if the process has an initialised CPython (FMPy, libcosimpy, any Python host), nothing
- *   more is loaded: never a second interpreter;
+ *   more is loaded, once its version is checked. The process's CPython is found in the
+ *   global scope (where FMPy's python executable, libcosimpy's, and a libpython LD_PRELOADed
+ *   put it) or, if the host loaded a libpython3* with dlopen(RTLD_LOCAL), that one is made
+ *   global: never a second interpreter beside one the process has;
  * - else the libpython named by $AERO2_FMU_LIBPYTHON, or the one of the CPython that built
  *   the FMU (resources/python_runtime.txt, written at build time), is loaded RTLD_GLOBAL
  *   (extension modules such as math and numpy resolve CPython's symbols from the global
  *   scope), checked to be CPython 3.<REQUIRED_MINOR> or newer, and initialised. A libpython
  *   that the process has but nobody initialised (LD_PRELOAD) is initialised the same way.
+ *   Every FMU has its own copy of this library: an flock on the libpython's file makes one
+ *   copy at a time look and initialise (see ensure_python).
  *
  * The interpreter this library initialises is never finalised (pythonfmu finalises only an
  * interpreter it initialised itself, which it never does here): it lives to the end of the
  * process, and CPython's own exit work (atexit functions) does not run.
  *
- * pythonfmu's library is loaded once and stays (it has STB_GNU_UNIQUE symbols, so glibc
- * never unloads it). At exit() it would free a block twice: exit's handlers run its static
- * destructors first, destroying its global interpreter guard (a std::shared_ptr), and the
- * loader's fini hook then releases that same shared_ptr again (valgrind: an invalid read in
- * pythonfmu's finalizePythonInterpreter). With scipy loaded, libgfortran's exit code then
- * aborted the host ("free(): corrupted unsorted chunks"), in 10 of 10 runs of LQR.fmu. So
- * at exit this library runs pythonfmu's fini functions first, in the order dlclose would
- * (the hook, which empties the shared_ptr, then the destructors): what exit runs of them
- * afterwards finds nothing left to free (checked on pythonfmu 0.7's library, which the
- * project pins: its hook and crtstuff's destructor runner both tolerate a second call).
+ * In a process whose CPython a loader initialised (a native host), pythonfmu's library is
+ * loaded once and stays. At exit() it would free a block twice: exit's handlers run its
+ * static destructors first, destroying its global interpreter guard (a std::shared_ptr),
+ * and the library's fini hook then releases that same shared_ptr again (valgrind: an
+ * invalid read in pythonfmu's finalizePythonInterpreter). With scipy loaded, libgfortran's
+ * exit code then aborted the host ("free(): corrupted unsorted chunks"), in 10 of 10 runs
+ * of LQR.fmu. So at exit this library runs pythonfmu's fini functions first, in the order
+ * dlclose would (the hook, which empties the shared_ptr, then the destructors): what exit
+ * runs of them afterwards finds nothing left to free (checked on pythonfmu 0.7's library,
+ * which the project pins: its hook and crtstuff's destructor runner both tolerate a second
+ * call). In a Python host nothing is pinned: pythonfmu's library is unloaded with this one,
+ * as it was when it was the FMU's binary (FMPy unloads each FMU's copy it frees).
  *
- * A failure is one line through the host's logger (fmi2Error, category logStatusError, or
- * stderr when the host gave no logger) and fmi2Instantiate returns NULL; no call here ever
+ * A failure is one line through the host's logger (fmi2Error, category logStatusError; on
+ * stderr when the host gave no logger, which is refused as pythonfmu would crash on it) and
+ * fmi2Instantiate returns NULL; what pythonfmu's library crashes on (a NULL instance or
+ * argument, no slavemodule.txt in the resources) is refused before it; no call here ever
  * crashes the host for want of a library or a symbol. Linux (glibc) only: dladdr finds
  * this library's own path.
  *
@@ -42,6 +51,7 @@
 #define _GNU_SOURCE
 #include <dlfcn.h>
 #include <errno.h>
+#include <fcntl.h>
 #include <limits.h>
 #include <link.h>
 #include <pthread.h>
@@ -50,6 +60,8 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/file.h>
+#include <unistd.h>
 
 #ifndef REQUIRED_MINOR
 #error "compile with -DREQUIRED_MINOR=<the oldest CPython 3 minor version the FMUs run on>"
@@ -58,6 +70,7 @@
 #define EXPORT __attribute__((visibility("default")))
 #define LIBPYTHON_VARIABLE "AERO2_FMU_LIBPYTHON"
 #define RECORD_NAME "python_runtime.txt"
+#define MARK_VARIABLE "AERO2_FMU_LOADER_PYTHON"  /* the pid whose CPython a loader initialised */
 #define MESSAGE_SIZE 2048
 #define ORIGIN_SIZE (PATH_MAX + 128)
 #define STRING(x) #x
@@ -407,29 +420,24 @@ static int initialise(struct python_api *api, const char *executable, char *prob
     return 1;
 }
 
-/* The libpython to use when the process has no initialised CPython: the process's own
- * (linked or preloaded, never initialised), else $AERO2_FMU_LIBPYTHON, else the build's.
- * `present` is the process's Py_IsInitialized or NULL. Sets `lib` (RTLD_DEFAULT for the
- * process's own), `path`, `origin` (where the choice came from) and `advice` (what the user
- * can do about a failure); on failure says why in `problem`. */
-static int open_libpython(const char *model, int (*present)(void), const struct record *rec,
-                          int recorded, const char *record_problem, void **lib, char *path,
-                          char *origin, const char **advice, char *problem)
+/* The libpython to use: the process's own if it has one (`present`, its Py_IsInitialized,
+ * is not NULL), else $AERO2_FMU_LIBPYTHON, else the build's. Sets `path`, `origin` (where
+ * the choice came from) and `advice` (what the user can do about a failure); on failure
+ * says why in `problem`. */
+static int choose_libpython(const char *model, int (*present)(void), const struct record *rec,
+                            int recorded, const char *record_problem, char *path, char *origin,
+                            const char **advice, char *problem)
 {
     const char *chosen = getenv(LIBPYTHON_VARIABLE);
     *advice = "set " LIBPYTHON_VARIABLE " to the path of the libpython3.X.so of a CPython >= "
               REQUIRED;
     if (present != NULL) {
         Dl_info info;
-        *lib = RTLD_DEFAULT;
         snprintf(path, PATH_MAX, "%s", dladdr(*(void **)&present, &info) && info.dli_fname
                  ? info.dli_fname : "libpython");
         snprintf(origin, ORIGIN_SIZE, "already in the process");
-        *advice = "the host process loaded it (LD_PRELOAD?): let it load a CPython >= " REQUIRED
-                  " or none";
-        return 1;
-    }
-    if (chosen != NULL && chosen[0] != '\0') {
+        *advice = "the host process loaded it: let it load a CPython >= " REQUIRED " or none";
+    } else if (chosen != NULL && chosen[0] != '\0') {
         snprintf(path, PATH_MAX, "%s", chosen);
         snprintf(origin, ORIGIN_SIZE, "from " LIBPYTHON_VARIABLE);
     } else if (recorded) {
@@ -441,51 +449,87 @@ static int open_libpython(const char *model, int (*present)(void), const struct 
                  LIBPYTHON_VARIABLE " is not set: %s", model, record_problem, *advice);
         return 0;
     }
-    *lib = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
-    if (*lib == NULL) {
-        snprintf(problem, MESSAGE_SIZE, "%s needs CPython >= " REQUIRED ": cannot load %s (%s): "
-                 "%s; %s", model, path, origin, dlerror(), *advice);
-        return 0;
-    }
     return 1;
 }
 
-/* Make sure the process has an initialised CPython >= 3.REQUIRED_MINOR (see the top). */
-static int ensure_python(const char *model, const char *resource_uri, char *problem)
+/* A libpython the host loaded RTLD_LOCAL (some embedders do) is invisible to dlsym's global
+ * scope, and a second CPython would be loaded beside it: make the first libpython3* the
+ * process has global instead (the process keeps it loaded; this reference is never
+ * dropped). */
+static int find_libpython(struct dl_phdr_info *info, size_t size, void *found)
 {
-    if (python_ready)
-        return 1;
-    if (init_failure[0] != '\0') {
-        snprintf(problem, MESSAGE_SIZE, "%s", init_failure);
+    (void)size;
+    const char *base = strrchr(info->dlpi_name, '/');
+    base = base ? base + 1 : info->dlpi_name;
+    if (strncmp(base, "libpython3", 10) != 0)
         return 0;
-    }
+    snprintf(found, PATH_MAX, "%s", info->dlpi_name);
+    return 1;
+}
+
+static void *global_python(const char *name)
+{
+    static char found[PATH_MAX];  /* under `lock` */
+    void *symbol = dlsym(RTLD_DEFAULT, name);
+    found[0] = '\0';
+    if (symbol == NULL && dl_iterate_phdr(find_libpython, found) && found[0] != '\0'
+        && dlopen(found, RTLD_NOW | RTLD_NOLOAD | RTLD_GLOBAL) != NULL)
+        symbol = dlsym(RTLD_DEFAULT, name);
+    return symbol;
+}
+
+/* `version` (Py_GetVersion's, "3.11.7 (main, ...)") is 3.REQUIRED_MINOR or newer. */
+static int recent_enough(const char *version)
+{
+    int major = 0, minor = 0;
+    return version != NULL && sscanf(version, "%d.%d", &major, &minor) == 2 && major == 3
+        && minor >= REQUIRED_MINOR;
+}
+
+/* Whether a loader (this copy or another FMU's) initialised this process's CPython: a
+ * native host, where pythonfmu's library must be finished at exit (see the top). */
+static int python_by_a_loader(void)
+{
+    const char *mark = getenv(MARK_VARIABLE);
+    return mark != NULL && atol(mark) == (long)getpid();  /* a child inherits a stale one */
+}
+
+/* ensure_python's work, under the process-wide lock (see there). */
+static int ensure_python_locked(const char *model, const char *path, const char *origin,
+                                const char *advice, const struct record *rec, int recorded,
+                                char *problem)
+{
     int (*present)(void);
-    *(void **)&present = dlsym(RTLD_DEFAULT, "Py_IsInitialized");
-    if (present != NULL && present()) {  /* a Python host */
+    *(void **)&present = global_python("Py_IsInitialized");  /* again: under the lock now */
+    const char *(*get_version)(void);
+    const char *version;
+    if (present != NULL && present()) {  /* a Python host, or another FMU's loader did it */
+        *(void **)&get_version = dlsym(RTLD_DEFAULT, "Py_GetVersion");
+        version = get_version != NULL ? get_version() : NULL;
+        if (!recent_enough(version)) {
+            snprintf(problem, MESSAGE_SIZE, "%s needs CPython >= " REQUIRED "; the host process's "
+                     "CPython is %.*s: run the FMU in a CPython >= " REQUIRED, model,
+                     version ? (int)strcspn(version, " ") : 7, version ? version : "unknown");
+            return 0;
+        }
         python_ready = 1;
         return 1;
     }
-    static struct record rec;
-    static char record_problem[MESSAGE_SIZE], path[PATH_MAX], origin[ORIGIN_SIZE];
-    memset(&rec, 0, sizeof rec);
-    const char *advice;
-    void *lib;
-    int recorded = read_record(resource_uri, &rec, record_problem);
-    if (!open_libpython(model, present, &rec, recorded, record_problem, &lib, path, origin,
-                        &advice, problem))
+    void *lib = RTLD_DEFAULT;  /* a null pointer: not a failure */
+    if (present == NULL && (lib = dlopen(path, RTLD_NOW | RTLD_GLOBAL)) == NULL) {
+        snprintf(problem, MESSAGE_SIZE, "%s needs CPython >= " REQUIRED ": cannot load %s (%s): "
+                 "%s; %s", model, path, origin, dlerror(), advice);
         return 0;
-
-    const char *(*get_version)(void);
+    }
     *(void **)&get_version = dlsym(lib, "Py_GetVersion");
-    const char *version = get_version != NULL ? get_version() : "";
-    int version_length = (int)strcspn(version, " "), major = 0, minor = 0;
+    version = get_version != NULL ? get_version() : NULL;
+    int version_length = version ? (int)strcspn(version, " ") : 0;
     struct python_api api;
     const char *missing;
-    if (get_version == NULL) {
+    if (version == NULL) {
         snprintf(problem, MESSAGE_SIZE, "%s needs CPython >= " REQUIRED ": %s (%s) is not a "
                  "CPython library (no Py_GetVersion): %s", model, path, origin, advice);
-    } else if (sscanf(version, "%d.%d", &major, &minor) != 2 || major != 3
-               || minor < REQUIRED_MINOR) {
+    } else if (!recent_enough(version)) {
         snprintf(problem, MESSAGE_SIZE, "%s needs CPython >= " REQUIRED "; %s (%s) is %.*s: %s",
                  model, path, origin, version_length, version, advice);
     } else if ((missing = resolve_python(lib, &api)) != NULL) {
@@ -495,10 +539,16 @@ static int ensure_python(const char *model, const char *resource_uri, char *prob
         python_ready = 1;
         return 1;
     } else {
-        /* The recorded executable belongs to the recorded libpython only. */
-        int own = recorded && strcmp(path, rec.libpython) == 0;
-        char cause[MESSAGE_SIZE];
-        if (initialise(&api, own ? rec.executable : NULL, cause)) {
+        /* The recorded executable belongs to the recorded libpython only (a symbolic link
+         * to it is the same one). */
+        static char real_path[PATH_MAX], real_recorded[PATH_MAX];
+        int own = recorded && realpath(path, real_path) != NULL
+            && realpath(rec->libpython, real_recorded) != NULL
+            && strcmp(real_path, real_recorded) == 0;
+        char cause[MESSAGE_SIZE], mark[32];
+        if (initialise(&api, own ? rec->executable : NULL, cause)) {
+            snprintf(mark, sizeof mark, "%ld", (long)getpid());
+            setenv(MARK_VARIABLE, mark, 1);
             python_ready = 1;
             return 1;
         }
@@ -512,11 +562,45 @@ static int ensure_python(const char *model, const char *resource_uri, char *prob
     return 0;
 }
 
+/* Make sure the process has an initialised CPython >= 3.REQUIRED_MINOR (see the top).
+ * Every FMU has its own copy of this library (dlopen(RTLD_LOCAL)), so `lock` is one FMU's:
+ * two FMUs instantiated at once from two threads both initialised CPython and crashed the
+ * host. An flock on the chosen libpython's file, taken through a descriptor of this copy's
+ * own, excludes the other copies' threads too (and, for as long as an initialisation
+ * takes, other processes initialising the same file, which is harmless). */
+static int ensure_python(const char *model, const char *resource_uri, char *problem)
+{
+    if (python_ready)
+        return 1;
+    if (init_failure[0] != '\0') {
+        snprintf(problem, MESSAGE_SIZE, "%s", init_failure);
+        return 0;
+    }
+    int (*present)(void);
+    *(void **)&present = global_python("Py_IsInitialized");
+    static struct record rec;
+    static char record_problem[MESSAGE_SIZE], path[PATH_MAX], origin[ORIGIN_SIZE];
+    memset(&rec, 0, sizeof rec);
+    const char *advice;
+    int recorded = present == NULL && read_record(resource_uri, &rec, record_problem);
+    if (!choose_libpython(model, present, &rec, recorded, record_problem, path, origin, &advice,
+                          problem))
+        return 0;
+    int fd = open(path, O_RDONLY | O_CLOEXEC);  /* if it cannot, dlopen says why below */
+    if (fd >= 0)
+        while (flock(fd, LOCK_EX) != 0 && errno == EINTR) {}
+    int ready = ensure_python_locked(model, path, origin, advice, &rec, recorded, problem);
+    if (fd >= 0)
+        close(fd);  /* and the lock with it */
+    return ready;
+}
+
 /* At exit, before exit's handlers reach pythonfmu's static destructors (this one is
  * registered after that library was loaded, and exit runs the last registered first): run
- * the library's fini functions as dlclose would (see the top). This library is pinned
- * (RTLD_NODELETE) when it registers this, so that it runs at exit only, never at a dlclose
- * by the host while the process goes on with pythonfmu's library still loaded. */
+ * the library's fini functions as dlclose would (see the top). Only in a process whose
+ * CPython a loader initialised (a native host): this library is then pinned (RTLD_NODELETE)
+ * when it registers this, so that it runs at exit only, never at a dlclose by the host
+ * while the process goes on with pythonfmu's library still loaded. */
 static void finish_pythonfmu(void)
 {
     struct link_map *map;
@@ -537,8 +621,11 @@ static void finish_pythonfmu(void)
         fini[i]();
 }
 
-/* Load pythonfmu's library and take every FMI function from it. */
-static int load_pythonfmu(const char *path, char *problem)
+/* Load pythonfmu's library and take every FMI function from it; `pin` it and this library to
+ * the end of the process, to finish it at exit (a native host), or let it go with this one. */
+static int pinned;
+
+static int load_pythonfmu(const char *path, int pin, char *problem)
 {
     void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (lib == NULL) {
@@ -560,15 +647,27 @@ static int load_pythonfmu(const char *path, char *problem)
         return 0;
     }
     Dl_info self;
-    if (dladdr((void *)&finish_pythonfmu, &self) == 0
+    if (pin && (dladdr((void *)&finish_pythonfmu, &self) == 0
         || dlopen(self.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE) == NULL
-        || atexit(finish_pythonfmu) != 0) {
+        || atexit(finish_pythonfmu) != 0)) {
         memset(&real, 0, sizeof real);
         snprintf(problem, MESSAGE_SIZE, "cannot arrange the clean-up of %s at exit", path);
         return 0;
     }
     pythonfmu_library = lib;
+    pinned = pin;
     return 1;
+}
+
+/* In a Python host the host's dlclose of this library (FMPy's, when an instance is freed)
+ * takes pythonfmu's with it, as it did when pythonfmu's was the FMU's binary: its
+ * destructor there only drops its interpreter guard, which finalises nothing it did not
+ * initialise. At exit, glibc keeps every library loaded while destructors run, so this
+ * dlclose does nothing then. */
+__attribute__((destructor)) static void unload_pythonfmu(void)
+{
+    if (pythonfmu_library != NULL && !pinned)
+        dlclose(pythonfmu_library);
 }
 
 /* --- the FMI functions ---------------------------------------------------------------- */
@@ -583,6 +682,33 @@ EXPORT const char *fmi2GetVersion(void)
     return "2.0";
 }
 
+/* What pythonfmu's fmi2Instantiate would crash on (it dereferences them, and reads the
+ * module's name from the resources folder), said in `problem`; 1 if none. */
+static int acceptable(fmi2String instance_name, fmi2String resource_uri,
+                      const fmi2CallbackFunctions *functions, char *problem)
+{
+    static char dir[PATH_MAX], file[PATH_MAX + 32];  /* under `lock` */
+    const char *missing = functions == NULL ? "functions" : functions->logger == NULL
+        ? "functions->logger" : instance_name == NULL ? "instanceName"
+        : resource_uri == NULL ? "fmuResourceLocation" : NULL;
+    if (missing != NULL) {
+        snprintf(problem, MESSAGE_SIZE, "fmi2Instantiate: %s is NULL", missing);
+        return 0;
+    }
+    if (!uri_to_path(resource_uri, dir, sizeof dir)) {
+        snprintf(problem, MESSAGE_SIZE, "fmuResourceLocation %s is not a local file URI",
+                 resource_uri);
+        return 0;
+    }
+    snprintf(file, sizeof file, "%s/slavemodule.txt", dir);
+    if (access(file, R_OK) != 0) {
+        snprintf(problem, MESSAGE_SIZE, "fmuResourceLocation %s is not the FMU's resources "
+                 "folder: its slavemodule.txt cannot be read (%s)", resource_uri, strerror(errno));
+        return 0;
+    }
+    return 1;
+}
+
 EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                                      fmi2String fmuResourceLocation,
                                      const fmi2CallbackFunctions *functions, fmi2Boolean visible,
@@ -591,10 +717,11 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     static char model[NAME_MAX + 1], pythonfmu[PATH_MAX];  /* under `lock` */
     char problem[MESSAGE_SIZE] = "";
     pthread_mutex_lock(&lock);
-    int ready = real.fmi2Instantiate != NULL
-        || (own_names(model, sizeof model, pythonfmu, sizeof pythonfmu, problem)
-            && ensure_python(model, fmuResourceLocation, problem)
-            && load_pythonfmu(pythonfmu, problem));
+    int ready = acceptable(instanceName, fmuResourceLocation, functions, problem)
+        && (real.fmi2Instantiate != NULL
+            || (own_names(model, sizeof model, pythonfmu, sizeof pythonfmu, problem)
+                && ensure_python(model, fmuResourceLocation, problem)
+                && load_pythonfmu(pythonfmu, python_by_a_loader(), problem)));
     pthread_mutex_unlock(&lock);
     if (!ready) {
         report(functions, instanceName, problem);
@@ -606,14 +733,14 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
 
 EXPORT void fmi2FreeInstance(fmi2Component c)
 {
-    if (real.fmi2FreeInstance != NULL)
+    if (c != NULL && real.fmi2FreeInstance != NULL)  /* pythonfmu dereferences NULL */
         real.fmi2FreeInstance(c);
 }
 
 #define FORWARD(name, params, args) \
     EXPORT fmi2Status name params \
     { \
-        return real.name != NULL ? real.name args : fmi2Error; \
+        return c != NULL && real.name != NULL ? real.name args : fmi2Error; \
     }
 FORWARDED(FORWARD)
 #undef FORWARD
