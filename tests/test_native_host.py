@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.fmus.build import FMUS
+from cosim.fmus.build import FMUS, is_current
 from cosim.fmus.compiler import compiler
 from cosim.fmus.native import LIBPYTHON_VARIABLE, REQUIRED_PYTHON, TOOL, libpython
 from cosim.master.runner import run_scenario
@@ -434,3 +434,40 @@ def test_without_a_compiler_the_fmu_is_pythonfmus_own(host, tmp_path):
     assert "built without its native loader" in fmu.model_description.description
     proc = _run(host, _plan([fmu]), tmp_path)
     assert proc.returncode == 5 and "undefined symbol" in proc.stderr, proc.stderr
+
+
+def test_an_fmu_built_without_the_loader_is_stale_once_there_is_a_compiler(tmp_path):
+    """Built with a compiler that fails (``CC=/bin/false``): one warning line, and the FMU
+    runs in FMPy and is current there; in this process, which has a compiler, it is not
+    (it would be built again, with the loader)."""
+    out = tmp_path / "fmus"
+    code = (f"from cosim.fmus.build import build_fmu, is_current\n"
+            f"fmu = build_fmu('IPBSMC', {str(out)!r})\n"
+            "from fmpy import simulate_fmu\n"
+            "print(simulate_fmu(fmu, stop_time=0.01, step_size=0.002)['time'][-1])\n"
+            "print(is_current(fmu, 'IPBSMC'))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=600, cwd=ROOT,
+                          env={"CC": "/bin/false", "COSIM_CACHE_DIR": str(tmp_path / "cache"),
+                               "PYTHONPATH": str(ROOT)})
+    assert proc.returncode == 0, proc.stderr
+    (warning,) = proc.stderr.strip().splitlines()
+    assert warning.startswith("WARNING: the FMUs are built without their native loader "
+                              "(/bin/false failed (exit 1))"), warning
+    time, current = proc.stdout.split()
+    assert math.isclose(float(time), 0.01) and current == "True"
+    assert not is_current(out / "IPBSMC.fmu", "IPBSMC")
+
+
+def test_a_build_in_a_fresh_interpreter_passes_its_warning_on(tmp_path, monkeypatch, capsys):
+    """A process whose pythonfmu is an FMU's bundled copy builds in a child interpreter: the
+    child's warning that the loader could not be compiled reaches this process's stderr."""
+    from cosim.fmus import build
+
+    monkeypatch.setattr(build, "_pythonfmu_is_installed_copy", lambda: False)
+    monkeypatch.setenv("CC", "/bin/false")
+    monkeypatch.setenv("COSIM_CACHE_DIR", str(tmp_path / "cache"))
+    target = build.build_fmu("IPBSMC", tmp_path / "fmus")
+    assert target.is_file()
+    (warning,) = capsys.readouterr().err.strip().splitlines()
+    assert warning.startswith("WARNING: the FMUs are built without their native loader"), warning

@@ -146,13 +146,18 @@ def _left_out(relative: Path) -> bool:
 
 def is_current(path: Path, name: str) -> bool:
     """Whether the FMU at ``path`` was built from the sources of FMU ``name`` as they are
-    now (an FMU of an older checkout, or of no checkout, is not)."""
+    now (an FMU of an older checkout, or of no checkout, is not), and with the native
+    loader if it can be compiled now (one built where there was no compiler is not, once
+    there is one)."""
     try:
         with zipfile.ZipFile(path) as archive:
             built_from = archive.read(f"resources/{FINGERPRINT}").decode("ascii").strip()
+            has_loader = f"binaries/linux64/{name}_pythonfmu.so" in archive.namelist()
     except (OSError, KeyError, UnicodeDecodeError, zipfile.BadZipFile):
         return False
-    return built_from == source_fingerprint(name)
+    if built_from != source_fingerprint(name):
+        return False
+    return has_loader or native.loader_library() is None  # compiled once per process
 
 
 def _forget_modules(prefixes: tuple[str, ...]) -> None:
@@ -180,6 +185,9 @@ def _build_in_subprocess(name: str, out_dir: Path) -> Path:
     if proc.returncode != 0 or not target.is_file():
         last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
         raise BuildError(f"building {name}.fmu failed: {last}")
+    for line in proc.stderr.splitlines():  # the child's warning (built without the loader)
+        if line.startswith("WARNING:"):
+            print(line, file=sys.stderr)
     return target
 
 
