@@ -471,3 +471,16 @@ def test_a_build_in_a_fresh_interpreter_passes_its_warning_on(tmp_path, monkeypa
     assert target.is_file()
     (warning,) = capsys.readouterr().err.strip().splitlines()
     assert warning.startswith("WARNING: the FMUs are built without their native loader"), warning
+
+
+def test_the_loader_is_compiled_for_x86_64_only(monkeypatch, capsys):
+    """binaries/linux64 is x86-64: on another machine the loader is not compiled into it
+    (one warning line), as without a compiler."""
+    from cosim.fmus import native
+
+    monkeypatch.setattr(native, "_loader", None)
+    monkeypatch.setattr(native, "_unavailable", None)
+    monkeypatch.setattr(native.platform, "machine", lambda: "aarch64")
+    assert native.loader_library() is None
+    (warning,) = capsys.readouterr().err.strip().splitlines()
+    assert "(binaries/linux64 is x86-64 and this machine is aarch64)" in warning, warning

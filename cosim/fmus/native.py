@@ -54,6 +54,9 @@ def loader_library() -> Path | None:
     global _loader, _unavailable
     if _loader is None and _unavailable is None:
         try:
+            if platform.machine() != "x86_64":  # what binaries/linux64 holds
+                raise OSError(f"binaries/linux64 is x86-64 and this machine is "
+                              f"{platform.machine()}")
             _loader = cached_library(SOURCE, FLAGS, LIBRARIES)
         except (OSError, RuntimeError) as exc:
             _unavailable = str(exc)
