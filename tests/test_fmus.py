@@ -281,6 +281,14 @@ def _expect_refused_step(inst, t, h):
     return info.value
 
 
+def _expect_error(call):
+    """The call itself returns fmi2Error (FMPy raises FMICallException): the call that
+    rejects a value or fails says so, not a later one."""
+    with pytest.raises(FMICallException) as info:
+        call()
+    assert status_of(info.value) == "error", status_of(info.value)
+
+
 def _still_alive(plant_fmu, controller_fmu, aero2):
     """A fresh closed loop still runs correctly in this process."""
     loop = make_loop(plant_fmu, controller_fmu, aero2, H, reference_theta=REF_THETA,
@@ -297,10 +305,10 @@ def _initialized(fmu, name, **values):
 
 
 def test_fmi_nan_input(plant_fmu, controller_fmu, aero2):
-    """NaN on the plant's Vp input through fmi2SetReal: the next doStep returns discard/error
-    and the logger callback got a message naming Vp and the value."""
+    """NaN on the plant's Vp input: fmi2SetReal returns fmi2Error, the next doStep is refused
+    too, and the logger callback got a message naming Vp and the value."""
     inst = _initialized(plant_fmu, "nan_plant")
-    inst.set(Vp=math.nan)
+    _expect_error(lambda: inst.set(Vp=math.nan))
     _expect_refused_step(inst, 0.0, H)
     assert any("Vp" in m and "nan" in m for m in inst.errors()), inst.messages
     assert inst.get("theta") == [0.0]  # the instance still answers
@@ -309,9 +317,10 @@ def test_fmi_nan_input(plant_fmu, controller_fmu, aero2):
 
 
 def test_fmi_zero_inertia(plant_fmu, controller_fmu, aero2):
-    """Jp = 0 is rejected with a message naming Jp, and the plant refuses to step."""
+    """Jp = 0 is rejected by fmi2SetReal (fmi2Error) with a message naming Jp, and the plant
+    refuses to step."""
     inst = FMUInstance(plant_fmu, "jp_plant")
-    inst.set(Jp=0.0)
+    _expect_error(lambda: inst.set(Jp=0.0))
     inst.initialize()
     _expect_refused_step(inst, 0.0, H)
     assert any("Jp" in m and "> 0" in m for m in inst.errors()), inst.messages
@@ -321,10 +330,10 @@ def test_fmi_zero_inertia(plant_fmu, controller_fmu, aero2):
 
 def test_fmi_singular_lambda(plant_fmu, controller_fmu, aero2):
     """A singular Lambda (Kpp*Kyy == Kpy*Kyp) in the controller's model: a message says so
-    and doStep returns discard/error."""
+    and fmi2ExitInitializationMode, where it is found, returns fmi2Error; doStep is refused."""
     inst = FMUInstance(controller_fmu, "singular_ctrl")
     inst.set(Kpp=0.002, Kyy=0.003, Kpy=0.001, Kyp=0.006)
-    inst.initialize()
+    _expect_error(inst.initialize)
     _expect_refused_step(inst, 0.0, H)
     assert any("singular" in m for m in inst.errors()), inst.messages
     inst.free()
@@ -334,9 +343,9 @@ def test_fmi_singular_lambda(plant_fmu, controller_fmu, aero2):
 def test_fmi_unknown_value_reference(plant_fmu, controller_fmu, aero2):
     """An unknown value reference in fmi2SetReal/fmi2GetReal is reported by number."""
     inst = _initialized(controller_fmu, "vr_ctrl")
-    inst.slave.getReal([999])
+    _expect_error(lambda: inst.slave.getReal([999]))
     assert any("unknown value reference 999" in m for m in inst.errors()), inst.messages
-    inst.slave.setReal([999], [1.0])
+    _expect_error(lambda: inst.slave.setReal([999], [1.0]))
     assert sum("unknown value reference 999" in m for m in inst.errors()) == 2
     _expect_refused_step(inst, 0.0, H)
     inst.free()
@@ -355,7 +364,7 @@ def test_fmi_negative_step_size(plant_fmu, controller_fmu, aero2):
 def test_fmi_setting_an_output(plant_fmu, controller_fmu, aero2):
     """fmi2SetReal on an output is refused with a message; the output keeps its value."""
     inst = _initialized(plant_fmu, "out_plant", theta_0=0.25)
-    inst.set(theta=1.0)
+    _expect_error(lambda: inst.set(theta=1.0))
     assert inst.get("theta") == [0.25]
     assert any("theta is an output" in m for m in inst.errors()), inst.messages
     inst.free()
@@ -365,7 +374,7 @@ def test_fmi_setting_an_output(plant_fmu, controller_fmu, aero2):
 def test_fmi_reset_clears_a_fault(plant_fmu):
     """After a refused step, fmi2Reset and a new initialisation give a working plant."""
     inst = _initialized(plant_fmu, "reset_plant")
-    inst.set(Vp=math.inf)
+    _expect_error(lambda: inst.set(Vp=math.inf))
     _expect_refused_step(inst, 0.0, H)
     inst.slave.reset()
     inst.initialize(theta_0=0.1)

@@ -125,6 +125,16 @@ def test_each_fmu_steps_in_a_host_without_python(host, built_fmus, tmp_path, nam
     assert not _logged_errors(proc), proc.stderr
 
 
+def test_a_rejected_value_is_an_error_of_its_call_in_a_native_host(host, built_fmus, tmp_path):
+    """The status of the call that rejects a value (issue 15 item 2) in a host with no Python:
+    the start value lambda_theta = -3 makes fmi2SetReal itself return fmi2Error (the host
+    exits 4 at that call), with the slave's message, logged text as text."""
+    proc = _run(host, _plan([built_fmus["IPBSMC"]], values=[{"lambda_theta": -3.0}],
+                            run=(0.0, 0.002, 5, 0.01)), tmp_path)
+    assert proc.returncode == 4, proc.stderr
+    assert any("lambda_theta = -3.0 rejected" in line for line in _logged_errors(proc)), proc.stderr
+
+
 def test_aero2hil_instantiates_in_a_host_without_python(host, built_fmus, tmp_path):
     """The device FMU needs a device to step: it is instantiated and freed."""
     proc = _run(host, _plan([built_fmus["Aero2HIL"]]), tmp_path)
@@ -251,6 +261,26 @@ def test_a_libpython_too_old_is_said_by_instantiate(host, built_fmus, tmp_path):
         f"libpython3.X.so of a CPython >= {REQUIRED}"]
 
 
+LIBPYTHON_313 = Path("/root/.pyenv/versions/3.13.0/lib/libpython3.13.so.1.0")
+
+
+def _has_numpy(libpython: Path) -> bool:
+    python = libpython.parents[1] / "bin" / "python3"
+    return subprocess.run([str(python), "-c", "import numpy"], capture_output=True,
+                          env={}).returncode == 0
+
+
+@pytest.mark.skipif(not LIBPYTHON_313.is_file() or _has_numpy(LIBPYTHON_313),
+                    reason=f"needs a CPython >= 3.11 without numpy at {LIBPYTHON_313}")
+def test_lqr_without_numpy_fails_at_exit_initialization(host, built_fmus, tmp_path):
+    """A failed initialisation is an error of the call that failed: LQR on a CPython with no
+    numpy returns fmi2Error from fmi2ExitInitializationMode (the host exits 4), saying why."""
+    proc = _run(host, _plan([built_fmus["LQR"]], run=(0.0, 0.002, 5, 0.01)), tmp_path,
+                {LIBPYTHON_VARIABLE: str(LIBPYTHON_313)})
+    assert proc.returncode == 4, proc.stderr
+    assert any("numpy" in line for line in _logged_errors(proc)), proc.stderr
+
+
 def test_a_preloaded_libpython_is_the_one_initialised(host, built_fmus, tmp_path):
     """A host process that has a libpython nobody initialised (LD_PRELOAD, the old
     workaround): the loader initialises that one and loads no other."""
@@ -288,10 +318,11 @@ CTYPES_HOST = """
 import ctypes, sys
 folder, ident, guid = sys.argv[1:4]
 lib = ctypes.CDLL(f"{folder}/binaries/linux64/{ident}.so", mode=ctypes.RTLD_LOCAL)
-# The logger's format is "%s": its one variadic argument, the text, comes as a 6th (x86-64).
+# The loader passes a message as the format with no arguments (each '%' doubled), as
+# pythonfmu passes a slave's: a Python host, which formats nothing, reads it as it is.
 LOGGER = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int,
-                          ctypes.c_char_p, ctypes.c_char_p, ctypes.c_char_p)
-logger = LOGGER(lambda env, name, status, category, form, text: print(text.decode()))
+                          ctypes.c_char_p, ctypes.c_char_p)
+logger = LOGGER(lambda env, name, status, category, message: print(message.decode()))
 class Callbacks(ctypes.Structure):
     _fields_ = [("logger", LOGGER), ("allocate", ctypes.c_void_p), ("free", ctypes.c_void_p),
                 ("step_finished", ctypes.c_void_p), ("environment", ctypes.c_void_p)]

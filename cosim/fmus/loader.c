@@ -56,6 +56,7 @@
 #include <link.h>
 #include <pthread.h>
 #include <signal.h>
+#include <stdarg.h>
 #include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -102,12 +103,9 @@ typedef struct {
 } fmi2CallbackFunctions;
 
 /* Every FMI 2.0 call that takes an instance and returns a status: (name, parameters,
- * arguments). fmi2Instantiate, fmi2FreeInstance, fmi2GetTypesPlatform and fmi2GetVersion
- * are written out below. */
+ * arguments). fmi2Instantiate, fmi2FreeInstance, fmi2SetDebugLogging, fmi2GetTypesPlatform
+ * and fmi2GetVersion are written out below. */
 #define FORWARDED(X) \
-    X(fmi2SetDebugLogging, \
-      (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]), \
-      (c, on, n, cat)) \
     X(fmi2SetupExperiment, \
       (fmi2Component c, fmi2Boolean tol_defined, fmi2Real tol, fmi2Real t0, \
        fmi2Boolean stop_defined, fmi2Real stop), \
@@ -181,6 +179,7 @@ static void *pythonfmu_library;
 static struct {
     instantiate_fn fmi2Instantiate;
     void (*fmi2FreeInstance)(fmi2Component);
+    fmi2Status (*fmi2SetDebugLogging)(fmi2Component, fmi2Boolean, size_t, const fmi2String[]);
 #define POINTER(name, params, args) fmi2Status (*name) params;
     FORWARDED(POINTER)
 #undef POINTER
@@ -230,11 +229,28 @@ struct record {
 
 /* --- messages ------------------------------------------------------------------------- */
 
+/* A message to the host's logger as its format with no arguments, as pythonfmu passes
+ * them: a Python host (FMPy) shows the format as it is, a C host formats it, so each '%' is
+ * doubled (a C host shows it once; a message rarely holds one). */
+static void log_text(const fmi2CallbackFunctions *functions, fmi2String instance,
+                     fmi2Status status, fmi2String category, const char *text)
+{
+    char escaped[2 * MESSAGE_SIZE];
+    size_t n = 0;
+    for (const char *p = text; *p != '\0' && n + 2 < sizeof escaped; p++) {
+        if (*p == '%')
+            escaped[n++] = '%';
+        escaped[n++] = *p;
+    }
+    escaped[n] = '\0';
+    functions->logger(functions->componentEnvironment, instance ? instance : "", status,
+                      category, escaped);
+}
+
 static void report(const fmi2CallbackFunctions *functions, fmi2String instance, const char *message)
 {
     if (functions != NULL && functions->logger != NULL)
-        functions->logger(functions->componentEnvironment, instance ? instance : "", fmi2Error,
-                          "logStatusError", "%s", message);  /* "%s": a path may hold a '%' */
+        log_text(functions, instance, fmi2Error, "logStatusError", message);
     else
         fprintf(stderr, "%s: %s\n", instance ? instance : "", message);
 }
@@ -637,6 +653,8 @@ static int load_pythonfmu(const char *path, int pin, char *problem)
         missing = "fmi2Instantiate";
     if ((*(void **)&real.fmi2FreeInstance = dlsym(lib, "fmi2FreeInstance")) == NULL)
         missing = "fmi2FreeInstance";
+    if ((*(void **)&real.fmi2SetDebugLogging = dlsym(lib, "fmi2SetDebugLogging")) == NULL)
+        missing = "fmi2SetDebugLogging";
 #define RESOLVE(name, params, args) \
     if ((*(void **)&real.name = dlsym(lib, #name)) == NULL) missing = #name;
     FORWARDED(RESOLVE)
@@ -709,6 +727,63 @@ static int acceptable(fmi2String instance_name, fmi2String resource_uri,
     return 1;
 }
 
+/* --- honest statuses -------------------------------------------------------------------
+ * pythonfmu answers fmi2OK for a call whose slave rejected a value or the call sequence:
+ * the slave logs the error (fmi2Error, its message naming the variable and the rule) and
+ * pythonfmu passes the message on but not the status. So the instance the host gets is this
+ * library's: pythonfmu's instance, the host's callbacks, and the worst status the slave
+ * logged during the call in progress, which that call returns when it is worse than
+ * pythonfmu's own answer. pythonfmu passes messages on only with debug logging on, so it stays
+ * on underneath; the host gets a message when it asked for debug logging or the message is a
+ * warning or worse. After fmi2Fatal the instance takes no more calls (pythonfmu's crashed
+ * the host then) and fmi2FreeInstance frees only this library's part of it. */
+typedef struct {
+    fmi2Component real;
+    fmi2CallbackFunctions host, own;  /* own: the host's, with the logger relay() */
+    fmi2Status logged;                /* the worst the slave logged in the call in progress */
+    fmi2Boolean host_logging;         /* loggingOn, then fmi2SetDebugLogging's */
+    int fatal;
+} instance;
+
+/* pythonfmu's logger calls, passed on with their status remembered for the call's answer.
+ * pythonfmu passes a slave's message as the format with no arguments (it may hold a '%',
+ * so it is not formatted here), and its own (a Python exception) as "%s" and the text. */
+static void relay(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
+                  fmi2String category, fmi2String message, ...)
+{
+    instance *inst = env;
+    const char *text = message != NULL ? message : "";
+    if (strcmp(text, "%s") == 0) {
+        va_list args;
+        va_start(args, message);
+        text = va_arg(args, const char *);
+        va_end(args);
+        text = text != NULL ? text : "";
+    }
+    if (status > inst->logged && status <= fmi2Fatal)
+        inst->logged = status;
+    if (inst->host_logging || status >= fmi2Warning)
+        log_text(&inst->host, name, status, category, text);
+}
+
+/* What a call that pythonfmu answered `status` returns. */
+static fmi2Status answer(instance *inst, fmi2Status status)
+{
+    if (inst->logged > status && status < fmi2Fatal)
+        status = inst->logged;
+    if (status == fmi2Fatal)
+        inst->fatal = 1;
+    return status;
+}
+
+static fmi2Status after_fatal(instance *inst, const char *call)
+{
+    char message[MESSAGE_SIZE];
+    snprintf(message, sizeof message, "%s refused: the instance returned fmi2Fatal before", call);
+    log_text(&inst->host, "", fmi2Error, "logStatusError", message);
+    return fmi2Error;
+}
+
 EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                                      fmi2String fmuResourceLocation,
                                      const fmi2CallbackFunctions *functions, fmi2Boolean visible,
@@ -723,24 +798,60 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
                 && ensure_python(model, fmuResourceLocation, problem)
                 && load_pythonfmu(pythonfmu, python_by_a_loader(), problem)));
     pthread_mutex_unlock(&lock);
-    if (!ready) {
+    instance *inst = ready ? calloc(1, sizeof *inst) : NULL;
+    if (ready && inst == NULL)
+        snprintf(problem, MESSAGE_SIZE, "fmi2Instantiate: out of memory");
+    if (inst == NULL) {
         report(functions, instanceName, problem);
         return NULL;
     }
-    return real.fmi2Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, functions,
-                                visible, loggingOn);
+    inst->host = inst->own = *functions;
+    inst->own.logger = relay;
+    inst->own.componentEnvironment = inst;
+    inst->host_logging = loggingOn;
+    inst->real = real.fmi2Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation,
+                                      &inst->own, visible, 1);
+    if (inst->real == NULL) {
+        free(inst);
+        return NULL;
+    }
+    return inst;
 }
 
 EXPORT void fmi2FreeInstance(fmi2Component c)
 {
-    if (c != NULL && real.fmi2FreeInstance != NULL)  /* pythonfmu dereferences NULL */
-        real.fmi2FreeInstance(c);
+    instance *inst = c;
+    if (inst == NULL)  /* pythonfmu dereferences NULL */
+        return;
+    if (!inst->fatal)
+        real.fmi2FreeInstance(inst->real);
+    free(inst);
+}
+
+EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
+                                      const fmi2String categories[])
+{
+    instance *inst = c;
+    if (inst == NULL)
+        return fmi2Error;
+    if (inst->fatal)
+        return after_fatal(inst, "fmi2SetDebugLogging");
+    (void)n, (void)categories;  /* every category: the slaves log few, each with its status */
+    inst->host_logging = on;
+    return fmi2OK;
 }
 
 #define FORWARD(name, params, args) \
     EXPORT fmi2Status name params \
     { \
-        return c != NULL && real.name != NULL ? real.name args : fmi2Error; \
+        instance *inst = c; \
+        if (inst == NULL) \
+            return fmi2Error; \
+        if (inst->fatal) \
+            return after_fatal(inst, #name); \
+        inst->logged = fmi2OK; \
+        c = inst->real; \
+        return answer(inst, real.name args); \
     }
 FORWARDED(FORWARD)
 #undef FORWARD

@@ -273,9 +273,10 @@ class FMUSlave(Slave):
             raw = str(value).encode("utf-8") if var.type == "String" else value
             try:
                 setter(self._component, vr_array([var.value_reference]), 1, (ctype * 1)(raw))
-            except Exception as exc:
-                raise FMUError(f"{self.name}: setting {name} = {value!r} failed: {exc}"
-                               f"{self._last_message()}") from None
+            except Exception as exc:  # the FMU's own message, below, says more than FMPy's
+                if not self._error_logged():
+                    raise FMUError(f"{self.name}: setting {name} = {value!r} failed: {exc}"
+                                   f"{self._last_message()}") from None
             if self._error_logged():
                 # The FMU's own message names the instance, the value and the rule: say it once.
                 explained = self._last_message().removeprefix(": ")
@@ -297,8 +298,10 @@ class FMUSlave(Slave):
     def _initializing(self, call) -> None:
         try:
             call()
-        except Exception as exc:
-            raise FMUError(f"{self.name}: initialisation failed: {exc}{self._last_message()}") from None
+        except Exception as exc:  # the FMU's own message, below, says more than FMPy's
+            if not self._error_logged():
+                raise FMUError(f"{self.name}: initialisation failed: {exc}"
+                               f"{self._last_message()}") from None
         if self._error_logged():
             raise FMUError(f"{self.name}: initialisation failed{self._last_message()}")
 

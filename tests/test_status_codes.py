@@ -1,0 +1,74 @@
+"""Honest status codes (issue 15 item 2), through FMI as a Python host (FMPy) calls it: the
+call that rejects a value or fails returns fmi2Error itself, with the slave's message; a
+call out of FMI's sequence is an error; after fmi2Fatal no call crashes the host and the
+instance can still be freed. The native loader (binaries/linux64/<id>.so) maps what the
+slave logged to the call's status, so a native host gets the same answers
+(tests/test_native_host.py)."""
+from __future__ import annotations
+
+import math
+
+import pytest
+from fmpy.fmi1 import FMICallException
+
+from fmu_helpers import FMUInstance, status_of
+
+
+def status(call) -> str:
+    try:
+        call()
+    except FMICallException as exc:
+        return status_of(exc)
+    return "ok"
+
+
+def test_a_rejected_value_is_an_error_of_the_set_call(controller_fmu):
+    inst = FMUInstance(controller_fmu, "rejected")
+    assert status(lambda: inst.set(lambda_theta=-3.0)) == "error"
+    assert any("lambda_theta = -3.0 rejected" in m for m in inst.errors()), inst.messages
+    inst.free()
+
+
+def test_a_nan_input_is_an_error_of_the_set_call(plant_fmu):
+    inst = FMUInstance(plant_fmu, "nan")
+    inst.initialize()
+    assert status(lambda: inst.set(Vp=math.nan)) == "error"
+    inst.free()
+
+
+@pytest.mark.parametrize("call, named", [
+    (lambda i: i.slave.exitInitializationMode(), "exitInitializationMode called in step mode"),
+    (lambda i: i.slave.enterInitializationMode(), "enterInitializationMode called in step mode"),
+    (lambda i: i.slave.setupExperiment(startTime=0.0), "setupExperiment called in step mode"),
+])
+def test_a_call_out_of_sequence_is_an_error(plant_fmu, call, named):
+    inst = FMUInstance(plant_fmu, "sequence")
+    inst.initialize()
+    assert status(lambda: call(inst)) == "error"
+    assert any(named in m for m in inst.errors()), inst.messages
+    inst.free()
+
+
+def test_a_failed_initialisation_is_an_error_of_exit_initialization(built_fmus):
+    # Aero2HIL with no emulator to talk to: the device cannot be reached.
+    inst = FMUInstance(built_fmus["Aero2HIL"], "no_device")
+    inst.slave.setupExperiment(startTime=0.0)
+    inst.slave.enterInitializationMode()
+    assert status(inst.slave.exitInitializationMode) == "error"
+    assert inst.errors(), inst.messages
+    inst.free()
+
+
+def test_after_fatal_no_call_crashes_and_free_works(plant_fmu, controller_fmu):
+    inst = FMUInstance(plant_fmu, "fatal")
+    inst.initialize()
+    assert status(lambda: inst.slave.deSerializeFMUstate(b"not a state")) in ("error", "fatal")
+    # Whatever the deserialisation answered, every later call answers and the host lives.
+    for call in (lambda: inst.do_step(0.0, 0.002), inst.slave.terminate):
+        assert status(call) in ("ok", "error")
+    inst.free()
+    # The process still runs other instances.
+    other = FMUInstance(controller_fmu, "after")
+    other.initialize()
+    other.do_step(0.0, 0.002)
+    other.free()
