@@ -11,11 +11,13 @@ Call sequence (FMI 2.0 co-simulation, as the importer drives it)::
     -> { set inputs -> doStep(t, h) -> get outputs }*                # advance() runs here
     -> terminate                                                     # shutdown() runs here
 
-A rejected value (wrong causality, failed check, unknown value reference) is logged with
-status fmi2Error and a message that names the variable and the value; the value is not
-taken and the next doStep returns fmi2Discard with that message. An exception from the
-subclass is logged the same way, never raised. ``reset`` builds a fresh instance (pythonfmu
-does that), which clears a fault.
+A rejected value (wrong causality, failed check, unknown value reference) or a call out of
+that sequence is logged with status fmi2Error and a message that names the variable and the
+value (or the call and the mode); the value is not taken and doStep is refused from then on.
+pythonfmu itself answers fmi2OK for such a call (fmi2Discard for the refused doStep): the
+FMU's native loader (``cosim/fmus/loader.c``) returns the logged status from the call that
+logged it. An exception from the subclass is logged the same way, never raised. ``reset``
+builds a fresh instance (pythonfmu does that), which clears a fault.
 """
 from __future__ import annotations
 

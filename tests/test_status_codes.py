@@ -62,10 +62,12 @@ def test_a_failed_initialisation_is_an_error_of_exit_initialization(built_fmus):
 def test_after_fatal_no_call_crashes_and_free_works(plant_fmu, controller_fmu):
     inst = FMUInstance(plant_fmu, "fatal")
     inst.initialize()
-    assert status(lambda: inst.slave.deSerializeFMUstate(b"not a state")) in ("error", "fatal")
-    # Whatever the deserialisation answered, every later call answers and the host lives.
-    for call in (lambda: inst.do_step(0.0, 0.002), inst.slave.terminate):
-        assert status(call) in ("ok", "error")
+    assert status(lambda: inst.slave.deSerializeFMUstate(b"not a state")) == "fatal"
+    # Every later call is refused, saying so under the instance's name, and the host lives.
+    for call in (lambda: inst.do_step(0.0, 0.002), inst.slave.terminate, inst.slave.reset):
+        assert status(call) == "error"
+    refusals = [m for m in inst.errors() if "refused: the instance returned fmi2Fatal" in m]
+    assert len(refusals) == 3, inst.messages
     inst.free()
     # The process still runs other instances.
     other = FMUInstance(controller_fmu, "after")

@@ -56,7 +56,6 @@
 #include <link.h>
 #include <pthread.h>
 #include <signal.h>
-#include <stdarg.h>
 #include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -179,7 +178,6 @@ static void *pythonfmu_library;
 static struct {
     instantiate_fn fmi2Instantiate;
     void (*fmi2FreeInstance)(fmi2Component);
-    fmi2Status (*fmi2SetDebugLogging)(fmi2Component, fmi2Boolean, size_t, const fmi2String[]);
 #define POINTER(name, params, args) fmi2Status (*name) params;
     FORWARDED(POINTER)
 #undef POINTER
@@ -230,8 +228,7 @@ struct record {
 /* --- messages ------------------------------------------------------------------------- */
 
 /* A message to the host's logger as its format with no arguments, as pythonfmu passes
- * them: a Python host (FMPy) shows the format as it is, a C host formats it, so each '%' is
- * doubled (a C host shows it once; a message rarely holds one). */
+ * them; hosts format it (C hosts, and FMPy's logger proxy), so each '%' is doubled. */
 static void log_text(const fmi2CallbackFunctions *functions, fmi2String instance,
                      fmi2Status status, fmi2String category, const char *text)
 {
@@ -653,8 +650,6 @@ static int load_pythonfmu(const char *path, int pin, char *problem)
         missing = "fmi2Instantiate";
     if ((*(void **)&real.fmi2FreeInstance = dlsym(lib, "fmi2FreeInstance")) == NULL)
         missing = "fmi2FreeInstance";
-    if ((*(void **)&real.fmi2SetDebugLogging = dlsym(lib, "fmi2SetDebugLogging")) == NULL)
-        missing = "fmi2SetDebugLogging";
 #define RESOLVE(name, params, args) \
     if ((*(void **)&real.name = dlsym(lib, #name)) == NULL) missing = #name;
     FORWARDED(RESOLVE)
@@ -743,36 +738,35 @@ typedef struct {
     fmi2Status logged;                /* the worst the slave logged in the call in progress */
     fmi2Boolean host_logging;         /* loggingOn, then fmi2SetDebugLogging's */
     int fatal;
+    char name[256];                   /* for the loader's own messages about the instance */
 } instance;
 
 /* pythonfmu's logger calls, passed on with their status remembered for the call's answer.
- * pythonfmu passes a slave's message as the format with no arguments (it may hold a '%',
- * so it is not formatted here), and its own (a Python exception) as "%s" and the text. */
+ * pythonfmu 0.7 passes every message, a slave's or its own, as the format with no
+ * arguments: the text as it is (a '%' in it is not a conversion), and its own messages with
+ * no category, for which the status's is given (a C host may not take NULL). */
 static void relay(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
                   fmi2String category, fmi2String message, ...)
 {
+    static const char *const by_status[] = {"logAll", "logStatusWarning", "logStatusDiscard",
+                                            "logStatusError", "logStatusFatal", "logAll"};
     instance *inst = env;
-    const char *text = message != NULL ? message : "";
-    if (strcmp(text, "%s") == 0) {
-        va_list args;
-        va_start(args, message);
-        text = va_arg(args, const char *);
-        va_end(args);
-        text = text != NULL ? text : "";
-    }
     if (status > inst->logged && status <= fmi2Fatal)
         inst->logged = status;
+    if (category == NULL)
+        category = status >= fmi2OK && status <= fmi2Pending ? by_status[status] : "logAll";
     if (inst->host_logging || status >= fmi2Warning)
-        log_text(&inst->host, name, status, category, text);
+        log_text(&inst->host, name, status, category, message != NULL ? message : "");
 }
 
-/* What a call that pythonfmu answered `status` returns. */
+/* What a call that pythonfmu answered `status` returns: a slave's message is worse only up
+ * to fmi2Error (fmi2Fatal is pythonfmu's own: its instance is gone, see after_fatal). */
 static fmi2Status answer(instance *inst, fmi2Status status)
 {
-    if (inst->logged > status && status < fmi2Fatal)
-        status = inst->logged;
     if (status == fmi2Fatal)
         inst->fatal = 1;
+    else if (inst->logged > status)
+        status = inst->logged < fmi2Fatal ? inst->logged : fmi2Error;
     return status;
 }
 
@@ -780,7 +774,7 @@ static fmi2Status after_fatal(instance *inst, const char *call)
 {
     char message[MESSAGE_SIZE];
     snprintf(message, sizeof message, "%s refused: the instance returned fmi2Fatal before", call);
-    log_text(&inst->host, "", fmi2Error, "logStatusError", message);
+    log_text(&inst->host, inst->name, fmi2Error, "logStatusError", message);
     return fmi2Error;
 }
 
@@ -809,6 +803,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     inst->own.logger = relay;
     inst->own.componentEnvironment = inst;
     inst->host_logging = loggingOn;
+    snprintf(inst->name, sizeof inst->name, "%s", instanceName);
     inst->real = real.fmi2Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation,
                                       &inst->own, visible, 1);
     if (inst->real == NULL) {
