@@ -112,6 +112,10 @@ def test_emulator_killed_mid_run(fmu_dir, tmp_path, capsys, monkeypatch):
     assert (out / "undisturbed" / "hil_report.json").is_file()
 
 
+FAULTS_WATCHDOG = 0.5
+"""s, the watchdogs of the runs with injected faults."""
+
+
 @pytest.mark.parametrize("faults, check", [
     (("--drop", "0.2", "--seed", "1"), "loss"),
     (("--delay-probability", "0.05", "--delay", "0.004", "--seed", "2"), "spikes"),
@@ -121,10 +125,14 @@ def test_packet_loss_and_delay_spikes(fmu_dir, tmp_path, capsys, faults, check, 
     completes, counts what happened, warns about the lost share, and still tracks within
     the bound."""
     out = tmp_path / "out"
-    with EmulatorProcess("aero2_hifi", WATCHDOG, faults) as emulator:
+    # The watchdogs are not what this test is about: a longer one on both sides keeps a
+    # starved scheduler on a loaded machine (0.1 s without the emulator process running, seen
+    # beside CPU burners) from ending the run as lost contact.
+    with EmulatorProcess("aero2_hifi", FAULTS_WATCHDOG, faults) as emulator:
         trust(monkeypatch, emulator)
         assert main(run_args(fmu_dir, out, short_scenario(tmp_path, 2.0),
-                             "--hil-address", emulator.address)) == 0
+                             "--hil-address", emulator.address,
+                             "--hil-watchdog", str(FAULTS_WATCHDOG))) == 0
         status = query_status(emulator.address)
     report = json.loads((out / "undisturbed" / "hil_report.json").read_text())
     if check == "loss":
