@@ -11,6 +11,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 
 from fmu_helpers import BuiltFMU  # noqa: E402
+from native_helpers import HOST_SOURCE, compile_c  # noqa: E402
 from fmu_src.parameters import load_parameter_set  # noqa: E402
 
 
@@ -67,6 +68,14 @@ def plant_fmu(built_fmus) -> BuiltFMU:
 def controller_fmu(built_fmus) -> BuiltFMU:
     """The built IPBSMC FMU."""
     return built_fmus["IPBSMC"]
+
+
+@pytest.fixture(scope="session")
+def host(tmp_path_factory) -> Path:
+    """The tests' native FMI host, tests/native_host.c, compiled (no fused multiply-add: its
+    t0 + k h rounds as the master's)."""
+    return compile_c(HOST_SOURCE, tmp_path_factory.mktemp("host") / "native_host", "-O2",
+                    "-ffp-contract=off", "-pthread")
 
 
 STANDINS = Path(__file__).parent / "standins"
