@@ -267,3 +267,27 @@ def test_margin_study_on_a_dask_local_cluster_agrees_with_the_local_pool(fmu_dir
     assert margins(fmu_dir, tmp_path / "dask", path, extra=("--dask", "local")) == 0
     for name in ("margins.csv", "tiny/LQR/summary.json"):
         assert (tmp_path / "pool" / name).read_text() == (tmp_path / "dask" / name).read_text(), name
+
+
+def test_a_study_of_several_controllers_records_invalid_draws_as_failed_runs(fmu_dir, tmp_path):
+    # Monte Carlo draws that leave the valid plants fail as runs (as in a one-controller
+    # study), where a grid value chosen so is refused before any run.
+    text = """
+name = "draws"
+scenario = "short.toml"
+duration = 0.4
+controllers = ["PID"]
+plot_metrics = []
+[monte_carlo]
+count = 6
+seed = 2
+[monte_carlo.parameters]
+"Aero2Plant.Jy" = { distribution = "normal", mean = 0.0, std = 0.03 }
+"""
+    out = tmp_path / "out"
+    assert main(["study", str(write_study(tmp_path, text, "draws.toml")), "--out", str(out),
+                 "--fmu-dir", str(fmu_dir), "--no-progress", "--workers", "1"]) == 0
+    table = read_table(out / "PID" / "runs.csv")
+    rejected = table["Aero2Plant.Jy"] <= 0.0219  # not above the part that turns with pitch
+    assert rejected.any() and (~rejected).any()
+    assert [s == "failed" for s in table["status"]] == list(rejected)

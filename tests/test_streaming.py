@@ -159,8 +159,12 @@ def test_a_run_killed_mid_way_leaves_every_flushed_step_marked_incomplete(fmu_di
 
 
 def _peak_rss_mib(fmu_dir: Path, scenario: Path, out: Path) -> float:
-    code = ("import resource, sys\nfrom cosim.cli import main\ncode = main(sys.argv[1:])\n"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\nsys.exit(code)\n")
+    # It leaves as the command line does (cosim.cli.console_main), without the interpreter's
+    # teardown, which pythonfmu's libraries race at exit ("corrupted double-linked list", seen
+    # once in a CI run after the run had printed its results).
+    code = ("import os, resource, sys\nfrom cosim.cli import main\ncode = main(sys.argv[1:])\n"
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, flush=True)\n"
+            "os._exit(code)\n")
     proc = subprocess.run([sys.executable, "-c", code, "run", "--scenario", str(scenario),
                            "--fmu-dir", str(fmu_dir), "--out", str(out), "--no-progress",
                            "--no-plots"], capture_output=True, text=True)

@@ -61,7 +61,7 @@ def plan_parts(studies: list[Study], out: Path, args: argparse.Namespace,
                                         prepared.nominal)
                 judged_from = scenario.metrics.steady_state_from
             check_runs(scenario, prepared.targets, study.runs(prepared.nominal), study.source,
-                       judged_from)
+                       judged_from, models=not study.distributions)
             parts.append(Part(study, label, prepared, study_dir / label))
     for part in parts:  # before any file is written, as every other check
         check_table_free(part.out_dir / "runs.csv", args.resume)
