@@ -114,8 +114,9 @@ def test_emulator_killed_mid_run(fmu_dir, tmp_path, capsys, monkeypatch):
     assert (out / "undisturbed" / "hil_report.json").is_file()
 
 
-FAULTS_WATCHDOG = 0.5
-"""s, the watchdogs of the runs with injected faults."""
+RELAXED_WATCHDOG = 0.5
+"""s, a watchdog where it is not what the test is about: a starved process on a loaded
+machine must not end the run as lost contact."""
 
 
 @pytest.mark.parametrize("faults, check", [
@@ -130,11 +131,11 @@ def test_packet_loss_and_delay_spikes(fmu_dir, tmp_path, capsys, faults, check, 
     # The watchdogs are not what this test is about: a longer one on both sides keeps a
     # starved scheduler on a loaded machine (0.1 s without the emulator process running, seen
     # beside CPU burners) from ending the run as lost contact.
-    with EmulatorProcess("aero2_hifi", FAULTS_WATCHDOG, faults) as emulator:
+    with EmulatorProcess("aero2_hifi", RELAXED_WATCHDOG, faults) as emulator:
         trust(monkeypatch, emulator)
         assert main(run_args(fmu_dir, out, short_scenario(tmp_path, 2.0),
                              "--hil-address", emulator.address,
-                             "--hil-watchdog", str(FAULTS_WATCHDOG))) == 0
+                             "--hil-watchdog", str(RELAXED_WATCHDOG))) == 0
         status = query_status(emulator.address)
     report = json.loads((out / "undisturbed" / "hil_report.json").read_text())
     if check == "loss":
@@ -219,14 +220,22 @@ def test_a_hostile_local_process_cannot_take_or_starve_a_run(fmu_dir, tmp_path, 
 
 
 def _master(fmu_dir: Path, out: Path, scenario: Path, address: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "cosim", *run_args(fmu_dir, out, scenario,
-                                                                      "--hil-address", address)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # The master's own watchdog is not under test in these runs (the emulator's is): a longer
+    # one keeps a starved master on a loaded machine from ending the run as lost contact.
+    return subprocess.Popen([sys.executable, "-m", "cosim", *run_args(
+        fmu_dir, out, scenario, "--hil-address", address,
+        "--hil-watchdog", str(RELAXED_WATCHDOG))],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _wait_driven(address: str, timeout: float = 60.0) -> None:
+def _wait_driven(address: str, master: subprocess.Popen, timeout: float = 60.0) -> None:
+    """Until the emulator is driven; a master that ended first fails the test with its output."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
+        if master.poll() is not None:
+            out, err = master.communicate()
+            raise AssertionError(f"the master ended (exit {master.returncode}) before driving the "
+                                 f"emulator: {(out + err)[-2000:]}")
         status = query_status(address)
         if status["enabled"] and status["model_time"] > 0:
             return
@@ -245,7 +254,7 @@ def test_master_killed_without_terminate(fmu_dir, tmp_path, monkeypatch):
         trust(monkeypatch, emulator)
         master = _master(fmu_dir, tmp_path / "out", short_scenario(tmp_path, 20.0), emulator.address)
         try:
-            _wait_driven(emulator.address)
+            _wait_driven(emulator.address, master)
             end = time.monotonic() + 60  # a bound on a hung run; the wait is on the file
             while not (out / "hil_report.json").exists() and time.monotonic() < end:
                 assert master.poll() is None, master.communicate()
@@ -285,7 +294,7 @@ def test_ctrl_c_zeroes_the_motors_then_writes_results(fmu_dir, tmp_path, signum,
         trust(monkeypatch, emulator)
         master = _master(fmu_dir, out, short_scenario(tmp_path, 20.0), emulator.address)
         try:
-            _wait_driven(emulator.address)
+            _wait_driven(emulator.address, master)
             time.sleep(0.5)
             master.send_signal(signum)
             _, err = master.communicate(timeout=30)
