@@ -119,8 +119,10 @@ class Aero2Estimator(GuardedSlave):
         # The interval since the previous sample is the previous step (0 at the first step,
         # whose sample is initialisation's again), and the voltage inputs were applied over
         # it. Taken as the step size, not as a difference of times: the same h every step.
+        # _measurement() and _output() written out: this runs at every step
         estimate, self._state = self._estimator.step(
-            self._measurement(), (self.Vp_cmd, self.Vy_cmd), self._state, self._interval)
+            (self.theta_enc, self.psi_enc, self.theta_rate, self.psi_rate),
+            (self.Vp_cmd, self.Vy_cmd), self._state, self._interval)
         self._interval = h
-        self._output(estimate)
+        self.theta, self.psi, self.theta_dot, self.psi_dot = estimate
         return None

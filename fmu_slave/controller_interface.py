@@ -21,6 +21,7 @@ from fmu_src.exceptions import ParameterError
 from fmu_src.parameters import PlantParameters
 from fmu_src.reference import Sinusoid
 
+from .accessors import fetch_function, store_function
 from .guarded import GuardedSlave
 from .plant_interface import model_parameters, plant_parameters_of
 from .variables import FINITE, NON_NEGATIVE, POSITIVE, Var, parameter, real_input, real_local, real_output
@@ -109,6 +110,8 @@ class ControllerSlave(GuardedSlave):
         super().__init__(**kwargs)
         self._controller = None
         self._ref_theta = self._ref_psi = Sinusoid()
+        # The state's locals, fetched and stored at every step (fmu_slave.accessors)
+        self._state_fetch, self._state_store = fetch_function(self.STATE), store_function(self.STATE)
 
     def make_controller(self, model: PlantParameters, gains: dict[str, Any]):
         """The controller object (with ``initial_state`` and ``step``); raise ParameterError."""
@@ -147,17 +150,28 @@ class ControllerSlave(GuardedSlave):
                 (self.psi_ref, self.psi_ref_dot, self.psi_ref_ddot))
 
     def _store_state(self, state: tuple[float, ...]) -> None:
-        self.__dict__.update(zip(self.STATE, state))
+        self._state_store(self.__dict__, state)
 
     def _evaluate(self, t: float, h: float = 0.0) -> None:
-        ref_theta, ref_psi = self._references(t)
+        """The law at ``t`` from the inputs, its outputs and the state after ``h`` seconds
+        (``advance``; ``h`` = 0 at the end of initialisation)."""
+        if self.internal_reference:
+            ref_theta, ref_psi = self._references(t)
+        else:  # _references() and _measured() written out: this runs at every step
+            ref_theta = (self.theta_ref, self.theta_ref_dot, self.theta_ref_ddot)
+            ref_psi = (self.psi_ref, self.psi_ref_dot, self.psi_ref_ddot)
         attributes = self.__dict__  # the state locals are instance attributes (GuardedSlave)
-        state = tuple([attributes[name] for name in self.STATE])
-        out, state = self._controller.step(self._measured(), ref_theta, ref_psi, state, h)
-        self.Vp, self.Vy, self.e_theta, self.e_psi = out.Vp, out.Vy, out.e_theta, out.e_psi
-        self.s_theta, self.s_psi = out.s_theta, out.s_psi
-        self._store_state(state)
+        out, state = self._controller.step((self.theta, self.psi, self.theta_dot, self.psi_dot),
+                                           ref_theta, ref_psi, self._state_fetch(attributes), h)
+        (self.Vp, self.Vy, self.s_theta, self.s_psi, self.e_theta, self.e_psi,
+         _vp_demand, _vy_demand) = out
+        self._state_store(attributes, state)
 
-    def advance(self, t: float, h: float) -> str | None:
-        self._evaluate(t, h)
-        return None
+    advance = _evaluate
+    """doStep's work (GuardedSlave.advance) is :meth:`_evaluate` (which returns None: no
+    problem), without a call in between; a subclass's own ``_evaluate`` takes its place
+    (``__init_subclass__``)."""
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.advance = cls._evaluate

@@ -32,10 +32,12 @@ from xml.etree.ElementTree import Element, SubElement
 from pythonfmu import DefaultExperiment, Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
+from .accessors import Accessors, Fetch, Store, fetch_function, store_function
 from .state import STATE_TAG, state_problem, state_tag
 from .variables import FINITE, UNIT_BASE, Var
 
-_isfinite = math.isfinite  # a module global: set_real looks it up once per value
+_isfinite = math.isfinite  # module globals: the step loop's calls look them up, not math's attributes
+_INF = math.inf
 
 TIME_TOLERANCE = 1e-9
 """Relative tolerance of the doStep time check (masters compute t0 + k*h or accumulate)."""
@@ -93,6 +95,13 @@ class GuardedSlave(Fmi2Slave):
         self._plain_real_inputs = {vr: var.name for vr, var in self._settable.items()
                                    if var.kind == "Real" and var.causality == "input"
                                    and var.check is FINITE}
+        # The step loop sets and gets the same value references at every step: the last
+        # list of plain inputs set and of Reals got in step mode, with their accessors.
+        self._stores, self._fetches = Accessors(store_function), Accessors(fetch_function)
+        self._set_vrs: list[int] | None = None
+        self._store_inputs: Store | None = None
+        self._get_vrs: list[int] | None = None
+        self._fetch_reals: Fetch | None = None
 
     # --- hooks for subclasses -----------------------------------------------------------
     def configure(self) -> str | None:
@@ -177,20 +186,13 @@ class GuardedSlave(Fmi2Slave):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         # The step loop's three calls guard themselves (SELF_GUARDED) rather than through
-        # _interruptible: one Python frame fewer on each call of every step.
+        # _interruptible: one Python frame fewer on each call of every step. The checks a
+        # good step passes are one condition; _refuse_step says which one failed.
         try:
-            if self._fault is not None:
-                self.log(f"doStep refused: {self._fault}", Fmi2Status.error)
-                return False
-            if self._phase != "step":
-                self.report_error("doStep called before exitInitializationMode")
-                return False
-            if not (step_size > 0.0 and math.isfinite(step_size)):
-                self.report_error(f"doStep: step size {step_size!r} s must be positive and finite")
-                return False
-            if abs(current_time - self._time) > TIME_TOLERANCE * max(1.0, abs(self._time)):
-                self.report_error(f"doStep at t = {current_time!r} s, but the FMU is at "
-                                  f"t = {self._time!r} s (steps must be contiguous)")
+            now = self._time
+            if not (self._fault is None and self._phase == "step" and 0.0 < step_size < _INF
+                    and abs(current_time - now) <= TIME_TOLERANCE * max(1.0, abs(now))):
+                self._refuse_step(current_time, step_size)
                 return False
             try:
                 problem = self.advance(current_time, step_size)
@@ -204,6 +206,18 @@ class GuardedSlave(Fmi2Slave):
             return True
         except KeyboardInterrupt:
             return self._interrupted("do_step", False)
+
+    def _refuse_step(self, current_time: float, step_size: float) -> None:
+        # Report why do_step refused the step (first failed check of do_step's condition).
+        if self._fault is not None:
+            self.log(f"doStep refused: {self._fault}", Fmi2Status.error)
+        elif self._phase != "step":
+            self.report_error("doStep called before exitInitializationMode")
+        elif not (step_size > 0.0 and math.isfinite(step_size)):
+            self.report_error(f"doStep: step size {step_size!r} s must be positive and finite")
+        else:
+            self.report_error(f"doStep at t = {current_time!r} s, but the FMU is at "
+                              f"t = {self._time!r} s (steps must be contiguous)")
 
     def terminate(self) -> None:
         try:
@@ -261,9 +275,16 @@ class GuardedSlave(Fmi2Slave):
 
     def get_real(self, vrs: list[int]) -> list[float]:
         try:
+            if vrs == self._get_vrs:  # the list of the previous call in step mode
+                return self._fetch_reals(self.__dict__)
             if self._phase == "initialization":
                 self.initial_outputs()
-            return self._get("Real", vrs, math.nan)
+            values = self._get("Real", vrs, math.nan)
+            names = self._names_by_kind["Real"]
+            if self._phase == "step" and all(vr in names for vr in vrs):
+                self._fetch_reals = self._fetches.get(vrs, names)
+                self._get_vrs = list(vrs) if self._fetch_reals else None
+            return values
         except KeyboardInterrupt:
             return self._interrupted("get_real", [math.nan] * len(vrs))
 
@@ -277,16 +298,23 @@ class GuardedSlave(Fmi2Slave):
         return self._get("String", vrs, "")
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
-        # The step loop's call: finite values for plain inputs, stored directly. Anything
-        # else goes through _set, which checks and reports value by value (storing a plain
-        # input again first does no harm: a non-finite value is never stored here).
-        names, attributes = self._plain_real_inputs, self.__dict__
+        # The step loop's call: finite values for plain inputs, stored directly. A sum of
+        # floats is finite only if each is (inf and nan propagate; an overflow takes the
+        # checked path). Anything else goes through _set, which checks and reports value by
+        # value (storing a plain input again first does no harm: a non-finite value is
+        # never stored here).
         try:
             try:
+                if vrs == self._set_vrs and _isfinite(sum(values)):
+                    self._store_inputs(self.__dict__, values)  # ValueError: not one per vr
+                    return
+                names, attributes = self._plain_real_inputs, self.__dict__
                 for vr, value in zip(vrs, values):
                     if not _isfinite(value):
                         raise ValueError
                     attributes[names[vr]] = value
+                self._store_inputs = self._stores.get(vrs, names)
+                self._set_vrs = list(vrs) if self._store_inputs else None
             except (KeyError, TypeError, ValueError):
                 self._set("Real", vrs, values)
         except KeyboardInterrupt:

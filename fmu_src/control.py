@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from .dynamics import Aero2Dynamics, saturate
 from .exceptions import ParameterError
@@ -78,10 +79,10 @@ INTEGRAL_INITS = ("surface", "zero")
 """How :class:`IPBSMCController` starts its error integrals: so that s(0) = 0, or at 0."""
 
 
-@dataclass(frozen=True)
-class ControlOutput:
+class ControlOutput(NamedTuple):
     """One evaluation of the law: limited voltages (V), sliding variables (rad/s), errors (rad),
-    and the unlimited voltages the law asked for (V)."""
+    and the unlimited voltages the law asked for (V). A named tuple: a controller makes one
+    per sample, and a frozen dataclass took 1.9 us of the law's 4.7 (docs/performance.md)."""
 
     Vp: float
     Vy: float
@@ -132,7 +133,7 @@ def integrate_unless_saturated(integrals: tuple[float, ...], rates: tuple[float,
     """
     if out.saturated:
         return tuple(integrals)
-    return tuple(i + h * rate for i, rate in zip(integrals, rates))
+    return tuple([i + h * rate for i, rate in zip(integrals, rates)])
 
 
 def voltage_of_torque(model: PlantParameters) -> tuple[float, float, float, float]:
@@ -179,10 +180,13 @@ class IPBSMCLaw:
         self.dynamics = Aero2Dynamics(model)
         self._inv = voltage_of_torque(model)
 
-    def _switch(self, s: float) -> float:
+    def switching(self, s_theta: float, s_psi: float) -> tuple[float, float]:
+        """sigma(s) of both axes: tanh(s/phi), or sign(s) with ``use_sign``. One call for
+        both: the law runs at every sample, and a Python call costs more than a tanh."""
         if self.gains.use_sign:
-            return 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
-        return math.tanh(s / self.gains.phi)
+            return _sign(s_theta), _sign(s_psi)
+        phi = self.gains.phi
+        return math.tanh(s_theta / phi), math.tanh(s_psi / phi)
 
     def torques(self, theta: float, theta_dot: float, psi_dot: float,
                 e_theta: float, e_psi: float, e_theta_dot: float, e_psi_dot: float,
@@ -195,14 +199,15 @@ class IPBSMCLaw:
         m_pitch, m_yaw = d.inertia(theta)
         m_yaw_dot = -2.0 * c_sc * theta_dot
         gravity = d.gravity_torque * cos_theta + m.K_sp * sin_theta
+        sigma_theta, sigma_psi = self.switching(s_theta, s_psi)
         tau_p = (gravity + m.Dp * theta_dot + c_sc * psi_dot * psi_dot
                  - m_pitch * (k.lambda_theta * e_theta_dot + k.lambda_i_theta * e_theta
                               - theta_ref_ddot)
-                 - k.gamma_theta * self._switch(s_theta))
+                 - k.gamma_theta * sigma_theta)
         tau_y = (m.Dy * psi_dot - 2.0 * c_sc * psi_dot * theta_dot
                  - m_yaw * (k.lambda_psi * e_psi_dot + k.lambda_i_psi * e_psi - psi_ref_ddot)
                  - self.passivity * 0.5 * m_yaw_dot * s_psi
-                 - k.gamma_psi * self._switch(s_psi))
+                 - k.gamma_psi * sigma_psi)
         return tau_p, tau_y
 
     def lyapunov(self, theta: float, s_theta: float, s_psi: float) -> tuple[float, float]:
@@ -212,9 +217,9 @@ class IPBSMCLaw:
         the model, the estimator or the lag break the reaching condition."""
         m_pitch, m_yaw = self.dynamics.inertia(theta)
         k = self.gains
+        sigma_theta, sigma_psi = self.switching(s_theta, s_psi)
         value = 0.5 * (m_pitch * s_theta * s_theta + m_yaw * s_psi * s_psi)
-        rate = -(k.gamma_theta * s_theta * self._switch(s_theta)
-                 + k.gamma_psi * s_psi * self._switch(s_psi))
+        rate = -(k.gamma_theta * s_theta * sigma_theta + k.gamma_psi * s_psi * sigma_psi)
         return value, rate
 
     def evaluate(self, measured: tuple[float, float, float, float],
@@ -305,6 +310,10 @@ class IPBSMCController:
         """Evaluate the law at the start of a step of ``h`` s; return it and the next integral."""
         out = self.law.evaluate(measured, reference_theta, reference_psi, e_int[0], e_int[1])
         return out, integrate_unless_saturated(e_int, (out.e_theta, out.e_psi), h, out)
+
+
+def _sign(s: float) -> float:
+    return 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
 
 
 def _on_surface(s_without_integral: float, lambda_i: float) -> float:

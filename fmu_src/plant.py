@@ -50,22 +50,23 @@ class Aero2Plant:
         dt = h / substeps
         f = self.dynamics.rates
         x0, x1, x2, x3, x4, x5 = state
+        a, b = 0.5 * dt, dt / 6.0
+        # The stages' rates unpacked into locals: a subscript per use costs more than the
+        # arithmetic it feeds (docs/performance.md).
         for _ in range(substeps):
-            k1 = f(x0, x1, x2, x3, x4, x5, u_p, u_y)
-            a = 0.5 * dt
-            k2 = f(x0 + a * k1[0], x1 + a * k1[1], x2 + a * k1[2], x3 + a * k1[3],
-                   x4 + a * k1[4], x5 + a * k1[5], u_p, u_y)
-            k3 = f(x0 + a * k2[0], x1 + a * k2[1], x2 + a * k2[2], x3 + a * k2[3],
-                   x4 + a * k2[4], x5 + a * k2[5], u_p, u_y)
-            k4 = f(x0 + dt * k3[0], x1 + dt * k3[1], x2 + dt * k3[2], x3 + dt * k3[3],
-                   x4 + dt * k3[4], x5 + dt * k3[5], u_p, u_y)
-            b = dt / 6.0
-            x0 += b * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0])
-            x1 += b * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1])
-            x2 += b * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2])
-            x3 += b * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3])
-            x4 += b * (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4])
-            x5 += b * (k1[5] + 2.0 * (k2[5] + k3[5]) + k4[5])
+            k10, k11, k12, k13, k14, k15 = f(x0, x1, x2, x3, x4, x5, u_p, u_y)
+            k20, k21, k22, k23, k24, k25 = f(x0 + a * k10, x1 + a * k11, x2 + a * k12,
+                                             x3 + a * k13, x4 + a * k14, x5 + a * k15, u_p, u_y)
+            k30, k31, k32, k33, k34, k35 = f(x0 + a * k20, x1 + a * k21, x2 + a * k22,
+                                             x3 + a * k23, x4 + a * k24, x5 + a * k25, u_p, u_y)
+            k40, k41, k42, k43, k44, k45 = f(x0 + dt * k30, x1 + dt * k31, x2 + dt * k32,
+                                             x3 + dt * k33, x4 + dt * k34, x5 + dt * k35, u_p, u_y)
+            x0 += b * (k10 + 2.0 * (k20 + k30) + k40)
+            x1 += b * (k11 + 2.0 * (k21 + k31) + k41)
+            x2 += b * (k12 + 2.0 * (k22 + k32) + k42)
+            x3 += b * (k13 + 2.0 * (k23 + k33) + k43)
+            x4 += b * (k14 + 2.0 * (k24 + k34) + k44)
+            x5 += b * (k15 + 2.0 * (k25 + k35) + k45)
         if self.params.tau_rotor <= 0.0:
             # Without lag the rotors follow the input at once; keep that in the state for logs.
             x4, x5 = u_p, u_y
