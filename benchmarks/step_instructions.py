@@ -2,9 +2,9 @@
 +-30-50 %: the default system through FMI (plant, estimator and IPBSMC FMUs, native loop)
 and the direct in-process simulation of the same ``fmu_src`` code (the two-FMU loop).
 
-    python benchmarks/step_instructions.py [--scenario undisturbed] [--seconds 2]
+    python benchmarks/step_instructions.py [--scenario undisturbed] [--seconds 4]
 
-Each figure is (Ir(2 s + seconds) - Ir(2 s)) / steps: two whole runs that differ only in
+Each figure is (Ir(2 s + seconds) - Ir(2 s)) / steps (repeated runs agree to about 3k): two whole runs that differ only in
 their length, so start-up, building and loading the FMUs and the set-up of the recording
 cancel; the recording's per-chunk work stays in (it is part of a run). Instruction counts
 follow the work done, not the machine's load: compare two versions of the code with this
@@ -43,7 +43,9 @@ def instructions(variant: str, scenario: str, seconds: float, fmu_dir: Path) -> 
     command = ["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
                sys.executable, __file__, "--child", variant, "--scenario", scenario,
                "--seconds", repr(seconds), "--fmu-dir", str(fmu_dir)]
-    env = {**os.environ, "PYTHONHASHSEED": "0"}  # the same dictionaries in both runs
+    # The same dictionaries in both runs, and no BLAS threads: valgrind runs every thread,
+    # and an idle OpenBLAS worker spins (its count varied by 10 % between runs).
+    env = {**os.environ, "PYTHONHASHSEED": "0", "OPENBLAS_NUM_THREADS": "1"}
     done = subprocess.run(command, capture_output=True, text=True, env=env, check=False)
     found = re.search(r"Collected\s*:\s*(\d+)", done.stderr)
     if done.returncode != 0 or not found:
@@ -55,8 +57,8 @@ def instructions(variant: str, scenario: str, seconds: float, fmu_dir: Path) -> 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="undisturbed")
-    parser.add_argument("--seconds", type=float, default=2.0,
-                        help="simulated seconds between the two runs (default 2)")
+    parser.add_argument("--seconds", type=float, default=4.0,
+                        help="simulated seconds between the two runs (default 4)")
     parser.add_argument("--child", choices=("fmi", "direct"), help=argparse.SUPPRESS)
     parser.add_argument("--fmu-dir", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -77,6 +79,9 @@ def main() -> None:
               f"the difference of a {WARM_UP_S:g} s and a {WARM_UP_S + args.seconds:g} s run")
         labels = {"fmi": "3 FMUs (estimator), native loop", "direct": "direct in-process (fmu_src)"}
         for variant, label in labels.items():
+            # A first run writes what Python caches on disk (bytecode), so that the two
+            # counted runs start alike.
+            instructions(variant, args.scenario, WARM_UP_S, fmu_dir)
             short = instructions(variant, args.scenario, WARM_UP_S, fmu_dir)
             long = instructions(variant, args.scenario, WARM_UP_S + args.seconds, fmu_dir)
             print(f"  {label:34s}: {(long - short) / steps:9,.0f}")

@@ -33,6 +33,7 @@ from pythonfmu import DefaultExperiment, Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
 from .accessors import Accessors, Fetch, Store, fetch_function, store_function
+from .loader_link import offer_to_loader
 from .state import STATE_TAG, state_problem, state_tag
 from .variables import FINITE, UNIT_BASE, Var
 
@@ -102,6 +103,7 @@ class GuardedSlave(Fmi2Slave):
         self._store_inputs: Store | None = None
         self._get_vrs: list[int] | None = None
         self._fetch_reals: Fetch | None = None
+        offer_to_loader(self, self.resources)
 
     # --- hooks for subclasses -----------------------------------------------------------
     def configure(self) -> str | None:

@@ -9,17 +9,10 @@ from __future__ import annotations
 import math
 
 import pytest
-from fmpy.fmi1 import FMICallException
 
-from fmu_helpers import FMUInstance, status_of
+from fmu_helpers import FMUInstance
+from fmu_helpers import call_status as status
 
-
-def status(call) -> str:
-    try:
-        call()
-    except FMICallException as exc:
-        return status_of(exc)
-    return "ok"
 
 
 def test_a_rejected_value_is_an_error_of_the_set_call(controller_fmu):

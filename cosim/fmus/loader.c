@@ -44,6 +44,10 @@
  * crashes the host for want of a library or a symbol. Linux (glibc) only: dladdr finds
  * this library's own path.
  *
+ * fmi2SetReal and fmi2GetReal call the project's slaves' set_real and get_real directly,
+ * not through pythonfmu's wrapper, once a slave has offered itself (see "the step loop's
+ * calls" below); every other call is pythonfmu's.
+ *
  * The FMI types are declared here from the FMI 2.0 standard (fmi2TypesPlatform.h,
  * fmi2FunctionTypes.h); CPython is reached only through dlsym, so no Python headers are
  * needed and any CPython >= 3.<REQUIRED_MINOR> can be loaded.
@@ -103,8 +107,18 @@ typedef struct {
 
 /* Every FMI 2.0 call that takes an instance and returns a status: (name, parameters,
  * arguments). fmi2Instantiate, fmi2FreeInstance, fmi2SetDebugLogging, fmi2GetTypesPlatform
- * and fmi2GetVersion are written out below. */
-#define FORWARDED(X) \
+ * and fmi2GetVersion are written out below, and so are the calls of FORWARDED_STEP (see
+ * "the step loop's calls"). */
+#define FORWARDED(X) FORWARDED_PLAIN(X) FORWARDED_STEP(X)
+#define FORWARDED_STEP(X) \
+    X(fmi2Reset, (fmi2Component c), (c)) \
+    X(fmi2GetReal, \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), \
+      (c, vr, n, v)) \
+    X(fmi2SetReal, \
+      (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]), \
+      (c, vr, n, v))
+#define FORWARDED_PLAIN(X) \
     X(fmi2SetupExperiment, \
       (fmi2Component c, fmi2Boolean tol_defined, fmi2Real tol, fmi2Real t0, \
        fmi2Boolean stop_defined, fmi2Real stop), \
@@ -112,10 +126,6 @@ typedef struct {
     X(fmi2EnterInitializationMode, (fmi2Component c), (c)) \
     X(fmi2ExitInitializationMode, (fmi2Component c), (c)) \
     X(fmi2Terminate, (fmi2Component c), (c)) \
-    X(fmi2Reset, (fmi2Component c), (c)) \
-    X(fmi2GetReal, \
-      (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), \
-      (c, vr, n, v)) \
     X(fmi2GetInteger, \
       (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]), \
       (c, vr, n, v)) \
@@ -124,9 +134,6 @@ typedef struct {
       (c, vr, n, v)) \
     X(fmi2GetString, \
       (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]), \
-      (c, vr, n, v)) \
-    X(fmi2SetReal, \
-      (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]), \
       (c, vr, n, v)) \
     X(fmi2SetInteger, \
       (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]), \
@@ -722,6 +729,14 @@ static int acceptable(fmi2String instance_name, fmi2String resource_uri,
     return 1;
 }
 
+/* A list of value references as C and as a Python list (a new reference), kept from one
+ * call to the next: a master sets and gets the same ones at every step. */
+struct vr_list {
+    fmi2ValueReference *refs;
+    size_t n;
+    void *list;
+};
+
 /* --- honest statuses -------------------------------------------------------------------
  * pythonfmu answers fmi2OK for a call whose slave rejected a value or the call sequence:
  * the slave logs the error (fmi2Error, its message naming the variable and the rule) and
@@ -739,6 +754,8 @@ typedef struct {
     fmi2Boolean host_logging;         /* loggingOn, then fmi2SetDebugLogging's */
     int fatal;
     char name[256];                   /* for the loader's own messages about the instance */
+    void *slave, *log_queue;          /* the Python slave and its log queue, or NULL */
+    struct vr_list set_vrs, get_vrs;  /* the value references last set and got directly */
 } instance;
 
 /* pythonfmu's logger calls, passed on with their status remembered for the call's answer.
@@ -778,6 +795,282 @@ static fmi2Status after_fatal(instance *inst, const char *call)
     return fmi2Error;
 }
 
+/* --- the step loop's calls -------------------------------------------------------------
+ * pythonfmu's fmi2SetReal and fmi2GetReal build each call's lists with one Py_BuildValue
+ * per value reference and per value, call the slave's method by name, and build three new
+ * strings for their log check (docs/performance.md, "Where a step goes"). For the project's
+ * slaves this library calls set_real and get_real itself: a GuardedSlave offers itself
+ * (aero2_loader_offer, through ctypes: fmu_slave/loader_link.py) while pythonfmu's
+ * fmi2Instantiate or fmi2Reset constructs it, in the thread that constructs it, and the call
+ * takes the offer. The value-reference list is kept as a Python list from one call to the
+ * next. The slave's messages still reach the host through pythonfmu (an fmi2SetInteger of
+ * no values passes its log queue on), so the statuses stay as above. Without an offer (the
+ * CPython functions are not found), for a call of no values, or when CPython cannot build
+ * the lists (out of memory), the call goes to pythonfmu. fmi2DoStep stays pythonfmu's: it
+ * keeps the instance's last successful time and its wish to terminate. */
+
+static struct {
+    int (*gil_ensure)(void);
+    void (*gil_release)(int);
+    void *(*list_new)(ptrdiff_t);
+    int (*list_set_item)(void *, ptrdiff_t, void *);
+    ptrdiff_t (*list_size)(void *);
+    void *(*list_get_item)(void *, ptrdiff_t);
+    void *(*float_from_double)(double);
+    double (*float_as_double)(void *);
+    void *(*long_from_unsigned_long)(unsigned long);
+    void *(*call_method)(void *, void *, ...);
+    void *(*intern)(const char *);
+    void *(*get_attr)(void *, const char *);
+    void *(*err_occurred)(void);
+    void (*err_clear)(void);
+    void (*incref)(void *);
+    void (*decref)(void *);
+    void *set_real, *get_real;  /* the method names, interned */
+} py;
+static pthread_once_t py_once = PTHREAD_ONCE_INIT;
+static int py_usable;
+static __thread void *offered;  /* the slave offered in this thread: a new reference */
+
+/* The process's CPython functions (global scope: see ensure_python), with the GIL held. */
+static void resolve_direct(void)
+{
+    struct {
+        const char *name;
+        void **slot;
+    } symbols[] = {
+        {"PyGILState_Ensure", (void **)&py.gil_ensure},
+        {"PyGILState_Release", (void **)&py.gil_release},
+        {"PyList_New", (void **)&py.list_new},
+        {"PyList_SetItem", (void **)&py.list_set_item},
+        {"PyList_Size", (void **)&py.list_size},
+        {"PyList_GetItem", (void **)&py.list_get_item},
+        {"PyFloat_FromDouble", (void **)&py.float_from_double},
+        {"PyFloat_AsDouble", (void **)&py.float_as_double},
+        {"PyLong_FromUnsignedLong", (void **)&py.long_from_unsigned_long},
+        {"PyObject_CallMethodObjArgs", (void **)&py.call_method},
+        {"PyUnicode_InternFromString", (void **)&py.intern},
+        {"PyObject_GetAttrString", (void **)&py.get_attr},
+        {"PyErr_Occurred", (void **)&py.err_occurred},
+        {"PyErr_Clear", (void **)&py.err_clear},
+        {"Py_IncRef", (void **)&py.incref},
+        {"Py_DecRef", (void **)&py.decref},
+    };
+    for (size_t i = 0; i < sizeof symbols / sizeof *symbols; i++)
+        if ((*symbols[i].slot = dlsym(RTLD_DEFAULT, symbols[i].name)) == NULL)
+            return;
+    py.set_real = py.intern("set_real");
+    py.get_real = py.intern("get_real");
+    if (py.set_real == NULL || py.get_real == NULL)
+        py.err_clear();
+    else
+        py_usable = 1;
+}
+
+/* Called by a GuardedSlave's constructor, with the GIL held. */
+EXPORT void aero2_loader_offer(void *slave)
+{
+    pthread_once(&py_once, resolve_direct);
+    if (!py_usable)
+        return;
+    if (offered != NULL)
+        py.decref(offered);
+    py.incref(slave);
+    offered = slave;
+}
+
+/* Forget an offer that no construction of this thread's took (none is pending normally). */
+static void drop_offer(void)
+{
+    if (offered == NULL)
+        return;
+    int gil = py.gil_ensure();
+    py.decref(offered);
+    offered = NULL;
+    py.gil_release(gil);
+}
+
+static void take_offer(instance *inst)
+{
+    if (offered == NULL)
+        return;
+    int gil = py.gil_ensure();
+    inst->slave = offered;
+    offered = NULL;
+    if ((inst->log_queue = py.get_attr(inst->slave, "log_queue")) == NULL) {
+        py.err_clear();
+        py.decref(inst->slave);
+        inst->slave = NULL;
+    }
+    py.gil_release(gil);
+}
+
+static void forget_list(struct vr_list *cache)
+{
+    if (cache->list != NULL)
+        py.decref(cache->list);
+    free(cache->refs);
+    memset(cache, 0, sizeof *cache);
+}
+
+static void release_slave(instance *inst)
+{
+    if (inst->slave == NULL)
+        return;
+    int gil = py.gil_ensure();
+    forget_list(&inst->set_vrs);
+    forget_list(&inst->get_vrs);
+    py.decref(inst->log_queue);
+    py.decref(inst->slave);
+    inst->slave = inst->log_queue = NULL;
+    py.gil_release(gil);
+}
+
+/* The Python list of `vr` (borrowed from `cache`), or NULL with a Python error set. */
+static void *list_of_refs(struct vr_list *cache, const fmi2ValueReference vr[], size_t n)
+{
+    if (cache->list != NULL && cache->n == n && memcmp(cache->refs, vr, n * sizeof *vr) == 0)
+        return cache->list;
+    void *list = py.list_new((ptrdiff_t)n);
+    fmi2ValueReference *refs = list != NULL ? malloc(n * sizeof *vr) : NULL;
+    for (size_t i = 0; refs != NULL && i < n; i++) {
+        void *item = py.long_from_unsigned_long(vr[i]);
+        if (item == NULL || py.list_set_item(list, (ptrdiff_t)i, item) != 0) {
+            free(refs);
+            refs = NULL;
+        }
+    }
+    if (refs == NULL) {
+        if (list != NULL)
+            py.decref(list);
+        return NULL;
+    }
+    memcpy(refs, vr, n * sizeof *vr);
+    forget_list(cache);
+    cache->refs = refs;
+    cache->n = n;
+    cache->list = list;
+    return list;
+}
+
+/* After a direct call: a Python exception is the call's error (pythonfmu would have ended
+ * the instance; GuardedSlave raises none), and the slave's messages go through pythonfmu. */
+static void finish_direct(instance *inst, const char *call, const char *method, int raised)
+{
+    if (raised) {
+        py.err_clear();
+        char message[MESSAGE_SIZE];
+        snprintf(message, sizeof message, "%s: the slave's %s raised an exception", call, method);
+        log_text(&inst->host, inst->name, fmi2Error, "logStatusError", message);
+        inst->logged = fmi2Error;
+    }
+    if (py.list_size(inst->log_queue) > 0)
+        real.fmi2SetInteger(inst->real, NULL, 0, NULL);
+}
+
+/* set_real(vrs, values) on the slave; 0 if it could not be called (nothing was set). */
+static int direct_set_real(instance *inst, const fmi2ValueReference vr[], size_t n,
+                           const fmi2Real v[])
+{
+    int gil = py.gil_ensure(), called = 0;
+    void *vrs = list_of_refs(&inst->set_vrs, vr, n);
+    void *values = vrs != NULL ? py.list_new((ptrdiff_t)n) : NULL;
+    size_t filled = 0;
+    while (values != NULL && filled < n) {
+        void *value = py.float_from_double(v[filled]);
+        if (value == NULL || py.list_set_item(values, (ptrdiff_t)filled, value) != 0)
+            break;
+        filled++;
+    }
+    if (values != NULL && filled == n) {
+        void *result = py.call_method(inst->slave, py.set_real, vrs, values, NULL);
+        if (result != NULL)
+            py.decref(result);
+        finish_direct(inst, "fmi2SetReal", "set_real", result == NULL);
+        called = 1;
+    } else {
+        py.err_clear();
+    }
+    if (values != NULL)
+        py.decref(values);
+    py.gil_release(gil);
+    return called;
+}
+
+/* get_real(vrs) on the slave into `v`; 0 if it could not be called. */
+static int direct_get_real(instance *inst, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
+{
+    int gil = py.gil_ensure();
+    void *vrs = list_of_refs(&inst->get_vrs, vr, n);
+    if (vrs == NULL) {
+        py.err_clear();
+        py.gil_release(gil);
+        return 0;
+    }
+    void *result = py.call_method(inst->slave, py.get_real, vrs, NULL);
+    int failed = result == NULL || py.list_size(result) != (ptrdiff_t)n;
+    for (size_t i = 0; !failed && i < n; i++)
+        v[i] = py.float_as_double(py.list_get_item(result, (ptrdiff_t)i));
+    failed = failed || py.err_occurred() != NULL;
+    if (result != NULL)
+        py.decref(result);
+    finish_direct(inst, "fmi2GetReal", "get_real", failed);
+    py.gil_release(gil);
+    return 1;
+}
+
+EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                              const fmi2Real v[])
+{
+    instance *inst = c;
+    if (inst == NULL)
+        return fmi2Error;
+    if (inst->fatal)
+        return after_fatal(inst, "fmi2SetReal");
+    inst->logged = fmi2OK;
+    if (inst->slave != NULL && n > 0 && vr != NULL && v != NULL && direct_set_real(inst, vr, n, v))
+        return answer(inst, fmi2OK);
+    return answer(inst, real.fmi2SetReal(inst->real, vr, n, v));
+}
+
+EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                              fmi2Real v[])
+{
+    instance *inst = c;
+    if (inst == NULL)
+        return fmi2Error;
+    if (inst->fatal)
+        return after_fatal(inst, "fmi2GetReal");
+    inst->logged = fmi2OK;
+    if (inst->slave != NULL && n > 0 && vr != NULL && v != NULL && direct_get_real(inst, vr, n, v))
+        return answer(inst, fmi2OK);
+    return answer(inst, real.fmi2GetReal(inst->real, vr, n, v));
+}
+
+/* For tests and tools: 1 when the instance's fmi2SetReal and fmi2GetReal call its slave
+ * directly, 0 when they go through pythonfmu. */
+EXPORT int aero2_loader_calls_slave(fmi2Component c)
+{
+    const instance *inst = c;
+    return inst != NULL && inst->slave != NULL;
+}
+
+/* pythonfmu's reset constructs a new slave, which offers itself. */
+EXPORT fmi2Status fmi2Reset(fmi2Component c)
+{
+    instance *inst = c;
+    if (inst == NULL)
+        return fmi2Error;
+    if (inst->fatal)
+        return after_fatal(inst, "fmi2Reset");
+    inst->logged = fmi2OK;
+    release_slave(inst);
+    drop_offer();
+    fmi2Status status = answer(inst, real.fmi2Reset(inst->real));
+    take_offer(inst);
+    return status;
+}
+
 EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                                      fmi2String fmuResourceLocation,
                                      const fmi2CallbackFunctions *functions, fmi2Boolean visible,
@@ -804,12 +1097,15 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     inst->own.componentEnvironment = inst;
     inst->host_logging = loggingOn;
     snprintf(inst->name, sizeof inst->name, "%s", instanceName);
+    drop_offer();
     inst->real = real.fmi2Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation,
                                       &inst->own, visible, 1);
     if (inst->real == NULL) {
+        drop_offer();
         free(inst);
         return NULL;
     }
+    take_offer(inst);
     return inst;
 }
 
@@ -818,6 +1114,7 @@ EXPORT void fmi2FreeInstance(fmi2Component c)
     instance *inst = c;
     if (inst == NULL)  /* pythonfmu dereferences NULL */
         return;
+    release_slave(inst);
     if (!inst->fatal)
         real.fmi2FreeInstance(inst->real);
     free(inst);
@@ -848,5 +1145,5 @@ EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
         c = inst->real; \
         return answer(inst, real.name args); \
     }
-FORWARDED(FORWARD)
+FORWARDED_PLAIN(FORWARD)
 #undef FORWARD
