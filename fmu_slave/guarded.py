@@ -27,7 +27,7 @@ import traceback
 import weakref
 from functools import partial
 from typing import Any, ClassVar
-from xml.etree.ElementTree import Element, SubElement
+from xml.etree.ElementTree import Element
 
 from pythonfmu import DefaultExperiment, Fmi2Slave
 from pythonfmu.enums import Fmi2Status
@@ -35,7 +35,8 @@ from pythonfmu.enums import Fmi2Status
 from .accessors import Accessors, Fetch, Store, fetch_function, store_function
 from .loader_link import offer_to_loader
 from .state import STATE_TAG, state_problem, state_tag
-from .variables import FINITE, UNIT_BASE, Var
+from .model_description import complete_model_description
+from .variables import FINITE, Var
 
 _isfinite = math.isfinite  # module globals: the step loop's calls look them up, not math's attributes
 _INF = math.inf
@@ -357,45 +358,8 @@ class GuardedSlave(Fmi2Slave):
     def to_xml(self, model_options: dict[str, str] = dict()) -> Element:  # noqa: B006 - pythonfmu's signature
         """pythonfmu's model description completed: units, descriptions, bounds and a
         ModelStructure with Outputs, their dependencies and InitialUnknowns."""
-        root = super().to_xml(model_options)
-        by_name = {v.name: v for v in self.VARIABLES}
-        index = {}
-        units_used = []
-        for i, node in enumerate(root.find("ModelVariables"), start=1):
-            var = by_name[node.get("name")]
-            index[var.name] = i
-            type_node = node[0]
-            if var.unit:
-                type_node.set("unit", var.unit)
-                if var.unit not in units_used:
-                    units_used.append(var.unit)
-            if var.minimum is not None:
-                type_node.set("min", repr(float(var.minimum)))
-            if var.maximum is not None:
-                type_node.set("max", repr(float(var.maximum)))
-        if units_used:
-            unit_defs = Element("UnitDefinitions")
-            for unit in units_used:
-                SubElement(SubElement(unit_defs, "Unit", name=unit), "BaseUnit",
-                           {k: str(v) for k, v in UNIT_BASE[unit].items()})
-            root.insert(list(root).index(root.find("CoSimulation")) + 1, unit_defs)
-        structure = root.find("ModelStructure")
-        for child in list(structure):
-            structure.remove(child)
-        outputs = [v for v in self.VARIABLES if v.causality == "output"]
-        if outputs:
-            out_node = SubElement(structure, "Outputs")
-            init_node = SubElement(structure, "InitialUnknowns")
-            for var in outputs:
-                deps = self.OUTPUT_DEPENDENCIES.get(var.name, ())
-                SubElement(out_node, "Unknown", index=str(index[var.name]),
-                           dependencies=" ".join(str(index[d]) for d in deps))
-                attrib = {"index": str(index[var.name])}
-                if var.name in self.INITIAL_DEPENDENCIES:
-                    attrib["dependencies"] = " ".join(
-                        str(index[d]) for d in sorted(self.INITIAL_DEPENDENCIES[var.name], key=index.get))
-                SubElement(init_node, "Unknown", attrib)
-        return root
+        return complete_model_description(super().to_xml(model_options), self.VARIABLES,
+                                          self.OUTPUT_DEPENDENCIES, self.INITIAL_DEPENDENCIES)
 
 
 ENTRY_POINTS = ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode",

@@ -165,15 +165,6 @@ def status_of(exc: FMICallException) -> str:
     return FMI_STATUS[exc.status] if 0 <= exc.status < len(FMI_STATUS) else "illegal"
 
 
-def call_status(call) -> str:
-    """The FMI status name of what ``call()`` (an FMPy call) returned: "ok" or its failure."""
-    try:
-        call()
-    except FMICallException as exc:
-        return status_of(exc)
-    return "ok"
-
-
 @dataclass
 class ClosedLoop:
     """Plant and controller FMU instances stepped in turn with communication step ``h``.

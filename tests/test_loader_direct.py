@@ -8,7 +8,7 @@ import math
 
 
 from fmu_helpers import FMUInstance
-from fmu_helpers import call_status as status
+from test_status_codes import status
 
 
 def calls_slave(inst: FMUInstance) -> bool:

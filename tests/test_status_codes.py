@@ -9,9 +9,18 @@ from __future__ import annotations
 import math
 
 import pytest
+from fmpy.fmi1 import FMICallException
 
-from fmu_helpers import FMUInstance
-from fmu_helpers import call_status as status
+from fmu_helpers import FMUInstance, status_of
+
+
+def status(call) -> str:
+    """The FMI status name of what ``call()`` (an FMPy call) returned: "ok" or its failure."""
+    try:
+        call()
+    except FMICallException as exc:
+        return status_of(exc)
+    return "ok"
 
 
 
