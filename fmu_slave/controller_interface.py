@@ -170,8 +170,9 @@ class ControllerSlave(GuardedSlave):
     advance = _evaluate
     """doStep's work (GuardedSlave.advance) is :meth:`_evaluate` (which returns None: no
     problem), without a call in between; a subclass's own ``_evaluate`` takes its place
-    (``__init_subclass__``)."""
+    (``__init_subclass__``) unless the subclass defines its own ``advance``."""
 
     def __init_subclass__(cls, **kwargs) -> None:
         super().__init_subclass__(**kwargs)
-        cls.advance = cls._evaluate
+        if "advance" not in cls.__dict__:
+            cls.advance = cls._evaluate

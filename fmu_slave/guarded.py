@@ -284,7 +284,8 @@ class GuardedSlave(Fmi2Slave):
                 self.initial_outputs()
             values = self._get("Real", vrs, math.nan)
             names = self._names_by_kind["Real"]
-            if self._phase == "step" and all(vr in names for vr in vrs):
+            # Cached only for instance attributes: what the generated fetch reads.
+            if self._phase == "step" and all(names.get(vr) in self.__dict__ for vr in vrs):
                 self._fetch_reals = self._fetches.get(vrs, names)
                 self._get_vrs = list(vrs) if self._fetch_reals else None
             return values

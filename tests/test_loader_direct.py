@@ -4,6 +4,7 @@ the values, statuses and messages are what pythonfmu's path gives."""
 from __future__ import annotations
 
 import ctypes
+import gc
 import math
 
 
@@ -16,6 +17,13 @@ def calls_slave(inst: FMUInstance) -> bool:
     query.argtypes, query.restype = [ctypes.c_void_p], ctypes.c_int
     return bool(query(inst.slave.component))
 
+
+
+def python_slave(instance_name: str):
+    """The Aero2Plant slave object that the FMU's instance ``instance_name`` runs (in this
+    process: FMPy's host is Python)."""
+    return next(o for o in gc.get_objects() if type(o).__name__ == "Aero2Plant"
+                and vars(o).get("instance_name") == instance_name)
 
 
 def test_the_loader_calls_the_slave_directly_and_again_after_reset(plant_fmu):
@@ -65,27 +73,41 @@ def test_direct_get_of_an_unknown_reference_is_an_error_naming_it(plant_fmu):
     inst.free()
 
 
-def test_an_exception_in_the_slave_is_an_error_of_the_call_not_a_crash(plant_fmu):
+def test_an_exception_in_the_slave_ends_the_instance_as_through_pythonfmu(plant_fmu):
     """GuardedSlave raises nothing into the host; if a slave did, the direct call returns
-    fmi2Error with a message naming the method, and the instance stays usable (through
-    pythonfmu the exception ended the instance with fmi2Fatal)."""
-    import gc
-
+    fmi2Fatal with the exception in its message, as pythonfmu's wrapper did, later calls are
+    refused without crashing the host, and the instance can be freed."""
     inst = FMUInstance(plant_fmu, "raising_slave")
     inst.initialize()
     inst.get("theta", "psi")
     inst.get("theta", "psi")  # the fetch of this list is cached now
-    slave = next(o for o in gc.get_objects() if getattr(o, "instance_name", None) == "raising_slave"
-                 and hasattr(o, "_fetch_reals"))
-    fetch = slave._fetch_reals
+    slave = python_slave("raising_slave")
 
     def broken(_attributes):
         raise RuntimeError("broken fetch")
 
     slave._fetch_reals = broken
-    assert status(lambda: inst.get("theta", "psi")) == "error"
-    assert any("fmi2GetReal: the slave's get_real raised an exception" in m
-               for m in inst.errors()), inst.messages
-    slave._fetch_reals = fetch
-    assert inst.get("theta", "psi") == [0.0, 0.0]
+    assert status(lambda: inst.get("theta", "psi")) == "fatal"
+    assert any("fmi2GetReal: the slave's get_real raised RuntimeError('broken fetch')" in m
+               for _status, _category, m in inst.messages), inst.messages
+    assert status(lambda: inst.slave.doStep(0.0, 0.002)) == "error"
+    assert any("fmi2DoStep refused: the instance returned fmi2Fatal before" in m
+               for _status, _category, m in inst.messages), inst.messages
+    inst.free()
+
+
+def test_a_failed_pass_of_the_messages_ends_the_instance(plant_fmu):
+    """The slave's messages reach the host through pythonfmu (an fmi2SetInteger of no
+    values); if that call fails, pythonfmu has released its instance: the call returns
+    fmi2Fatal and the instance takes no more calls, so nothing is released twice."""
+    inst = FMUInstance(plant_fmu, "failed_flush")
+    inst.initialize()
+    slave = python_slave("failed_flush")
+
+    def broken(_vrs, _values):
+        raise RuntimeError("broken set_integer")
+
+    slave.set_integer = broken
+    assert status(lambda: inst.slave.setReal([plant_fmu.vr("Vp")], [math.nan])) == "fatal"
+    assert status(lambda: inst.get("theta")) == "error"  # refused by the loader
     inst.free()

@@ -806,8 +806,10 @@ static fmi2Status after_fatal(instance *inst, const char *call)
  * next. The slave's messages still reach the host through pythonfmu (an fmi2SetInteger of
  * no values passes its log queue on), so the statuses stay as above. Without an offer (the
  * CPython functions are not found), for a call of no values, or when CPython cannot build
- * the lists (out of memory), the call goes to pythonfmu. fmi2DoStep stays pythonfmu's: it
- * keeps the instance's last successful time and its wish to terminate. */
+ * the lists (out of memory), the call goes to pythonfmu. An exception out of the slave's
+ * method (GuardedSlave raises none) ends the instance with fmi2Fatal, as pythonfmu's wrapper
+ * did. fmi2DoStep stays pythonfmu's: it keeps the instance's last successful time and its
+ * wish to terminate. */
 
 static struct {
     int (*gil_ensure)(void);
@@ -823,6 +825,9 @@ static struct {
     void *(*intern)(const char *);
     void *(*get_attr)(void *, const char *);
     void *(*err_occurred)(void);
+    void (*err_fetch)(void **, void **, void **);
+    void *(*repr)(void *);
+    const char *(*as_utf8)(void *);
     void (*err_clear)(void);
     void (*incref)(void *);
     void (*decref)(void *);
@@ -852,6 +857,9 @@ static void resolve_direct(void)
         {"PyUnicode_InternFromString", (void **)&py.intern},
         {"PyObject_GetAttrString", (void **)&py.get_attr},
         {"PyErr_Occurred", (void **)&py.err_occurred},
+        {"PyErr_Fetch", (void **)&py.err_fetch},
+        {"PyObject_Repr", (void **)&py.repr},
+        {"PyUnicode_AsUTF8", (void **)&py.as_utf8},
         {"PyErr_Clear", (void **)&py.err_clear},
         {"Py_IncRef", (void **)&py.incref},
         {"Py_DecRef", (void **)&py.decref},
@@ -926,7 +934,7 @@ static void release_slave(instance *inst)
     py.gil_release(gil);
 }
 
-/* The Python list of `vr` (borrowed from `cache`), or NULL with a Python error set. */
+/* The Python list of `vr` (borrowed from `cache`), or NULL (a Python error may be set). */
 static void *list_of_refs(struct vr_list *cache, const fmi2ValueReference vr[], size_t n)
 {
     if (cache->list != NULL && cache->n == n && memcmp(cache->refs, vr, n * sizeof *vr) == 0)
@@ -953,26 +961,51 @@ static void *list_of_refs(struct vr_list *cache, const fmi2ValueReference vr[], 
     return list;
 }
 
-/* After a direct call: a Python exception is the call's error (pythonfmu would have ended
- * the instance; GuardedSlave raises none), and the slave's messages go through pythonfmu. */
-static void finish_direct(instance *inst, const char *call, const char *method, int raised)
+/* The pending Python exception's repr in `text` (or what went wrong without one), cleared. */
+static void describe_exception(char *text, size_t size)
 {
-    if (raised) {
-        py.err_clear();
-        char message[MESSAGE_SIZE];
-        snprintf(message, sizeof message, "%s: the slave's %s raised an exception", call, method);
-        log_text(&inst->host, inst->name, fmi2Error, "logStatusError", message);
-        inst->logged = fmi2Error;
-    }
-    if (py.list_size(inst->log_queue) > 0)
-        real.fmi2SetInteger(inst->real, NULL, 0, NULL);
+    void *type = NULL, *value = NULL, *traceback = NULL;
+    py.err_fetch(&type, &value, &traceback);
+    void *repr = value != NULL ? py.repr(value) : NULL;
+    const char *utf8 = repr != NULL ? py.as_utf8(repr) : NULL;
+    snprintf(text, size, "%s", utf8 != NULL ? utf8
+             : value != NULL ? "an exception" : "no list of the values asked for");
+    py.decref(repr);  /* Py_DecRef takes NULL */
+    py.decref(type);
+    py.decref(value);
+    py.decref(traceback);
+    py.err_clear();
 }
 
-/* set_real(vrs, values) on the slave; 0 if it could not be called (nothing was set). */
+/* After a direct call, the call's status: fmi2Fatal if the slave raised or pythonfmu failed
+ * to pass the slave's messages on, else fmi2OK (answer() adds what the slave logged). */
+static fmi2Status finish_direct(instance *inst, const char *call, const char *method, int failed)
+{
+    fmi2Status status = fmi2OK;
+    if (failed) {
+        char what[MESSAGE_SIZE / 2], message[MESSAGE_SIZE];
+        describe_exception(what, sizeof what);
+        snprintf(message, sizeof message, "%s: the slave's %s raised %s: the instance takes "
+                 "no more calls", call, method, what);
+        log_text(&inst->host, inst->name, fmi2Fatal, "logStatusFatal", message);
+        status = fmi2Fatal;
+    }
+    ptrdiff_t queued = py.list_size(inst->log_queue);
+    if (queued < 0)
+        py.err_clear();
+    else if (queued > 0 && real.fmi2SetInteger(inst->real, NULL, 0, NULL) == fmi2Fatal)
+        status = fmi2Fatal;
+    return status;
+}
+
+/* What a direct call returns when it did not call the slave (nothing happened). */
+#define NOT_CALLED (-1)
+
+/* set_real(vrs, values) on the slave: the call's status, or NOT_CALLED. */
 static int direct_set_real(instance *inst, const fmi2ValueReference vr[], size_t n,
                            const fmi2Real v[])
 {
-    int gil = py.gil_ensure(), called = 0;
+    int gil = py.gil_ensure(), status = NOT_CALLED;
     void *vrs = list_of_refs(&inst->set_vrs, vr, n);
     void *values = vrs != NULL ? py.list_new((ptrdiff_t)n) : NULL;
     size_t filled = 0;
@@ -986,18 +1019,17 @@ static int direct_set_real(instance *inst, const fmi2ValueReference vr[], size_t
         void *result = py.call_method(inst->slave, py.set_real, vrs, values, NULL);
         if (result != NULL)
             py.decref(result);
-        finish_direct(inst, "fmi2SetReal", "set_real", result == NULL);
-        called = 1;
+        status = finish_direct(inst, "fmi2SetReal", "set_real", result == NULL);
     } else {
         py.err_clear();
     }
     if (values != NULL)
         py.decref(values);
     py.gil_release(gil);
-    return called;
+    return status;
 }
 
-/* get_real(vrs) on the slave into `v`; 0 if it could not be called. */
+/* get_real(vrs) on the slave into `v`: the call's status, or NOT_CALLED. */
 static int direct_get_real(instance *inst, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
 {
     int gil = py.gil_ensure();
@@ -1005,18 +1037,19 @@ static int direct_get_real(instance *inst, const fmi2ValueReference vr[], size_t
     if (vrs == NULL) {
         py.err_clear();
         py.gil_release(gil);
-        return 0;
+        return NOT_CALLED;
     }
     void *result = py.call_method(inst->slave, py.get_real, vrs, NULL);
     int failed = result == NULL || py.list_size(result) != (ptrdiff_t)n;
-    for (size_t i = 0; !failed && i < n; i++)
+    for (size_t i = 0; !failed && i < n; i++) {
         v[i] = py.float_as_double(py.list_get_item(result, (ptrdiff_t)i));
-    failed = failed || py.err_occurred() != NULL;
+        failed = v[i] == -1.0 && py.err_occurred() != NULL;  /* not a float */
+    }
     if (result != NULL)
         py.decref(result);
-    finish_direct(inst, "fmi2GetReal", "get_real", failed);
+    int status = finish_direct(inst, "fmi2GetReal", "get_real", failed);
     py.gil_release(gil);
-    return 1;
+    return status;
 }
 
 EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
@@ -1028,9 +1061,10 @@ EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], si
     if (inst->fatal)
         return after_fatal(inst, "fmi2SetReal");
     inst->logged = fmi2OK;
-    if (inst->slave != NULL && n > 0 && vr != NULL && v != NULL && direct_set_real(inst, vr, n, v))
-        return answer(inst, fmi2OK);
-    return answer(inst, real.fmi2SetReal(inst->real, vr, n, v));
+    int status = inst->slave != NULL && n > 0 && vr != NULL && v != NULL
+        ? direct_set_real(inst, vr, n, v) : NOT_CALLED;
+    return answer(inst, status != NOT_CALLED ? (fmi2Status)status
+                                             : real.fmi2SetReal(inst->real, vr, n, v));
 }
 
 EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
@@ -1042,9 +1076,10 @@ EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], si
     if (inst->fatal)
         return after_fatal(inst, "fmi2GetReal");
     inst->logged = fmi2OK;
-    if (inst->slave != NULL && n > 0 && vr != NULL && v != NULL && direct_get_real(inst, vr, n, v))
-        return answer(inst, fmi2OK);
-    return answer(inst, real.fmi2GetReal(inst->real, vr, n, v));
+    int status = inst->slave != NULL && n > 0 && vr != NULL && v != NULL
+        ? direct_get_real(inst, vr, n, v) : NOT_CALLED;
+    return answer(inst, status != NOT_CALLED ? (fmi2Status)status
+                                             : real.fmi2GetReal(inst->real, vr, n, v));
 }
 
 /* For tests and tools: 1 when the instance's fmi2SetReal and fmi2GetReal call its slave
@@ -1067,7 +1102,10 @@ EXPORT fmi2Status fmi2Reset(fmi2Component c)
     release_slave(inst);
     drop_offer();
     fmi2Status status = answer(inst, real.fmi2Reset(inst->real));
-    take_offer(inst);
+    if (inst->fatal)
+        drop_offer();  /* a slave of a failed reset is not used */
+    else
+        take_offer(inst);
     return status;
 }
 
