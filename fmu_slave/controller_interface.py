@@ -121,7 +121,8 @@ class ControllerSlave(GuardedSlave):
         problem = self._build()
         if problem is None:
             ref_theta, ref_psi = self._references(self._time)
-            self._store_state(self._controller.initial_state(self._measured(), ref_theta, ref_psi))
+            self._state_store(self.__dict__,
+                              self._controller.initial_state(self._measured(), ref_theta, ref_psi))
             self._evaluate(self._time)  # outputs are defined from initialisation on
         return problem
 
@@ -148,9 +149,6 @@ class ControllerSlave(GuardedSlave):
             return self._ref_theta.evaluate(t), self._ref_psi.evaluate(t)
         return ((self.theta_ref, self.theta_ref_dot, self.theta_ref_ddot),
                 (self.psi_ref, self.psi_ref_dot, self.psi_ref_ddot))
-
-    def _store_state(self, state: tuple[float, ...]) -> None:
-        self._state_store(self.__dict__, state)
 
     def _evaluate(self, t: float, h: float = 0.0) -> None:
         """The law at ``t`` from the inputs, its outputs and the state after ``h`` seconds

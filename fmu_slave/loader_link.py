@@ -10,6 +10,7 @@ platform, an FMU built without the loader) nothing happens.
 """
 from __future__ import annotations
 
+import _ctypes
 import ctypes
 import os
 import sys
@@ -33,5 +34,4 @@ def offer_to_loader(slave: object, resources: str | None) -> None:
             offer.argtypes, offer.restype = [ctypes.py_object], None
             offer(slave)
     finally:
-        import _ctypes
         _ctypes.dlclose(loader._handle)
