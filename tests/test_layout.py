@@ -13,6 +13,7 @@ import cosim
 ROOT = Path(cosim.__file__).parent
 LAYERS = {
     # subpackage -> the parts of cosim it may import (besides exceptions and tomlfile)
+    "cosim.stats": set(),
     "cosim.fmus": set(),
     "cosim.scenarios": set(),
     "cosim.hil": set(),
