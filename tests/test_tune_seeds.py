@@ -51,7 +51,12 @@ def test_tuning_over_three_optimiser_seeds(fmu_dir, tmp_path, capsys):
     assert report["objective"]["std"] == pytest.approx(statistics.stdev(objectives))
     best = min(per_seed, key=lambda k: per_seed[k]["best_objective"])
     assert report["best_seed"] == best
-    assert (out / "best_gains.toml").read_text() == (out / f"seed_{best}" / "best_gains.toml").read_text()
+    first, rest = (out / "best_gains.toml").read_text().split("\n", 1)
+    assert first.startswith("# The best of optimiser seeds 4, 5, 6") and f"seed {best}" in first
+    assert rest == (out / f"seed_{best}" / "best_gains.toml").read_text()
+    header = (out / "seed_5" / "best_gains.toml").read_text()
+    assert f"--optimizer-seeds 3', optimiser seed 5, on scenario 'realistic'" in header
+    assert "J = 1 IAE (+ 1000 (1 + sat) if saturated)" in header
     # Different seeds search differently (their initial Latin hypercubes differ).
     assert len({json.dumps(r["best"], sort_keys=True) for r in per_seed.values()}) > 1
     assert "over 3 seeds" in capsys.readouterr().out

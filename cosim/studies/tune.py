@@ -1,10 +1,20 @@
 """``python -m cosim tune FILE``: gains that minimise a stated objective, found by scipy's
 differential evolution whose populations run through the study engine in parallel.
 
-Objective of one run (all terms from the ``python -m cosim`` metrics)::
+Objective of one run (all terms from the ``python -m cosim`` metrics, on the true angles)::
 
-    J = w_iae (IAE_theta + IAE_psi) + w_effort (effort_Vp + effort_Vy)
-        + w_tv (TV_Vp + TV_Vy) [+ saturation_penalty (1 + sat_Vp + sat_Vy) if |V| reached V_max]
+    J = w_iae (IAE_theta + IAE_psi) + w_steady (steady_theta + steady_psi)
+        + w_effort (effort_Vp + effort_Vy) + w_tv (TV_Vp + TV_Vy)
+        [+ saturation_penalty (1 + sat_Vp + sat_Vy) if |V| reached V_max]
+
+``steady`` is the metric ``steady_state_band``: max |e| of the true angle from the
+scenario's ``metrics.steady_state_from`` to the end (rad), the figure the paper's bounds and
+``compare`` judge; IAE (rad s) is dominated by the start and the tracking lag, so without
+this term the tuner never sees the steady error it is compared on. The tune file's
+``[objective]`` keys are ``iae`` (per rad s), ``steady`` (per rad), ``effort`` (per V^2 s),
+``total_variation`` (per V) and ``saturation_penalty``; a ``steady`` weight needs a steady
+window inside the run (``duration`` past ``steady_state_from``), which is checked when the
+file is read.
 
 |V| <= V_max is the constraint: the controller FMU limits its output, so a run that reached
 the limit (saturated fraction > 0) is penalised rather than rejected; a failed run scores
@@ -40,9 +50,17 @@ class Objective:
     """Weights of the objective (see the module docstring)."""
 
     iae: float = 1.0
+    """per rad s of IAE (theta + psi)"""
+    steady: float = 0.0
+    """per rad of steady-state error (theta + psi), max |e| from ``steady_state_from``"""
     effort: float = 0.0
+    """per V^2 s of effort (Vp + Vy)"""
     total_variation: float = 0.0
+    """per V of total variation (Vp + Vy)"""
     saturation_penalty: float = 1000.0
+
+    WEIGHTS = ("iae", "steady", "effort", "total_variation", "saturation_penalty")
+    """The ``[objective]`` keys of a tune file, as the fields are named."""
 
     def __call__(self, outcome: RunOutcome) -> float:
         if outcome.status != "complete":
@@ -51,10 +69,20 @@ class Objective:
         value = (self.iae * (m["theta.iae"] + m["psi.iae"])
                  + self.effort * (m["Vp.effort"] + m["Vy.effort"])
                  + self.total_variation * (m["Vp.total_variation"] + m["Vy.total_variation"]))
+        if self.steady:  # only then: an empty window's nan must not fail a run that ignores it
+            value += self.steady * (m["theta.steady_state_band"] + m["psi.steady_state_band"])
         saturated = m["Vp.saturated_fraction"] + m["Vy.saturated_fraction"]
         if saturated > 0:
             value += self.saturation_penalty * (1.0 + saturated)
         return value if math.isfinite(value) else FAILED_OBJECTIVE
+
+    def describe(self) -> str:
+        """The objective as a formula of its weights, for the files a tuning writes."""
+        terms = [f"{getattr(self, name):g} {label}" for name, label in (
+            ("iae", "IAE"), ("steady", "steady"), ("effort", "effort"),
+            ("total_variation", "TV")) if getattr(self, name)]
+        return (f"J = {' + '.join(terms) or '0'} "
+                f"(+ {self.saturation_penalty:g} (1 + sat) if saturated)")
 
 
 @dataclass(frozen=True)
@@ -92,12 +120,17 @@ def load_tune(path: Path | str) -> TuneSpec:
     if not bounds:
         raise ConfigError(f"{path}: field 'parameters' is empty: nothing to tune")
     o = f.table("objective")
-    objective = Objective(o.get("iae", float, 1.0), o.get("effort", float, 0.0),
-                          o.get("total_variation", float, 0.0), o.get("saturation_penalty", float, 1000.0))
+    objective = Objective(**{name: o.get(name, float, getattr(Objective, name))
+                             for name in Objective.WEIGHTS})
     o.done()
-    for name in ("iae", "effort", "total_variation", "saturation_penalty"):
+    for name in Objective.WEIGHTS:
         if not getattr(objective, name) >= 0:
             raise ConfigError(f"{path}: field 'objective.{name}' must be >= 0")
+    window = scenario.metrics.steady_state_from
+    if objective.steady and not window < scenario.duration:
+        raise ConfigError(f"{path}: field 'objective.steady': the steady window is empty (the "
+                          f"scenario's metrics.steady_state_from {window:g} s, duration "
+                          f"{scenario.duration:g} s): set 'duration' past it")
     opt = f.table("optimizer")
     maxiter, population = opt.get("maxiter", int, 10), opt.get("population", int, 24)
     seed = opt.seed("seed", 1)
@@ -159,16 +192,18 @@ def initial_population(spec: TuneSpec) -> np.ndarray:
 
 
 def write_gains(path: Path, spec: TuneSpec, prepared: Prepared, values: dict[str, float],
-                score: float, start_score: float) -> None:
-    """A gains file for ``python -m cosim run --gains``."""
+                score: float, start_score: float, command: str, evaluations: int) -> None:
+    """A gains file for ``python -m cosim run --gains``; its header says how it was found
+    (``command``, the optimiser seed, the scenario, the objective)."""
     tables: dict[str, dict[str, float]] = {"controller": {}, "plant": {}}
     for name, value in values.items():
         target = prepared.targets[name]
         tables[target.role][target.variable] = value
-    shipped = spec.source.parent.resolve() == STUDY_DIR.resolve()
-    lines = [f"# Tuned by 'python -m cosim tune {spec.source.stem if shipped else spec.source}' "
-             f"on scenario {spec.scenario.name!r}",
-             f"# ({spec.scenario.duration:g} s): objective {score:.6g}, start {start_score:.6g}.",
+    scenario = spec.scenario
+    lines = [f"# Tuned by '{command}', optimiser seed {spec.seed}, on scenario {scenario.name!r}",
+             f"# ({scenario.duration:g} s, steady window from {scenario.metrics.steady_state_from:g} s), "
+             f"{evaluations} evaluations: objective {score:.6g}, start {start_score:.6g},",
+             f"# {spec.objective.describe()}.",
              "# Use: python -m cosim run --scenario NAME --gains THIS_FILE"]
     for table, entries in tables.items():
         if entries:
@@ -213,7 +248,12 @@ def tune(spec: TuneSpec, out_dir: Path, args: argparse.Namespace) -> int:
         return status
     start_score = evaluator.scores[0]
     best_score, best = evaluator.best
-    write_gains(out_dir / "best_gains.toml", spec, prepared, best, best_score, start_score)
+    shipped = spec.source.parent.resolve() == STUDY_DIR.resolve()
+    command = f"python -m cosim tune {spec.source.stem if shipped else spec.source}"
+    if args.optimizer_seeds > 1:
+        command += f" --optimizer-seeds {args.optimizer_seeds}"
+    write_gains(out_dir / "best_gains.toml", spec, prepared, best, best_score, start_score,
+                command, len(evaluator.scores))
     (out_dir / "tune.json").write_text(json.dumps(
         {"tune": str(spec.source), "evaluations": len(evaluator.scores), "start": dict(zip(spec.bounds, start.tolist())),
          "start_objective": start_score, "best": best, "best_objective": best_score,

@@ -2,7 +2,8 @@
 N``): differential evolution is stochastic, so one run's best gains say little about how
 well the objective pins them down. Each seed runs the whole budget into ``seed_<k>/``; the
 spread of the best objective and of each gain over the seeds goes to ``seeds.md`` and
-``seeds.json``, and the best of all to ``best_gains.toml`` beside them.
+``seeds.json``, and the best of all to ``best_gains.toml`` beside them (that seed's file
+with a first line saying so).
 
 The evaluation scenario's noise seeds are not the tuning ones: the shipped tune files tune
 on ``realistic`` (noise seed 101), and ``compare`` evaluates on seeds 1..N.
@@ -11,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import statistics
 from dataclasses import replace
 from pathlib import Path
@@ -42,8 +42,12 @@ def tune_over_seeds(spec: TuneSpec, out_dir: Path, args: argparse.Namespace, cou
         (out_dir / "seeds.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
         text = format_spread(spec.name, report)
         (out_dir / "seeds.md").write_text(text + "\n", encoding="utf-8")
-        shutil.copyfile(out_dir / f"seed_{report['best_seed']}" / "best_gains.toml",
-                        out_dir / "best_gains.toml")
+        tried = [row["seed"] for row in report["seeds"]]
+        best = (out_dir / f"seed_{report['best_seed']}" / "best_gains.toml").read_text(encoding="utf-8")
+        (out_dir / "best_gains.toml").write_text(
+            f"# The best of optimiser seeds {', '.join(map(str, tried))} (seeds.md): seed "
+            f"{report['best_seed']}'s seed_{report['best_seed']}/best_gains.toml.\n" + best,
+            encoding="utf-8")
         print(text)
         print(f"gains file (best over the seeds): {out_dir / 'best_gains.toml'}")
     return status
