@@ -53,6 +53,24 @@ PARAMETER_DOC = {
     "counts_pitch": ("1", "Pitch encoder counts per revolution (0: exact angle)"),
     "counts_yaw": ("1", "Yaw encoder counts per revolution (0: exact angle)"),
     "rate_window": ("s", "Window of the rate channels' count difference (0: exact rate)"),
+    "Fc_pitch": ("N.m", "Pitch Coulomb friction (0: none)"),
+    "omega_c_pitch": ("rad/s", "Rate that smooths the pitch friction sign: "
+                               "tanh(theta_dot/omega_c_pitch)"),
+    "Fs_pitch": ("N.m", "Pitch static friction: torque to break away from rest (0: no sticking; "
+                        "else >= Fc_pitch)"),
+    "Fs_yaw": ("N.m", "Yaw static friction: torque to break away from rest (0: no sticking; "
+                      "else >= Fc_yaw)"),
+    "deadzone_p": ("V", "Front rotor's thrust dead zone: no thrust within +-deadzone (0: none)"),
+    "deadzone_y": ("V", "Rear rotor's thrust dead zone: no thrust within +-deadzone (0: none)"),
+    "reverse_thrust_p": ("1", "Front rotor's reverse thrust gain as a share of the forward one "
+                              "(1: symmetric)"),
+    "reverse_thrust_y": ("1", "Rear rotor's reverse thrust gain as a share of the forward one "
+                              "(1: symmetric)"),
+    "delay_command": ("s", "Transport delay of the motor voltages (0: none)"),
+    "delay_measurement": ("s", "Transport delay of the encoder readings (0: none)"),
+    "theta_rest": ("rad", "Pitch at rest without thrust: stiffness K_sp*sin(theta - theta_rest)"),
+    "theta_enc_offset": ("rad", "What the pitch encoder reads at the true zero (0: none)"),
+    "psi_enc_offset": ("rad", "What the yaw encoder reads at the true zero (0: none)"),
 }
 
 

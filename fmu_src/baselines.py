@@ -22,7 +22,8 @@ M(r_theta) r'' + C(r, r') r' + F r' + G(r): with a perfect model and the plant o
 reference, every controller asks for the same voltages. The Coriolis term C(r, r') r' belongs
 to it because it is part of that inverse dynamics (it is what the equivalent control cancels
 at e = 0); it is zero on the aero2 sets (m_h l_cm^2 = 0). Off, tau_ff = G(r) =
-[m_h g l_cm cos r_theta + K_sp sin r_theta, 0], the gravity and stiffness alone.
+[m_h g l_cm cos r_theta + K_sp sin(r_theta - theta_rest), 0], the gravity and stiffness
+alone.
 
 Anti-windup, one method for every controller that integrates (IPBSMC's error integral, the
 LQR's error integrals, the PID's integral term): conditional integration
@@ -89,7 +90,7 @@ class _Decoupled:
         """
         r_theta, r_theta_dot, r_theta_ddot = reference_theta
         sin_r, cos_r = math.sin(r_theta), math.cos(r_theta)
-        gravity = self.dynamics.gravity_torque * cos_r + self.model.K_sp * sin_r
+        gravity = self.dynamics.gravity(r_theta, sin_r, cos_r)
         if not motion:
             return gravity, 0.0
         m, d = self.model, self.dynamics

@@ -198,7 +198,7 @@ class IPBSMCLaw:
         c_sc = d.coupling_inertia * sin_theta * cos_theta
         m_pitch, m_yaw = d.inertia(theta)
         m_yaw_dot = -2.0 * c_sc * theta_dot
-        gravity = d.gravity_torque * cos_theta + m.K_sp * sin_theta
+        gravity = d.gravity(theta, sin_theta, cos_theta)
         sigma_theta, sigma_psi = self.switching(s_theta, s_psi)
         tau_p = (gravity + m.Dp * theta_dot + c_sc * psi_dot * psi_dot
                  - m_pitch * (k.lambda_theta * e_theta_dot + k.lambda_i_theta * e_theta

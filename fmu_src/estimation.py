@@ -232,7 +232,8 @@ class KalmanFilter:
 
     Per axis, J q'' = -D q' - K q + tau, state (q, q'), measured q. Pitch: J = M_pp(0),
     D = Dp, K = dG/dtheta(0) = K_sp (the pendulum's m_h g l_cm cos theta has no slope at 0
-    and enters as the constant torque G(0) = m_h g l_cm, subtracted from the input). Yaw:
+    and enters as the constant torque G(0) = m_h g l_cm - K_sp sin(theta_rest), subtracted
+    from the input; the slope K_sp cos(theta_rest) is taken as K_sp). Yaw:
     J = M_yy(0), D = Dy, K = 0. The input is the axis torque of the voltages applied over the
     last step, D_t Lambda sat(V) (the plant limits them to V_max), discretised with zero-order
     hold (:func:`zoh`). Process noise: a voltage of std ``process_std_V`` on each motor, held
@@ -301,7 +302,7 @@ class KalmanFilter:
         pitch, yaw = self.filters(h)
         v_max = self.model.V_max
         tau_p, tau_y = self.dynamics.torques(saturate(u_prev[0], v_max), saturate(u_prev[1], v_max))
-        tau_p -= self.dynamics.gravity_torque
+        tau_p -= self.dynamics.gravity(0.0, 0.0, 1.0)  # G(0): the linear model's offset
         theta, theta_dot = _correct(pitch, state[0], state[2], tau_p, y[0])
         psi, psi_dot = _correct(yaw, state[1], state[3], tau_y, y[1])
         estimate = (theta, psi, theta_dot, psi_dot)

@@ -2,9 +2,10 @@
 
 A parameter set is a TOML file whose keys are the plant FMU's parameter names
 (``Jp, Jy, Dp, Dy, Kpp, Kpy, Kyp, Kyy, m_h, l_cm, g, K_sp, D_t, V_max`` and the optional
-model features). Three sets ship in ``fmu_src/parameter_sets``: ``paper`` (Table 1 as
-printed, not physically realisable), ``aero2`` (the real Aero 2, the FMU default) and
-``aero2_hifi`` (aero2 with rotor lag, yaw Coulomb friction and encoder quantization).
+model features: the non-idealities of a real unit, each off by default). Three sets ship in
+``fmu_src/parameter_sets``: ``paper`` (Table 1 as printed, not physically realisable),
+``aero2`` (the real Aero 2, the FMU default) and ``aero2_hifi`` (aero2 with the effects a
+real unit has: rotor lag, friction with stiction, encoder quantization).
 Copy one, edit it, and pass its path wherever a set name is accepted.
 """
 from __future__ import annotations
@@ -22,6 +23,10 @@ MAX_COUNTS = 2**31 - 1
 """Encoder counts per revolution are FMI Integers (int32)."""
 MAX_RATE_WINDOW = 1.0
 """s. A longer window of the rate channels is no rate sensor (and its history grows)."""
+MAX_DELAY = 1.0
+"""s. A transport delay longer than this is no Aero 2's (and its history grows)."""
+MAX_REST_PITCH = 0.5
+"""rad: a rest pitch beyond this is a bent beam, not an offset."""
 
 
 @dataclass(frozen=True)
@@ -64,6 +69,31 @@ class PlantParameters:
     rate_window : float
         Window of the rate channels' count difference, s (0: the exact rate); see
         :mod:`fmu_src.sensing` for the assumption behind it.
+    Fc_pitch, omega_c_pitch : float
+        Pitch Coulomb friction torque, N*m (0: off), and the pitch rate over which its sign
+        is smoothed by ``tanh``, rad/s (as ``Fc_yaw``, ``omega_c_yaw``).
+    Fs_pitch, Fs_yaw : float
+        Static friction (stiction), N*m: the torque an axis at rest needs to break away
+        (0: off, no sticking; else at least that axis' Coulomb level). An axis slower than
+        its ``omega_c`` whose other torques stay within +-Fs sticks (:mod:`fmu_src.plant`).
+    deadzone_p, deadzone_y : float
+        Thrust dead zone of the front / rear rotor, V: a rotor voltage within +-deadzone
+        gives no thrust, beyond it the thrust grows from 0 (0: off).
+    reverse_thrust_p, reverse_thrust_y : float
+        Thrust gain of the front / rear rotor turning backwards, as a share of its forward
+        gain (1: symmetric; fixed-pitch propellers push less backwards).
+    delay_command : float
+        Transport delay of the motor voltages, s: the rotors get the command sent this long
+        before (0: off). Any length, not only whole samples (:mod:`fmu_src.delays`).
+    delay_measurement : float
+        Transport delay of the encoder readings, s: the sensors report the angles of this
+        long before (0: off).
+    theta_rest : float
+        Pitch at rest with no thrust, rad: the stiffness torque is K_sp sin(theta -
+        theta_rest) (a centre of mass not exactly below the pivot; 0: level).
+    theta_enc_offset, psi_enc_offset : float
+        What the pitch / yaw encoder reads at the true zero angle, rad (a zero set away from
+        level or from the yaw origin; 0: none).
     """
 
     Jp: float = 0.0232
@@ -87,6 +117,19 @@ class PlantParameters:
     counts_pitch: int = 0
     counts_yaw: int = 0
     rate_window: float = 0.0
+    Fc_pitch: float = 0.0
+    omega_c_pitch: float = 0.01
+    Fs_pitch: float = 0.0
+    Fs_yaw: float = 0.0
+    deadzone_p: float = 0.0
+    deadzone_y: float = 0.0
+    reverse_thrust_p: float = 1.0
+    reverse_thrust_y: float = 1.0
+    delay_command: float = 0.0
+    delay_measurement: float = 0.0
+    theta_rest: float = 0.0
+    theta_enc_offset: float = 0.0
+    psi_enc_offset: float = 0.0
 
     def __post_init__(self) -> None:
         problem = first_problem(self)
@@ -115,10 +158,16 @@ INTEGER_PARAMETERS = ("counts_pitch", "counts_yaw")
 
 # Each rule: (names, test, requirement as said in an error message).
 _RULES = (
-    (("Jp", "Jy", "g", "omega_c_yaw", "D_t"), lambda v: math.isfinite(v) and v > 0, "> 0"),
-    (("Dp", "Dy", "m_h", "l_cm", "K_sp", "tau_rotor", "Fc_yaw", "Jy_pitch"),
+    (("Jp", "Jy", "g", "omega_c_yaw", "omega_c_pitch", "D_t"),
+     lambda v: math.isfinite(v) and v > 0, "> 0"),
+    (("Dp", "Dy", "m_h", "l_cm", "K_sp", "tau_rotor", "Fc_yaw", "Jy_pitch", "Fc_pitch",
+      "Fs_pitch", "Fs_yaw", "deadzone_p", "deadzone_y", "reverse_thrust_p", "reverse_thrust_y"),
      lambda v: math.isfinite(v) and v >= 0, ">= 0"),
     (("rate_window",), lambda v: 0 <= v <= MAX_RATE_WINDOW, f"in [0, {MAX_RATE_WINDOW:g}] s"),
+    (("delay_command", "delay_measurement"), lambda v: 0 <= v <= MAX_DELAY,
+     f"in [0, {MAX_DELAY:g}] s"),
+    (("theta_rest",), lambda v: abs(v) <= MAX_REST_PITCH, f"within +-{MAX_REST_PITCH:g} rad"),
+    (("theta_enc_offset", "psi_enc_offset"), lambda v: abs(v) <= math.pi, "within +-pi rad"),
     (("Kpp", "Kpy", "Kyp", "Kyy"), math.isfinite, "finite"),
     (("V_max",), lambda v: v > 0 and not math.isnan(v), "> 0 (inf for no limit)"),
     (INTEGER_PARAMETERS, lambda v: 0 <= v <= MAX_COUNTS, f"in [0, {MAX_COUNTS}]"),
@@ -136,6 +185,11 @@ def first_problem(params: PlantParameters) -> str | None:
         kind = int if name in INTEGER_PARAMETERS else (int, float)
         if isinstance(value, bool) or not isinstance(value, kind) or not test(value):
             return f"plant parameter {name} = {value!r} is invalid: must be {text}"
+    for axis in ("pitch", "yaw"):
+        static, coulomb = getattr(params, f"Fs_{axis}"), getattr(params, f"Fc_{axis}")
+        if 0 < static < coulomb:
+            return (f"plant parameter Fs_{axis} = {static!r} is invalid: the static friction "
+                    f"must be 0 (off) or at least the Coulomb level Fc_{axis} = {coulomb!r}")
     if params.Jy_pitch >= params.Jy:
         return (f"plant parameter Jy_pitch = {params.Jy_pitch!r} is invalid: must be below "
                 f"Jy = {params.Jy!r} (the yaw inertia Jy - Jy_pitch sin^2(theta) must stay "

@@ -44,11 +44,15 @@ class Aero2Plant:
         return saturate(Vp, v_max) + dVp, saturate(Vy, v_max) + dVy
 
     def step(self, state: State, Vp: float, Vy: float, dVp: float, dVy: float, h: float) -> State:
-        """The state after ``h`` seconds with the inputs held (classical RK4 substeps)."""
+        """The state after ``h`` seconds with the inputs held (classical RK4 substeps; with
+        static friction, an axis that slowed to rest sticks at the end of a substep,
+        :meth:`fmu_src.dynamics.Aero2Dynamics.sticks`)."""
         u_p, u_y = self.rotor_inputs(Vp, Vy, dVp, dVy)
         substeps = max(1, math.ceil(h / self.max_substep - 1e-9))
         dt = h / substeps
         f = self.dynamics.rates
+        sticks = self.dynamics.sticks if self.dynamics.stiction else None
+        lagged = self.params.tau_rotor > 0.0
         x0, x1, x2, x3, x4, x5 = state
         a, b = 0.5 * dt, dt / 6.0
         # The stages' rates unpacked into locals: a subscript per use costs more than the
@@ -67,13 +71,18 @@ class Aero2Plant:
             x3 += b * (k13 + 2.0 * (k23 + k33) + k43)
             x4 += b * (k14 + 2.0 * (k24 + k34) + k44)
             x5 += b * (k15 + 2.0 * (k25 + k35) + k45)
-        if self.params.tau_rotor <= 0.0:
+            if sticks is not None:  # an axis that slowed to rest under static friction stops
+                x2, x3 = sticks((x0, x1, x2, x3, x4, x5) if lagged else (x0, x1, x2, x3, u_p, u_y),
+                                (k10, k11))
+        if not lagged:
             # Without lag the rotors follow the input at once; keep that in the state for logs.
             x4, x5 = u_p, u_y
         return (x0, x1, x2, x3, x4, x5)
 
     def equilibrium_pitch(self, Vp: float, Vy: float) -> float:
-        """Steady pitch angle (rad) under constant voltages, from K_sp sin(theta) = tau_p.
+        """Steady pitch angle (rad) under constant voltages, from K_sp sin(theta -
+        theta_rest) = tau_p (without friction: with static friction the beam may rest
+        anywhere the torques balance within +-Fs_pitch).
 
         Only for sets without the m_h g l_cm cos(theta) term and without a yaw inertia that
         changes with pitch (whose centrifugal torque k sin cos psi'^2 under the steady yaw
@@ -88,4 +97,4 @@ class Aero2Plant:
         ratio = tau_p / p.K_sp if p.K_sp > 0 else math.inf
         if abs(ratio) > 1.0:
             raise ValueError(f"no pitch equilibrium: torque {tau_p:.4g} N*m exceeds K_sp")
-        return math.asin(ratio)
+        return p.theta_rest + math.asin(ratio)

@@ -43,12 +43,15 @@ class Aero2Sensors:
     Parameters
     ----------
     params : PlantParameters
-        ``counts_pitch``, ``counts_yaw`` (0: exact angles) and ``rate_window`` (s, 0: exact
-        rates) are used.
+        ``counts_pitch``, ``counts_yaw`` (0: exact angles), the encoders' zero offsets
+        ``theta_enc_offset``, ``psi_enc_offset`` (rad, added before the counts) and
+        ``rate_window`` (s, 0: exact rates) are used.
     """
 
     def __init__(self, params: PlantParameters) -> None:
         self.counts = (params.counts_pitch, params.counts_yaw)
+        self.offsets = (params.theta_enc_offset, params.psi_enc_offset)
+        """rad: what each encoder reads at the true zero angle."""
         self.window = params.rate_window
         self.history: tuple[float, ...] = ()
         """(t s, theta_enc rad, psi_enc rad) of the samples still needed, oldest first."""
@@ -60,14 +63,15 @@ class Aero2Sensors:
     def measure(self, state: tuple[float, ...], t: float) -> tuple[float, float, float, float]:
         """What the sensors report at ``t`` (s) for ``state``: (theta rad, psi rad,
         theta_dot rad/s, psi_dot rad/s), the last two being the rate channels in rad/s."""
-        theta = quantize(state[0], self.counts[0])
-        psi = quantize(state[1], self.counts[1])
+        off_theta, off_psi = self.offsets
+        theta = quantize(state[0] + off_theta, self.counts[0])
+        psi = quantize(state[1] + off_psi, self.counts[1])
         if self.window <= 0.0:
             return theta, psi, state[2], state[3]
         if not self.history:  # the board counted before the run: the initial motion, held
             self.history = (t - self.window,
-                            quantize(state[0] - state[2] * self.window, self.counts[0]),
-                            quantize(state[1] - state[3] * self.window, self.counts[1]))
+                            quantize(state[0] + off_theta - state[2] * self.window, self.counts[0]),
+                            quantize(state[1] + off_psi - state[3] * self.window, self.counts[1]))
         samples = self.history + (t, theta, psi)
         # The base of the difference: the newest sample at least one window old.
         oldest_base = t - self.window * (1.0 - 1e-9)  # a window of k steps spans k steps

@@ -12,9 +12,9 @@ import numpy as np
 
 from .control import IPBSMCController, IPBSMCGains, IPBSMCLaw
 from .parameters import PlantParameters
-from .plant import Aero2Plant, initial_state
+from .plant import initial_state
 from .reference import Sinusoid
-from .sensing import Aero2Sensors
+from .unit import Aero2Unit
 
 COLUMNS = ("time", "theta", "psi", "theta_dot", "psi_dot", "theta_ref", "psi_ref",
            "e_theta", "e_psi", "s_theta", "s_psi", "Vp", "Vy", "dVp", "dVy")
@@ -52,7 +52,7 @@ def simulate_closed_loop(case: ClosedLoopCase) -> dict[str, np.ndarray]:
     the controller output computed from them, which is held over [t_k, t_k + h]: every row
     is one complete communication step, as the co-simulation master records it.
     """
-    plant, sensors = Aero2Plant(case.plant), Aero2Sensors(case.plant)
+    unit = Aero2Unit(case.plant)
     controller = IPBSMCController(IPBSMCLaw(case.model or case.plant, case.gains),
                                   case.integral_init)
     state = initial_state(*case.x0)
@@ -63,7 +63,7 @@ def simulate_closed_loop(case: ClosedLoopCase) -> dict[str, np.ndarray]:
     dist = case.disturbance
     for k in range(n):
         t = k * h
-        measured = sensors.measure(state, sample_time)
+        measured = unit.measure(state, sample_time)
         ref_theta = case.reference_theta.evaluate(t)
         ref_psi = case.reference_psi.evaluate(t)
         if e_int is None:  # the controller starts from the first sample, as the FMU does
@@ -72,7 +72,7 @@ def simulate_closed_loop(case: ClosedLoopCase) -> dict[str, np.ndarray]:
         d_p, d_y = (dist[k, 0], dist[k, 1]) if dist is not None and k < len(dist) else (0.0, 0.0)
         rows[k] = (t, *measured, ref_theta[0], ref_psi[0], out.e_theta, out.e_psi,
                    out.s_theta, out.s_psi, out.Vp, out.Vy, d_p, d_y)
-        state = plant.step(state, out.Vp, out.Vy, d_p, d_y, h)
+        state = unit.step(state, t, h, out.Vp, out.Vy, d_p, d_y)
         sample_time = t + h
         e_int = next_e_int
     return {name: rows[:, i] for i, name in enumerate(COLUMNS)}

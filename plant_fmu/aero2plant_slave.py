@@ -12,8 +12,8 @@ from fmu_slave.plant_interface import (PLANT_INPUTS, PLANT_OUTPUTS, model_parame
                                        plant_parameters_of, true_outputs)
 from fmu_slave.variables import parameter, real_local
 from fmu_src.exceptions import ParameterError
-from fmu_src.plant import MAX_SUBSTEP, Aero2Plant as PlantModel, initial_state
-from fmu_src.sensing import Aero2Sensors
+from fmu_src.plant import MAX_SUBSTEP, initial_state
+from fmu_src.unit import Aero2Unit
 
 
 MIN_SUBSTEP = 1e-6
@@ -68,22 +68,21 @@ class Aero2Plant(GuardedSlave):
         "theta_dot_true": ("theta_dot_0",),
         "psi_dot_true": ("psi_dot_0",),
     }
-    EXTRA_STATE = (*GuardedSlave.EXTRA_STATE, "_sensor_history")
-    """The rate channels' recent encoder readings belong to a saved FMU state."""
+    EXTRA_STATE = (*GuardedSlave.EXTRA_STATE, "_histories")
+    """The rate channels' recent encoder readings and the delays' recent commands and
+    samples belong to a saved FMU state."""
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self._plant: PlantModel | None = None
-        self._sensors: Aero2Sensors | None = None
-        self._sensor_history: tuple[float, ...] = ()
+        self._unit: Aero2Unit | None = None
+        self._histories: tuple[tuple[float, ...], ...] = ((), (), ())
 
     def configure(self) -> str | None:
         try:
             params = plant_parameters_of(self)
         except ParameterError as exc:
             return str(exc)
-        self._plant = PlantModel(params, self.max_substep)
-        self._sensors = Aero2Sensors(params)
+        self._unit = Aero2Unit(params, self.max_substep)
         self._store(self._initial_state(), self._time)
         return None
 
@@ -93,28 +92,25 @@ class Aero2Plant(GuardedSlave):
     def initial_outputs(self) -> None:
         # The outputs are InitialUnknowns (theta of theta_0, ...): importers such as
         # libcosim read them in initialisation mode to seed the connected inputs.
-        params = plant_parameters_of(self)
-        sensors = Aero2Sensors(params)
+        unit = Aero2Unit(plant_parameters_of(self))
         state = self._initial_state()
-        self.theta, self.psi, self.theta_dot, self.psi_dot = sensors.measure(state, self._time)
+        self.theta, self.psi, self.theta_dot, self.psi_dot = unit.measure(state, self._time)
         self.theta_true, self.psi_true, self.theta_dot_true, self.psi_dot_true = state[:4]
 
     def refresh(self) -> None:
         # A restored FMU state carries its own parameter values: rebuild the model from them.
-        if self._plant is not None:
-            params = plant_parameters_of(self)
-            self._plant = PlantModel(params, self.max_substep)
-            self._sensors = Aero2Sensors(params)
-            self._sensors.history = tuple(self._sensor_history)
+        if self._unit is not None:
+            self._unit = Aero2Unit(plant_parameters_of(self), self.max_substep)
+            self._unit.histories = self._histories
 
     def _store(self, state, t: float) -> None:
         (self.theta_true, self.psi_true, self.theta_dot_true, self.psi_dot_true,
          self.w_p, self.w_y) = state
-        self.theta, self.psi, self.theta_dot, self.psi_dot = self._sensors.measure(state, t)
-        self._sensor_history = self._sensors.history
+        self.theta, self.psi, self.theta_dot, self.psi_dot = self._unit.measure(state, t)
+        self._histories = self._unit.histories
 
     def advance(self, t: float, h: float) -> str | None:
         state = (self.theta_true, self.psi_true, self.theta_dot_true, self.psi_dot_true,
                  self.w_p, self.w_y)
-        self._store(self._plant.step(state, self.Vp, self.Vy, self.dVp, self.dVy, h), t + h)
+        self._store(self._unit.step(state, t, h, self.Vp, self.Vy, self.dVp, self.dVy), t + h)
         return None

@@ -32,9 +32,9 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 from fmu_src.control import GAIN_NAMES, IPBSMCController, IPBSMCGains, IPBSMCLaw
 from fmu_src.device.udp import TOKEN_ENV
 from fmu_src.parameters import PlantParameters
-from fmu_src.plant import Aero2Plant, initial_state
+from fmu_src.plant import initial_state
 from fmu_src.reference import Sinusoid
-from fmu_src.sensing import Aero2Sensors
+from fmu_src.unit import Aero2Unit
 
 PLANT_OUTPUTS = ("theta", "psi", "theta_dot", "psi_dot")
 CONTROLLER_OUTPUTS = ("Vp", "Vy", "s_theta", "s_psi", "e_theta", "e_psi")
@@ -301,21 +301,21 @@ def jacobi_direct(params: PlantParameters, model: PlantParameters, gains: IPBSMC
     previous sample; over the first step by the controller's initial output (as libcosim and
     the master hold it), or by ``first_hold`` (V, V) (fmpy.ssp's connectors start at 0).
     Row k: the measurement at t_k and the controller's outputs of its step k."""
-    plant, sensors = Aero2Plant(params), Aero2Sensors(params)
+    unit = Aero2Unit(params)
     ctrl = IPBSMCController(IPBSMCLaw(model, gains))
     state = initial_state(*x0)
-    e_int = ctrl.initial_state(sensors.measure(state, 0.0), reference_theta.evaluate(0.0),
+    e_int = ctrl.initial_state(unit.measure(state, 0.0), reference_theta.evaluate(0.0),
                                reference_psi.evaluate(0.0))
-    sensors.reset()
+    unit.reset()
     held = first_hold
     rows = []
     for k in range(steps):
         t = k * h
-        measured = sensors.measure(state, t)
+        measured = unit.measure(state, t)
         out, e_int = ctrl.step(measured, reference_theta.evaluate(t), reference_psi.evaluate(t),
                                e_int, h)
         held = held or (out.Vp, out.Vy)  # k = 0: the controller's initial output
-        state = plant.step(state, held[0], held[1], 0.0, 0.0, h)
+        state = unit.step(state, t, h, held[0], held[1], 0.0, 0.0)
         rows.append((*measured, out.Vp, out.Vy, out.s_theta, out.s_psi, out.e_theta, out.e_psi))
         held = (out.Vp, out.Vy)
     rows = np.asarray(rows)

@@ -300,7 +300,7 @@ def test_exception_in_model_is_reported_not_raised(monkeypatch):
     def broken(*_args, **_kwargs):
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(slave._plant, "step", broken)
+    monkeypatch.setattr(slave._unit, "step", broken)
     assert slave.do_step(0.0, 0.002) is False
     assert any("RuntimeError: boom" in m for m in errors(slave)), errors(slave)
 

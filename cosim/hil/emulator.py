@@ -42,8 +42,8 @@ from fmu_src.device.backend import (HARDWARE_V_MAX, PITCH_COUNTS_PER_REV, YAW_CO
                                     clamp_voltage, counts_of, rate_counts_of)
 from fmu_src.device.udp import DEFAULT_HOST, DEFAULT_PORT
 from fmu_src.parameters import load_parameter_set
-from fmu_src.plant import Aero2Plant, initial_state
-from fmu_src.sensing import Aero2Sensors
+from fmu_src.plant import initial_state
+from fmu_src.unit import Aero2Unit
 
 DROP_REASONS = (*protocol.REASONS, "unauthorized", "stale", "other_client", "not_finite",
                 "injected", "status_rate", "error")
@@ -150,15 +150,14 @@ class Emulator:
             params = load_parameter_set(config.preset)
         except ValueError as exc:
             raise ConfigError(f"--preset {config.preset!r}: {exc}") from None
-        self.plant = Aero2Plant(params)
         self.token = config.token or os.urandom(protocol.TOKEN_SIZE)
         """Only commands that carry it are acted on: another process that can send to the
         port, even while no session is held, cannot drive the motors."""
         self._status_budget = STATUS_PER_SECOND
         self._status_time = time.perf_counter()
         # The protocol carries counts: the encoders are the hardware's, whatever the preset.
-        self.sensors = Aero2Sensors(params.with_values(counts_pitch=PITCH_COUNTS_PER_REV,
-                                                       counts_yaw=YAW_COUNTS_PER_REV))
+        self.unit = Aero2Unit(params.with_values(counts_pitch=PITCH_COUNTS_PER_REV,
+                                                 counts_yaw=YAW_COUNTS_PER_REV))
         self.state = initial_state()
         self.offsets = (0, 0)
         self.session = _Session()
@@ -183,7 +182,7 @@ class Emulator:
 
     # --- model ------------------------------------------------------------------------
     def _measure(self, t: float) -> tuple[int, int, float, float]:
-        theta, psi, theta_dot, psi_dot = self.sensors.measure(self.state, t)
+        theta, psi, theta_dot, psi_dot = self.unit.measure(self.state, t)
         pitch, yaw = counts_of(theta, psi)
         rate_p, rate_y = rate_counts_of(theta_dot, psi_dot)
         if self.config.rate_noise > 0:
@@ -205,7 +204,7 @@ class Emulator:
                 self._tripped.add(s.address)
             self.session = _Session()
         vp, vy = self.session.applied
-        self.state = self.plant.step(self.state, vp, vy, 0.0, 0.0, dt)
+        self.state = self.unit.step(self.state, self.model_time, dt, vp, vy, 0.0, 0.0)
         self._sample = self._measure(self.model_time + dt)
 
     # --- packets ----------------------------------------------------------------------
