@@ -3,22 +3,46 @@ passivity ablation (the controllers' laws are in tests/test_baselines.py)."""
 from __future__ import annotations
 
 import csv
+import json
+import re
+
+import pytest
 
 from cosim.cli import main
+from cosim.scenarios import controllers
 from cosim.scenarios.controllers import CONTROLLERS
 
 BASELINES = tuple(c for c in CONTROLLERS if c != "IPBSMC")
 
 
-def test_compare_gives_every_controller_the_same_runs(fmu_dir):
-    """The fairness of compare: for every controller the same noise level (calibrated on
-    IPBSMC), the same seeds, the same plant draws, the same plant sensing and the same
-    estimator (component, FMU and settings)."""
+@pytest.fixture
+def two_tunings(tmp_path, monkeypatch):
+    """A gains folder with three tunings of every controller: seed1 the shipped best, seed2
+    and seed3 its first gain x 0.9 and x 1.1 (the best is seed1)."""
+    folder = tmp_path / "gains"
+    folder.mkdir()
+    for name in CONTROLLERS:
+        text = (controllers.GAINS_DIR / f"{name}_tuned.toml").read_text()
+        (folder / f"{name}_tuned.toml").write_text(text)
+        (folder / f"{name}_tuned_seed1.toml").write_text(text)
+        key, value = re.search(r"^(\w+) = (\S+)$", text, re.M).groups()
+        for seed, factor in ((2, 0.9), (3, 1.1)):
+            (folder / f"{name}_tuned_seed{seed}.toml").write_text(
+                text.replace(f"{key} = {value}", f"{key} = {float(value) * factor!r}"))
+    monkeypatch.setattr(controllers, "GAINS_DIR", folder)
+    return folder
+
+
+def test_compare_gives_every_controller_and_tuning_the_same_runs(fmu_dir, two_tunings):
+    """The fairness of compare: for every controller and every tuning the same noise level
+    (calibrated once per case, on IPBSMC), the same seeds, the same plant draws, the same
+    plant sensing and the same estimator (component, FMU and settings); the tunings differ
+    in their gains alone."""
     import argparse
 
-    from cosim.compare.comparison import plan_case
+    from cosim.compare.comparison import case_noise, plan_case
     from cosim.master.system import DEFAULT_SYSTEM
-    args = argparse.Namespace(duration=1.0, gains="tuned", system=DEFAULT_SYSTEM,
+    args = argparse.Namespace(duration=1.0, gains="tuned", tunings=2, system=DEFAULT_SYSTEM,
                               fmu_dir=fmu_dir, seeds=3)
 
     def conditions(task):
@@ -27,48 +51,93 @@ def test_compare_gives_every_controller_the_same_runs(fmu_dir):
                 s.plant_set, s.estimator_values, s.estimator_start_values())
 
     for case in ("disturbed", "mismatch"):
-        planned = {c: plan_case(case, c, args) for c in ("IPBSMC", *BASELINES)}
+        calm = case_noise(case, args)
+        planned = {c: plan_case(case, c, args, calm) for c in ("IPBSMC", *BASELINES)}
+        first = planned["IPBSMC"][0].tasks[0].scenario
         # a model override in [controller] is IPBSMC's alone; the estimator's model is not
-        override = planned["IPBSMC"][1][0].scenario.with_changes(
-            controller_values={**planned["IPBSMC"][1][0].scenario.controller_values, "Jp": 0.03},
-            estimator_values={"method": "kalman"})
+        override = first.with_changes(controller_values={**first.controller_values, "Jp": 0.03},
+                                      estimator_values={"method": "kalman"})
         assert override.estimator_start_values() == override.for_controller("PID").estimator_start_values()
         assert override.estimator_start_values()["Jp"] == 0.0232
-        plans = {c: tasks for c, (_, tasks) in planned.items()}
-        reference = [conditions(t) for t in plans["IPBSMC"]]
+        reference = [conditions(t) for t in planned["IPBSMC"][0].tasks]
         assert len(reference) == 3 and reference[0][1] is not None
         assert reference[0][4] == "aero2_hifi" and reference[0][5]["method"] == "levant"
-        for controller, (prepared, tasks) in planned.items():
-            assert [conditions(t) for t in tasks] == reference, controller
-            spec = prepared.spec
-            assert spec.components[spec.estimator] == "Aero2Estimator", controller
+        for controller, arms in planned.items():
+            assert [arm.tuning for arm in arms] == [1, 2], controller
+            assert [t.run_id for arm in arms for t in arm.tasks] == [0, 1, 2] * 2
+            for arm in arms:
+                assert [conditions(t) for t in arm.tasks] == reference, (controller, arm.tuning)
+                spec = arm.prepared.spec
+                assert spec.components[spec.estimator] == "Aero2Estimator", controller
+            gains = [arm.tasks[0].scenario.controller_values for arm in arms]
+            assert gains[0] != gains[1] and gains[0].keys() == gains[1].keys(), controller
         if case == "mismatch":
-            assert len({t.scenario.plant_values["Jp"] for t in plans["PID"]}) == 3
+            assert len({t.scenario.plant_values["Jp"] for t in planned["PID"][1].tasks}) == 3
 
 
 def test_compare_end_to_end(fmu_dir, tmp_path, capsys):
-    """Every controller, every case, two seeds, a short scenario: the table, the CSV with
-    one row per case and controller, and the overlay plots; the same noise for all."""
+    """Every controller, every case, two seeds, a short scenario, the best tuning alone: the
+    table, the CSV with one row per case and controller, and the overlay plots; the same
+    noise for all."""
     out = tmp_path / "compare"
     assert main(["compare", "--seeds", "2", "--duration", "1.0", "--gains", "tuned",
-                 "--fmu-dir", str(fmu_dir), "--out", str(out), "--no-progress",
-                 "--workers", "2"]) == 0
+                 "--tunings", "1", "--fmu-dir", str(fmu_dir), "--out", str(out),
+                 "--no-progress", "--workers", "2"]) == 0
     printed = capsys.readouterr().out
     table = [line for line in printed.splitlines() if line.startswith(("case", "mismatch"))]
     assert table[0].split()[:3] == ["case", "controller", "runs"]
     assert any(line.split()[:3] == ["mismatch", "SMC", "2/2"] for line in table)
     assert max(len(line) for line in table) <= 100  # a terminal's width
-    assert "| mismatch | SMC | 2/2 |" in (out / "compare.md").read_text()
+    assert "| mismatch | SMC | best | 2/2 |" in (out / "compare.md").read_text()
     rows = (out / "compare.csv").read_text().splitlines()
     assert len(rows) == 1 + 3 * 4
     for case in ("undisturbed", "disturbed", "mismatch"):
         for axis in ("theta", "psi"):
             assert (out / f"overlay_{case}_{axis}.png").stat().st_size > 0
     assert (out / "compare.md").read_text().startswith("| scenario | controller |")
-    paired = (out / "compare_paired.md").read_text().splitlines()
-    assert len(paired) == 2 + 3 * 3  # PID, LQR, SMC against IPBSMC, run by run, per case
-    assert all(f"| IPBSMC | {1 if row.startswith('| undisturbed') else 2} |" in row
-               for row in paired[2:])
+    paired = [line for line in (out / "compare_paired.md").read_text().splitlines()
+              if line.startswith("| ")][1:]
+    assert len(paired) == 3 * 3  # PID, LQR, SMC against IPBSMC, run by run, per case
+    assert all(f"| IPBSMC | 1 | {1 if row.startswith('| undisturbed') else 2} |" in row
+               for row in paired)
+
+
+def test_compare_with_two_tunings_per_controller(fmu_dir, two_tunings, tmp_path, capsys):
+    """Two tunings of each of three controllers on two seeds: the tables give the spread
+    between the tunings' means, compare_tunings.csv one row per tuning, and the paired
+    cells pair every tuning of PID with every one of IPBSMC's (2 x 2) and the ablation's
+    tuning k with IPBSMC's tuning k (2), in one Holm family."""
+    out = tmp_path / "tunings"
+    assert main(["compare", "--scenarios", "undisturbed", "disturbed", "--controllers", "IPBSMC",
+                 "PID", "IPBSMC_no_passivity", "--seeds", "2", "--tunings", "2",
+                 "--duration", "1.0", "--fmu-dir", str(fmu_dir), "--out", str(out),
+                 "--no-progress", "--no-plots", "--workers", "2"]) == 0
+    printed = capsys.readouterr().out
+    table = [line for line in printed.splitlines() if line.startswith(("case", "disturbed"))]
+    assert "%" in table[1] and max(len(line) for line in table) <= 100
+    assert "paired differences against IPBSMC are real" in printed
+    markdown = (out / "compare.md").read_text()
+    assert "| disturbed | PID | seed1, seed2 | 4/4 | " in markdown and "[± " in markdown
+    with (out / "compare.csv").open() as handle:
+        rows = {(r["scenario"], r["controller"]): r for r in csv.DictReader(handle)}
+    assert len(rows) == 6 and rows[("disturbed", "PID")]["runs"] == "4"
+    assert float(rows[("disturbed", "PID")]["RMSE theta (rad) tuning std"]) > 0
+    with (out / "compare_tunings.csv").open() as handle:
+        per_tuning = list(csv.DictReader(handle))
+    assert [(r["controller"], r["tuning"]) for r in per_tuning if r["scenario"] == "disturbed"] == [
+        ("IPBSMC", "seed1"), ("IPBSMC", "seed2"), ("PID", "seed1"), ("PID", "seed2"),
+        ("IPBSMC_no_passivity", "seed1"), ("IPBSMC_no_passivity", "seed2")]
+    pid = [r for r in per_tuning if r["scenario"] == "disturbed" and r["controller"] == "PID"]
+    mean = float(rows[("disturbed", "PID")]["RMSE theta (rad) mean"])
+    assert mean == pytest.approx(sum(float(r["RMSE theta (rad) mean"]) for r in pid) / 2)
+    paired = (out / "compare_paired.md").read_text()
+    assert "| disturbed | PID | IPBSMC | 4 | 8 | " in paired
+    assert "| disturbed | IPBSMC_no_passivity | IPBSMC | 2 | 4 | " in paired
+    assert "| undisturbed | PID | IPBSMC | 4 | 4 | " in paired
+    report = json.loads((out / "compare_paired.json").read_text())
+    assert report["family"] == 2 * 2 * 4  # cases x controllers x metrics
+    ablation = next(c for c in report["cells"] if c["controller"] == "IPBSMC_no_passivity")
+    assert [g["tunings"] for g in ablation["groups"]] == [["seed1", "seed1"], ["seed2", "seed2"]]
 
 
 def test_compare_runs_the_passivity_ablation_on_its_trajectory(fmu_dir, tmp_path):
@@ -77,7 +146,7 @@ def test_compare_runs_the_passivity_ablation_on_its_trajectory(fmu_dir, tmp_path
     same noise and seed as IPBSMC's, and its yaw differs (the term acts, M' != 0)."""
     out = tmp_path / "ablation"
     assert main(["compare", "--scenarios", "passivity", "--controllers", "IPBSMC",
-                 "IPBSMC_no_passivity", "SMC", "--seeds", "1", "--duration", "4.0",
+                 "IPBSMC_no_passivity", "SMC", "--seeds", "1", "--duration", "4.0", "--tunings", "1",
                  "--fmu-dir", str(fmu_dir), "--out", str(out), "--no-progress", "--no-plots",
                  "--workers", "1"]) == 0
     with (out / "compare.csv").open() as handle:
@@ -86,3 +155,14 @@ def test_compare_runs_the_passivity_ablation_on_its_trajectory(fmu_dir, tmp_path
     assert all(row["scenario"] == "passivity" and row["failed"] == "0" for row in rows.values())
     with_term, without = rows["IPBSMC"], rows["IPBSMC_no_passivity"]
     assert with_term["RMSE psi (rad) mean"] != without["RMSE psi (rad) mean"]
+
+
+@pytest.mark.parametrize("options, named", [
+    (["--tunings", "0"], "--tunings 0: must be 1 to 3"),
+    (["--tunings", "4"], "--tunings 4: must be 1 to 3"),
+    (["--controllers", "IPBSMC", "PID", "PID"], "--controllers: PID named more than once"),
+])
+def test_bad_compare_options_are_one_line(tmp_path, capsys, options, named):
+    assert main(["compare", *options, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and named in err, err

@@ -21,7 +21,7 @@ LAYERS = {
     "cosim.report": {"cosim.master", "cosim.hil", "cosim.scenarios"},
     "cosim.studies": {"cosim.master", "cosim.fmus", "cosim.scenarios", "cosim.hil",
                       "cosim.report"},
-    "cosim.compare": {"cosim.studies", "cosim.master", "cosim.scenarios"},
+    "cosim.compare": {"cosim.studies", "cosim.master", "cosim.scenarios", "cosim.stats"},
     "cosim.ssp": {"cosim.studies", "cosim.master", "cosim.fmus", "cosim.scenarios"},
 }
 BASE = {"cosim.exceptions", "cosim.tomlfile"}

@@ -5,7 +5,7 @@ import argparse
 from pathlib import Path
 
 from cosim.compare.comparison import DEFAULT_COMPARE_OUT, EXTRA_SCENARIOS, SCENARIOS, compare
-from cosim.scenarios.controllers import CONTROLLERS, GAINS, VARIANTS
+from cosim.scenarios.controllers import CONTROLLERS, GAINS, TUNING_SEEDS, VARIANTS
 from cosim.exceptions import ConfigError
 
 from .study import add_engine_options, check_out_dir, check_workers
@@ -15,8 +15,10 @@ def register(subparsers) -> None:
     """Add the ``compare`` command."""
     parser = subparsers.add_parser(
         "compare", help="compare IPBSMC with PID, LQR and SMC on identical conditions",
-        description="Run every controller on the same scenarios, noise seeds and plant "
-                    "perturbations; write a table and overlay plots.")
+        description="Run every controller, with each of its shipped tunings, on the same "
+                    "scenarios, noise seeds and plant perturbations; write a table, paired "
+                    "differences against the first controller (Holm over the table) and "
+                    "overlay plots.")
     parser.add_argument("--scenarios", nargs="+", choices=SCENARIOS + EXTRA_SCENARIOS,
                         default=list(SCENARIOS),
                         help="cases (default: %(default)s; also strong_disturbance, noise "
@@ -29,6 +31,11 @@ def register(subparsers) -> None:
                         help="noise seeds (and plant draws of 'mismatch') per case (default 10)")
     parser.add_argument("--gains", choices=GAINS, default="tuned",
                         help="each controller's defaults, or the shipped tuned gains (default)")
+    parser.add_argument("--tunings", type=int, default=len(TUNING_SEEDS), metavar="N",
+                        help="with --gains tuned, run each controller with its first N shipped "
+                             "tunings (optimiser seeds; default %(default)s: every one, and the "
+                             "paired intervals include the tuner's spread); 1: only the best "
+                             "tuning (quick, the noise seed's spread alone)")
     parser.add_argument("--duration", type=float, help="shorten every scenario to this many s")
     parser.add_argument("--out", type=Path, default=DEFAULT_COMPARE_OUT,
                         help=f"output folder (default ./{DEFAULT_COMPARE_OUT})")
@@ -41,6 +48,12 @@ def compare_command(args: argparse.Namespace) -> int:
     check_workers(args)
     if args.seeds < 1:
         raise ConfigError(f"--seeds {args.seeds}: must be >= 1")
+    if not 1 <= args.tunings <= len(TUNING_SEEDS):
+        raise ConfigError(f"--tunings {args.tunings}: must be 1 to {len(TUNING_SEEDS)} "
+                          f"(the shipped tunings)")
+    repeated = sorted({c for c in args.controllers if args.controllers.count(c) > 1})
+    if repeated:
+        raise ConfigError(f"--controllers: {', '.join(repeated)} named more than once")
     if args.duration is not None and not args.duration > 0:
         raise ConfigError(f"--duration {args.duration}: must be > 0")
     check_out_dir(args.out)

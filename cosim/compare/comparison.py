@@ -1,53 +1,46 @@
-"""``python -m cosim compare``: every controller on the same scenarios, the same noise draws
-and the same plant perturbations; a table of mean and spread over the runs, and overlay
-plots.
+"""``python -m cosim compare``: every controller, with each of its tunings, on the same
+scenarios, the same noise draws and the same plant perturbations; a table of mean and spread
+over the runs and between the tunings (:mod:`.tables`), paired differences judged against
+one encoder count after Holm's correction (:mod:`.paired`), and overlay plots.
 
 Fairness, as implemented:
 
-- the noise level of a scenario is calibrated on the system's own controller (IPBSMC, the
-  paper's), whichever controller runs, and the same seeds (1..N) go to every controller;
+- the noise level of a case is calibrated once, on the system's own controller (IPBSMC, the
+  paper's), whichever controller and tuning runs, and the same seeds (1..N) go to every
+  controller and every tuning;
 - ``mismatch`` is the disturbed scenario on N plants drawn with the distributions of the
   ``robustness_mc`` study (inertias, damping, thrust gains uniform within +-20 %, its seed),
-  draw k with noise seed k, the same draws for every controller, whose model stays nominal;
-- gains and variants as :mod:`cosim.scenarios.controllers` says (``default`` or ``tuned``;
-  the ablation ``IPBSMC_no_passivity``).
+  draw k with noise seed k, the same draws for every controller and tuning, whose model
+  stays nominal;
+- gains, tunings and variants as :mod:`cosim.scenarios.controllers` says (``default``, one
+  set; ``tuned``, the tunings of optimiser seeds 1-3, or with ``--tunings 1`` only the best
+  of them; the ablation ``IPBSMC_no_passivity``, with IPBSMC's tunings).
 """
 from __future__ import annotations
 
 import argparse
-import csv
-import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from cosim.master.runner import run_scenario
-from cosim.scenarios.controllers import controller_scenario
+from cosim.master.system import load_system
+from cosim.scenarios.controllers import controller_scenario, tunings
 from cosim.scenarios.scenario import Scenario, load_scenario
 from cosim.studies.engine import make_engine
 from cosim.studies.file import load_study
-from cosim.studies.study import Prepared, execute, prepare
+from cosim.studies.study import Prepared, calibrate_noise, execute, prepare
 from cosim.studies.worker import RunOutcome, RunTask
 
-from .paired import compare_paired, encoder_counts, format_paired
+from .paired import REAL, encoder_counts, paired_cells, write_paired
+from .tables import Row, format_brief, summarize, write_tables
 
 SCENARIOS = ("undisturbed", "disturbed", "mismatch")
 EXTRA_SCENARIOS = ("strong_disturbance", "passivity")
 """Also available: the lab case whose noise is comparable to gamma, and the one where the
 passivity term acts most (fast pitch while yawing)."""
 DEFAULT_COMPARE_OUT = Path("results") / "compare"
-COLUMNS = (
-    # (label, how to get it from a run's flat metrics)
-    ("RMSE theta (rad)", lambda m: m["theta.rmse"]),
-    ("RMSE psi (rad)", lambda m: m["psi.rmse"]),
-    ("steady |e| theta (rad)", lambda m: m["theta.steady_state_band"]),
-    ("steady |e| psi (rad)", lambda m: m["psi.steady_state_band"]),
-    ("peak |V| (V)", lambda m: max(m["Vp.peak_abs"], m["Vy.peak_abs"])),
-    ("effort (V^2 s)", lambda m: m["Vp.effort"] + m["Vy.effort"]),
-    ("total variation (V)", lambda m: m["Vp.total_variation"] + m["Vy.total_variation"]),
-    ("saturated fraction", lambda m: max(m["Vp.saturated_fraction"], m["Vy.saturated_fraction"])),
-)
 
 
 def base_scenario(name: str, duration: float | None) -> Scenario:
@@ -86,129 +79,135 @@ def case_values(case: str, seeds: int, nominal: dict[str, float]) -> list[dict[s
     return [{**draw, **seed} for draw, seed in zip(draws, seeded)]
 
 
-def plan_case(case: str, controller: str, args: argparse.Namespace) -> tuple[Prepared, list[RunTask]]:
-    """The runs of one controller on one case. The noise level (calibrated on the system's
-    own controller), the seeds and the plant draws do not depend on ``controller``."""
+
+
+def compared_tunings(controller: str, gains: str, count: int) -> tuple[int | None, ...]:
+    """The tunings ``compare`` runs: the first ``count`` of :func:`tunings`; one alone is
+    the best tuning (None: ``<NAME>_tuned.toml``, or the defaults)."""
+    return (None,) if count == 1 else tunings(controller, gains)[:count]
+
+
+def tuning_label(tuning: int | None, gains: str) -> str:
+    """How the tables name a tuning: ``seed<k>``, ``best`` or ``default``."""
+    if tuning is not None:
+        return f"seed{tuning}"
+    return "default" if gains == "default" else "best"
+
+
+@dataclass(frozen=True)
+class Arm:
+    """One controller with one tuning on one case, and its runs (run k at index k, the same
+    run for every controller and tuning)."""
+
+    tuning: int | None
+    prepared: Prepared
+    tasks: list[RunTask]
+
+
+def plan_case(case: str, controller: str, args: argparse.Namespace,
+              calm_rms: tuple[float, float] | None) -> list[Arm]:
+    """The runs of one controller on one case, per tuning of :func:`compared_tunings`. The
+    noise level ``calm_rms`` (calibrated once per case on the system's own controller,
+    :func:`case_noise`), the seeds and the plant draws depend on neither the controller nor
+    the tuning: run k has run id k in every arm."""
     base = base_scenario(case, args.duration)
-    scenario, fmu = controller_scenario(base, controller, args.gains)
-    prepared = prepare(scenario, case_parameters(case), (), Path(f"compare {case}"), args.system,
-                       args.fmu_dir, controller=fmu, noise_scenario=base)
-    runs = case_values(case, args.seeds, prepared.nominal)
-    return prepared, [prepared.task(i, values) for i, values in enumerate(runs)]
+    arms = []
+    for tuning in compared_tunings(controller, args.gains, args.tunings):
+        scenario, fmu = controller_scenario(base, controller, args.gains, tuning)
+        prepared = prepare(scenario, case_parameters(case), (), Path(f"compare {case}"),
+                           args.system, args.fmu_dir, controller=fmu, calibrate=False)
+        prepared = replace(prepared, calm_rms=calm_rms)
+        runs = case_values(case, args.seeds, prepared.nominal)
+        arms.append(Arm(tuning, prepared, [prepared.task(k, values) for k, values in enumerate(runs)]))
+    return arms
 
 
-def summarize_case(outcomes: list[RunOutcome]) -> dict[str, tuple[float, float]]:
-    """Mean and sample standard deviation (ddof 1; 0 for one run) of every column over the
-    complete runs; a run with a non-finite value in a column makes that column n/a."""
-    complete = [o for o in outcomes if o.status == "complete"]
-    cells = {}
-    for label, get in COLUMNS:
-        values = np.array([get(o.metrics) for o in complete])
-        if not len(values) or not np.all(np.isfinite(values)):
-            cells[label] = (math.nan, math.nan)
-        else:
-            cells[label] = (float(values.mean()), float(values.std(ddof=1)) if len(values) > 1 else 0.0)
-    return cells
+def case_noise(case: str, args: argparse.Namespace) -> tuple[float, float] | None:
+    """The voltage statistic the noise of ``case`` scales (None: no noise to scale), from
+    the case run undisturbed by the system's own controller with the scenario's gains."""
+    return calibrate_noise(base_scenario(case, args.duration), load_system(args.system),
+                           args.fmu_dir)
+
+
+def run_controller(controller: str, arms: dict[str, list[Arm]],
+                   args: argparse.Namespace) -> dict[str, dict[str, list[RunOutcome]]]:
+    """Every run of every tuning of one controller on every case (``arms`` by case) through
+    one engine, which its tunings and cases share (the same FMUs); the outcomes by case and
+    tuning label, run k at index k."""
+    tasks, where = [], []
+    for case, case_arms in arms.items():
+        for arm in case_arms:
+            for k, task in enumerate(arm.tasks):
+                tasks.append(replace(task, run_id=len(tasks)))  # unique within the engine
+                where.append((case, tuning_label(arm.tuning, args.gains), k))
+    payload = next(iter(arms.values()))[0].prepared.payload
+    with make_engine(payload, args.workers, args.dask) as engine:
+        outcomes = execute(engine, tasks, None, controller, len(tasks), progress=not args.no_progress)
+    runs: dict[str, dict[str, list[RunOutcome]]] = {
+        case: {tuning_label(arm.tuning, args.gains): [None] * len(arm.tasks) for arm in case_arms}
+        for case, case_arms in arms.items()}
+    for outcome in outcomes:
+        case, label, k = where[outcome.run_id]
+        runs[case][label][k] = outcome
+    return runs
+
+
+def overlay_columns(arms: list[Arm], controller: str, args: argparse.Namespace,
+                    base: Scenario) -> dict[str, np.ndarray]:
+    """One run in process for the overlay plots: the best tuning (the one ``--tunings 1``
+    runs; its gains are the tunings' keys) on the first run's noise seed and plant draw, at
+    the noise of the case."""
+    first = arms[0].tasks[0]
+    best, _ = controller_scenario(base, controller, args.gains)
+    scenario = first.scenario.with_changes(controller_values=best.controller_values)
+    if first.disturbance_std is not None:  # the run's own noise, not a new calibration
+        scenario = scenario.with_changes(
+            disturbance=replace(scenario.disturbance, std=first.disturbance_std))
+    return run_scenario(scenario, arms[0].prepared.spec, args.fmu_dir, progress=False).columns
 
 
 def compare(args: argparse.Namespace) -> int:
-    """Run every controller on every case; write compare.csv/.md and the plots."""
+    """Plan every tuning of every controller on every case (the noise calibrated once per
+    case) before any run; run each controller's runs through one engine; write the tables,
+    the paired comparisons and the plots."""
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
-    rows: list[dict] = []
-    paired = []
-    overlays: dict[str, dict[str, dict[str, np.ndarray]]] = {}
+    plans = {}
     for case in args.scenarios:
-        by_controller: dict[str, list[RunOutcome]] = {}
+        calm_rms = case_noise(case, args)
+        plans[case] = {c: plan_case(case, c, args, calm_rms) for c in args.controllers}
+    runs: dict[str, dict[str, dict[str, list[RunOutcome]]]] = {case: {} for case in args.scenarios}
+    for controller in args.controllers:
+        done = run_controller(controller, {case: plans[case][controller] for case in plans}, args)
+        for case, by_tuning in done.items():
+            runs[case][controller] = by_tuning
+    rows: list[Row] = []
+    cells = []
+    reference = args.controllers[0]
+    for case in args.scenarios:
         for controller in args.controllers:
-            prepared, tasks = plan_case(case, controller, args)
-            with make_engine(prepared.payload, args.workers, args.dask) as engine:
-                outcomes = execute(engine, tasks, None, f"{case} {controller}", len(tasks),
-                                   progress=not args.no_progress)
-            failed = [o for o in outcomes if o.status != "complete"]
+            rows.append(summarize(case, controller, runs[case][controller]))
+            failed = [o for outcomes in runs[case][controller].values() for o in outcomes
+                      if o.status != "complete"]
             if failed:
                 print(f"warning: {case} {controller}: {len(failed)} runs failed: {failed[0].error}")
-            rows.append({"scenario": case, "controller": controller, "runs": len(outcomes),
-                         "failed": len(failed), **summarize_case(outcomes)})
-            by_controller[controller] = outcomes
-            first = tasks[0]
-            scenario = first.scenario
-            if first.disturbance_std is not None:  # the run's own noise, not a new calibration
-                scenario = scenario.with_changes(
-                    disturbance=replace(scenario.disturbance, std=first.disturbance_std))
-            result = run_scenario(scenario, prepared.spec, args.fmu_dir, progress=False)
-            overlays.setdefault(case, {})[controller] = result.columns
         plant = base_scenario(case, args.duration).plant_parameters()
-        counts = encoder_counts(plant.counts_pitch, plant.counts_yaw)
-        reference, *others = args.controllers
-        paired += [(case, other, reference, compare_paired(by_controller[other],
-                                                           by_controller[reference], counts))
-                   for other in others]
+        cells += paired_cells(case, runs[case], reference,
+                              encoder_counts(plant.counts_pitch, plant.counts_yaw))
     write_tables(rows, out)
-    if paired:
-        (out / "compare_paired.md").write_text(format_paired(paired) + "\n", encoding="utf-8")
+    decisions = write_paired(cells, out) if cells else []
     print(format_brief(rows))
-    print("(means over the runs; compare.md has every column with its standard deviation"
-          + (f", compare_paired.md each controller against {args.controllers[0]} run by run"
-             if paired else "") + ")")
+    print("(means over all runs of all tunings; ±: the standard deviation of the tunings' means, "
+          "% of the mean; compare.md has every column with both spreads)")
+    if cells:
+        real = sum(d.outcome in REAL for d in decisions)
+        print(f"{real} of {len(cells)} paired differences against {reference} are real (beyond one "
+              f"encoder count for every pairing of tunings, Holm over the table): compare_paired.md")
     if not args.no_plots:
         from .plots import plot_overlays
-        for case, by_controller in overlays.items():
-            plot_overlays(case, by_controller, out)
+        for case in args.scenarios:
+            base = base_scenario(case, args.duration)
+            plot_overlays(case, {c: overlay_columns(plans[case][c], c, args, base)
+                                 for c in args.controllers}, out)
     print(f"-> {out}")
     return 0
-
-
-def _cell(value: tuple[float, float]) -> str:
-    mean, std = value
-    return "n/a" if not math.isfinite(mean) else f"{mean:.3g} ± {std:.2g}"
-
-
-def format_table(rows: list[dict]) -> str:
-    """A Markdown table: mean ± standard deviation over the runs of each case."""
-    header = ["scenario", "controller", "runs", *(label for label, _ in COLUMNS)]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for row in rows:
-        cells = [row["scenario"], row["controller"],
-                 f"{row['runs'] - row['failed']}/{row['runs']}",
-                 *(_cell(row[label]) for label, _ in COLUMNS)]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-BRIEF = (("steady θ", "steady |e| theta (rad)"), ("steady ψ", "steady |e| psi (rad)"),
-         ("RMSE θ", "RMSE theta (rad)"), ("RMSE ψ", "RMSE psi (rad)"),
-         ("peak V", "peak |V| (V)"), ("TV (V)", "total variation (V)"),
-         ("sat", "saturated fraction"))
-"""The columns the terminal table shows (short label, column), means only: it fits 100
-columns; compare.md has every column with its spread."""
-
-
-def format_brief(rows: list[dict]) -> str:
-    """A plain-text table of the means of :data:`BRIEF`, for the terminal."""
-    header = ["case", "controller", "runs", *(label for label, _ in BRIEF)]
-    lines = [header]
-    for row in rows:
-        lines.append([row["scenario"], row["controller"], f"{row['runs'] - row['failed']}/{row['runs']}",
-                      *(_mean(row[column]) for _, column in BRIEF)])
-    widths = [max(len(line[i]) for line in lines) for i in range(len(header))]
-    return "\n".join("  ".join(cell.ljust(w) for cell, w in zip(line, widths)).rstrip()
-                     for line in lines)
-
-
-def _mean(value: tuple[float, float]) -> str:
-    return "n/a" if not math.isfinite(value[0]) else f"{value[0]:.3g}"
-
-
-def write_tables(rows: list[dict], out: Path) -> None:
-    """compare.csv (means and standard deviations as columns) and compare.md."""
-    with (out / "compare.csv").open("w", newline="", encoding="utf-8") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(["scenario", "controller", "runs", "failed",
-                         *(f"{label} {stat}" for label, _ in COLUMNS for stat in ("mean", "std"))])
-        for row in rows:
-            writer.writerow([row["scenario"], row["controller"], row["runs"], row["failed"],
-                             *(repr(v) for label, _ in COLUMNS for v in row[label])])
-    (out / "compare.md").write_text(format_table(rows) + "\n", encoding="utf-8")
-
-

@@ -1,5 +1,5 @@
 """Overlay plots of ``python -m cosim compare``: one run of a case (noise seed 1, first
-plant draw), every controller on the same axes."""
+plant draw), every controller (its best tuning) on the same axes."""
 from __future__ import annotations
 
 from pathlib import Path
