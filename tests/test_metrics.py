@@ -10,6 +10,7 @@ import pytest
 from cosim.master.runner import RunResult
 from cosim.report.metrics import (METRIC_NAMES, HighPassPower, Overshoot, SlidingMetrics, flatten,
                                   run_metrics)
+from cosim.report.oscillation import Oscillation
 from cosim.report.summary import disturbance_report
 from cosim.scenarios.scenario import load_scenario
 from fmu_src.noise import lag_std_ratio, scale_base
@@ -210,7 +211,9 @@ def _reference(columns, h, v_max, band, steady_from, phi):
         s = columns[f"s_{axis}"]
         signs = np.sign(s[s != 0])
         rate_error = columns[f"{axis}_dot"] - columns[f"{axis}_dot_true"]
-        out[axis] = {"rmse": np.sqrt(np.mean(e * e)), "iae": np.sum(abs_e) * h,
+        whole = Oscillation(h, steady_from)  # the detector's own tests: test_oscillation.py
+        whole.add(t, e)
+        out[axis] = {**whole.result(), "rmse": np.sqrt(np.mean(e * e)), "iae": np.sum(abs_e) * h,
                      "ise": np.sum(e * e) * h, "itae": np.sum(t * abs_e) * h,
                      "max_abs_error": np.max(abs_e),
                      "steady_state_band": np.max(abs_e[t >= steady_from]),
@@ -226,6 +229,7 @@ def _reference(columns, h, v_max, band, steady_from, phi):
         out[volt] = {"peak_abs": np.max(np.abs(v)), "effort": np.sum(v * v) * h,
                      "total_variation": np.sum(np.abs(np.diff(v))),
                      "saturated_fraction": np.mean(np.abs(v) >= 0.999 * v_max),
+                     "saturated_fraction_steady": np.mean(np.abs(v[t >= steady_from]) >= 0.999 * v_max),
                      "power_above_10hz": np.mean(high * high)}
     return out
 
@@ -233,7 +237,9 @@ def _reference(columns, h, v_max, band, steady_from, phi):
 @pytest.mark.parametrize("chunk", [1, 7, 250, 1000, 5000])
 def test_metrics_summed_chunk_by_chunk_equal_those_of_the_whole_run(chunk):
     """Fed in chunks of any size, the summed metrics are those of the whole run computed at
-    once with numpy (to the rounding of sums taken in another order)."""
+    once with numpy (to the rounding of sums taken in another order); the oscillation of the
+    true error is that of the detector fed the whole run; the steady window's saturated
+    share counts the steps from 2 s only."""
     from cosim.master.recording import Layout
     from cosim.report.metrics import RunMetrics
 
@@ -248,6 +254,7 @@ def test_metrics_summed_chunk_by_chunk_equal_those_of_the_whole_run(chunk):
         for key, value in values.items():
             assert got[group][key] == pytest.approx(float(value), rel=1e-10, abs=1e-15), (group, key)
     assert 0 < got["theta"]["settling_time"] < 6.0 and got["theta"]["overshoot"] > 0
+    assert 0 < got["Vp"]["saturated_fraction_steady"] != got["Vp"]["saturated_fraction"]
     e = columns["theta_true"]
     assert summed.late_error()["theta"] == pytest.approx(np.max(np.abs(e[columns["time"] >= 4.0])))
     if chunk >= len(columns["time"]):  # one chunk: exactly the in-memory entry point

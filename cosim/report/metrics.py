@@ -22,9 +22,16 @@ Sliding and sensing, per axis (true groups only; nan where a signal is missing):
     boundary_layer_fraction = share of steps with |s| < phi (the controller's boundary
         layer; nan for a controller without one),
     rate_error_rms = RMS of (rate the controller was given - true rate), rad/s.
+Oscillation, per axis (true groups only; :mod:`cosim.report.oscillation`): a sustained
+    oscillation of e in the steady window (t >= steady_state_from, its last 20 s):
+    oscillation_amplitude (rad), exceeded for 80 % of that window, at
+    oscillation_frequency (rad/s), the strongest component from 0.2 to 5 Hz.
 Per voltage (V, the command the controller sent, after its limit):
     peak_abs, effort = sum V^2 h (V^2 s), total_variation = sum |V_k+1 - V_k| (V),
     saturated_fraction = share of steps with |V| >= 0.999 V_max,
+    saturated_fraction_steady = the same share among the steps with t >= steady_state_from
+        (the steady error's window): a start-up transient does not count, and a stationary
+        behaviour gives the same share whatever the run's length (nan: no such step),
     power_above_10hz = mean square of the voltage's content above 10 Hz (V^2): of its
         output through a 4th-order Butterworth high-pass at 10 Hz started at rest on the
         first sample (a constant voltage gives 0); chattering shows here. nan where 10 Hz is
@@ -42,6 +49,8 @@ from typing import Any
 import numpy as np
 
 from cosim.master.recording import Layout
+
+from .oscillation import OSCILLATION_METRICS, Oscillation
 
 CHATTER_FREQUENCY = 10.0
 """Hz: voltage content above this is counted as chattering (power_above_10hz)."""
@@ -212,28 +221,32 @@ class HighPassPower:
 
 
 class VoltageMetrics:
-    """Effort and chattering metrics of one motor voltage, fed chunk by chunk."""
+    """Effort and chattering metrics of one motor voltage, fed (t, v) chunk by chunk."""
 
-    def __init__(self, h: float, v_max: float) -> None:
-        self.h, self.v_max = h, v_max
-        self.n = 0
+    def __init__(self, h: float, v_max: float, steady_from: float) -> None:
+        self.h, self.v_max, self.steady_from = h, v_max, steady_from
+        self.n = self.steady_n = 0
         self.peak = -math.inf
         self.sum_squares = self.variation = 0.0
-        self.saturated = 0
+        self.saturated = self.steady_saturated = 0
         self.last = math.nan
         self.power = HighPassPower(h)
 
-    def add(self, v: np.ndarray) -> None:
+    def add(self, t: np.ndarray, v: np.ndarray) -> None:
         if not len(v):
             return
         abs_v = np.abs(v)
+        steady = t >= self.steady_from
+        self.steady_n += int(np.count_nonzero(steady))
         self.peak = _max(self.peak, abs_v)
         self.sum_squares += float(np.dot(v, v))
         joined = np.concatenate(([self.last], v)) if self.n else v
         self.variation += float(np.sum(np.abs(np.diff(joined))))
         self.last = float(v[-1])
         if math.isfinite(self.v_max):
-            self.saturated += int(np.count_nonzero(abs_v >= SATURATED * self.v_max))
+            at_limit = abs_v >= SATURATED * self.v_max
+            self.saturated += int(np.count_nonzero(at_limit))
+            self.steady_saturated += int(np.count_nonzero(at_limit & steady))
         self.power.add(v)
         self.n += len(v)
 
@@ -242,6 +255,8 @@ class VoltageMetrics:
             return dict.fromkeys(VOLTAGE_METRICS, math.nan)
         return {"peak_abs": self.peak, "effort": self.sum_squares * self.h,
                 "total_variation": self.variation, "saturated_fraction": self.saturated / self.n,
+                "saturated_fraction_steady": (self.steady_saturated / self.steady_n
+                                              if self.steady_n else math.nan),
                 "power_above_10hz": self.power.value}
 
 
@@ -275,12 +290,14 @@ class RunMetrics:
             self._axes[axis] = {
                 "true": AxisMetrics(*track), "measured": AxisMetrics(*track),
                 "sliding": SlidingMetrics(self.h, boundary_layer),
+                "oscillation": Oscillation(self.h, self.steady_state_from),
                 "late": -math.inf,  # max |e| for t >= late_from so far
                 "angle": f"{axis}_true" if f"{axis}_true" in names else axis,
                 "rate": (f"{axis}_dot", f"{axis}_dot_true")
                 if {f"{axis}_dot", f"{axis}_dot_true"} <= names else None,
                 "s": f"s_{axis}" if f"s_{axis}" in names else None}
-        self._voltages = {v: VoltageMetrics(self.h, self.v_max) for v in ("Vp", "Vy")}
+        self._voltages = {v: VoltageMetrics(self.h, self.v_max, self.steady_state_from)
+                          for v in ("Vp", "Vy")}
 
     def add(self, chunk: dict[str, np.ndarray]) -> None:
         t = chunk["time"]
@@ -288,6 +305,7 @@ class RunMetrics:
             reference = chunk[f"{axis}_ref"]
             e = chunk[tracked["angle"]] - reference
             tracked["true"].add(t, e)
+            tracked["oscillation"].add(t, e)
             late = np.abs(e[t >= self.late_from])
             if len(late):
                 tracked["late"] = _max(tracked["late"], late)
@@ -296,7 +314,7 @@ class RunMetrics:
             tracked["sliding"].add(chunk[tracked["s"]] if tracked["s"] else None,
                                    chunk[rate[0]] - chunk[rate[1]] if rate else None)
         for name, tracker in self._voltages.items():
-            tracker.add(chunk[name])
+            tracker.add(t, chunk[name])
         self.steps += len(t)
 
     def close(self, status: str) -> None:
@@ -308,7 +326,8 @@ class RunMetrics:
             return {}
         metrics = {}
         for axis, tracked in self._axes.items():
-            metrics[axis] = {**tracked["true"].result(), **tracked["sliding"].result()}
+            metrics[axis] = {**tracked["true"].result(), **tracked["sliding"].result(),
+                             **tracked["oscillation"].result()}
             metrics[f"{axis}_measured"] = tracked["measured"].result()
         for name, tracker in self._voltages.items():
             metrics[name] = tracker.result()
@@ -335,9 +354,9 @@ AXIS_METRICS = ("rmse", "iae", "ise", "itae", "max_abs_error", "steady_state_ban
                 "settling_time", "overshoot")
 SLIDING_METRICS = ("s_sign_changes_per_s", "boundary_layer_fraction", "rate_error_rms")
 VOLTAGE_METRICS = ("peak_abs", "effort", "total_variation", "saturated_fraction",
-                   "power_above_10hz")
+                   "saturated_fraction_steady", "power_above_10hz")
 METRIC_NAMES = tuple([f"{axis}.{m}" for axis in ("theta", "psi")
-                      for m in (*AXIS_METRICS, *SLIDING_METRICS)]
+                      for m in (*AXIS_METRICS, *SLIDING_METRICS, *OSCILLATION_METRICS)]
                      + [f"{axis}_measured.{m}" for axis in ("theta", "psi") for m in AXIS_METRICS]
                      + [f"{volt}.{m}" for volt in ("Vp", "Vy") for m in VOLTAGE_METRICS])
 """Flat names of every metric of :func:`run_metrics` (``theta.iae``, ``Vp.peak_abs``...)."""
