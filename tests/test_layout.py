@@ -23,6 +23,7 @@ LAYERS = {
                       "cosim.report"},
     "cosim.compare": {"cosim.studies", "cosim.master", "cosim.scenarios", "cosim.stats"},
     "cosim.ssp": {"cosim.studies", "cosim.master", "cosim.fmus", "cosim.scenarios"},
+    "cosim.analysis": {"cosim.scenarios"},
 }
 BASE = {"cosim.exceptions", "cosim.tomlfile"}
 
