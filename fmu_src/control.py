@@ -210,6 +210,33 @@ class IPBSMCLaw:
                  - k.gamma_psi * sigma_psi)
         return tau_p, tau_y
 
+    def terms(self, theta: float, theta_dot: float, psi_dot: float,
+              e_theta: float, e_psi: float, e_theta_dot: float, e_psi_dot: float,
+              theta_ref_ddot: float, psi_ref_ddot: float,
+              s_theta: float, s_psi: float) -> dict[str, tuple[float, float]]:
+        """The torques of eq. 17 term by term, (pitch, yaw) N*m each, for studies of what
+        each term contributes (their sum is :meth:`torques`, which the law runs: this
+        breakdown is for analysis, off the step's path):
+
+        ``gravity`` G, ``damping`` F q', ``coriolis`` C q', ``inertial``
+        -M (lambda e' + lambda_i e - q_d''), ``passivity`` -1/2 M' s (weighted as the law
+        weighs it), ``switching`` -gamma sigma(s)."""
+        m, k, d = self.model, self.gains, self.dynamics
+        sin_theta, cos_theta = math.sin(theta), math.cos(theta)
+        c_sc = d.coupling_inertia * sin_theta * cos_theta
+        m_pitch, m_yaw = d.inertia(theta)
+        sigma_theta, sigma_psi = self.switching(s_theta, s_psi)
+        return {
+            "gravity": (d.gravity(theta, sin_theta, cos_theta), 0.0),
+            "damping": (m.Dp * theta_dot, m.Dy * psi_dot),
+            "coriolis": (c_sc * psi_dot * psi_dot, -2.0 * c_sc * psi_dot * theta_dot),
+            "inertial": (-m_pitch * (k.lambda_theta * e_theta_dot + k.lambda_i_theta * e_theta
+                                     - theta_ref_ddot),
+                         -m_yaw * (k.lambda_psi * e_psi_dot + k.lambda_i_psi * e_psi - psi_ref_ddot)),
+            "passivity": (0.0, -self.passivity * 0.5 * (-2.0 * c_sc * theta_dot) * s_psi),
+            "switching": (-k.gamma_theta * sigma_theta, -k.gamma_psi * sigma_psi),
+        }
+
     def lyapunov(self, theta: float, s_theta: float, s_psi: float) -> tuple[float, float]:
         """(V, rate): V = 1/2 s^T M(theta) s of the law's model (J) and the rate the law
         gives it with a perfect model and no limit, -sum gamma_i s_i sigma(s_i) (W; the

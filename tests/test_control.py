@@ -293,3 +293,20 @@ def test_lyapunov_decreases_along_trajectory(paper):
     _, _, mismatch_half = _closed_loop(paper, 0.00025)
     assert mismatch < 0.05 * np.abs(rate).max()
     assert 0.4 < mismatch_half / mismatch < 0.6
+
+
+def test_the_laws_terms_sum_to_its_torques(aero2):
+    """IPBSMCLaw.terms, the breakdown the claims study reports, is the law's eq. 17 term by
+    term: the terms sum to the torques the law applies, at random states, with the passivity
+    term on and off."""
+    rng = np.random.default_rng(4)
+    for passivity in (True, False):
+        law = IPBSMCLaw(aero2, IPBSMCGains(passivity_term=passivity, gamma_theta=0.007, phi=0.3))
+        for _ in range(50):
+            args = rng.uniform(-1, 1, 11)
+            terms = law.terms(*args)
+            tau = law.torques(*args)
+            for axis in (0, 1):
+                assert sum(t[axis] for t in terms.values()) == pytest.approx(tau[axis], abs=1e-15)
+            if not passivity:
+                assert terms["passivity"][1] == 0.0

@@ -24,6 +24,8 @@ LAYERS = {
     "cosim.compare": {"cosim.studies", "cosim.master", "cosim.scenarios", "cosim.stats"},
     "cosim.ssp": {"cosim.studies", "cosim.master", "cosim.fmus", "cosim.scenarios"},
     "cosim.analysis": {"cosim.scenarios"},
+    "cosim.claims": {"cosim.studies", "cosim.master", "cosim.scenarios", "cosim.stats",
+                     "cosim.report"},
 }
 BASE = {"cosim.exceptions", "cosim.tomlfile"}
 
