@@ -12,6 +12,7 @@ import pytest
 
 from cosim.cli import main
 from cosim.exceptions import ConfigError
+from cosim.report.metrics import flatten, run_metrics
 from cosim.scenarios.scenario import SCENARIO_DIR
 from cosim.studies.file import load_study
 from cosim.studies.margins import MarginCriteria, format_range, grid_margins, margin_along
@@ -56,16 +57,54 @@ def test_grid_margins_read_the_lines_through_the_nominal_point():
 
 
 @pytest.mark.parametrize("status, metrics, expected", [
-    ("complete", {"theta.steady_state_band": 0.05, "psi.steady_state_band": 0.08}, True),
-    ("complete", {"theta.steady_state_band": 0.05, "psi.steady_state_band": 0.0801}, False),
-    ("complete", {"theta.steady_state_band": 0.01, "psi.steady_state_band": 0.01,
-                  "Vp.saturated_fraction": 0.011}, False),
-    ("complete", {"theta.steady_state_band": math.nan, "psi.steady_state_band": 0.01}, False),
-    ("failed", {"theta.steady_state_band": 0.01, "psi.steady_state_band": 0.01}, False),
+    ("complete", {"theta.steady_state_band": 0.05, "psi.steady_state_band": 0.08}, "pass"),
+    ("complete", {"psi.steady_state_band": 0.0801}, "over_bound"),
+    ("complete", {"Vp.saturated_fraction_steady": 0.011}, "saturated"),
+    # The whole run's share is not the rule's: a start-up at the limit does not count.
+    ("complete", {"Vp.saturated_fraction": 0.5}, "pass"),
+    ("complete", {"psi.oscillation_amplitude": 0.0101}, "oscillating"),
+    # A limit cycle fails whatever its error bound says; riding the limit comes first.
+    ("complete", {"theta.oscillation_amplitude": 0.05, "psi.steady_state_band": 0.2},
+     "oscillating"),
+    ("complete", {"theta.oscillation_amplitude": 0.05, "Vy.saturated_fraction_steady": 0.2},
+     "saturated"),
+    ("complete", {"theta.steady_state_band": math.nan}, "failed"),
+    ("complete", {"psi.oscillation_amplitude": math.nan}, "failed"),
+    ("failed", {}, "failed"),
 ])
 def test_pass_criterion(status, metrics, expected):
-    metrics = {"Vp.saturated_fraction": 0.0, "Vy.saturated_fraction": 0.01, **metrics}
-    assert MarginCriteria(0.08, 0.01).passes(status, metrics) is expected
+    metrics = {"theta.steady_state_band": 0.01, "psi.steady_state_band": 0.01,
+               "Vp.saturated_fraction_steady": 0.0, "Vy.saturated_fraction_steady": 0.01,
+               "theta.oscillation_amplitude": 0.002, "psi.oscillation_amplitude": 0.01, **metrics}
+    criteria = MarginCriteria(0.08, 0.01, max_oscillation=0.01)
+    assert criteria.verdict(status, metrics) == expected
+    assert criteria.passes(status, metrics) is (expected == "pass")
+
+
+def synthetic_run(duration: float, vp) -> dict[str, float]:
+    """The flat metrics of a synthetic run of ``duration`` s judged from 6 s: a quiet
+    tracking error, Vp(t) and Vy = 3 V."""
+    t = np.arange(int(round(duration / 0.002))) * 0.002
+    zero = np.zeros(len(t))
+    columns = {"time": t, "theta_ref": zero, "psi_ref": zero, "theta_true": 0.005 * np.sin(0.3 * t),
+               "psi_true": zero, "theta": zero, "psi": zero, "Vp": vp(t), "Vy": zero + 3.0}
+    return flatten(run_metrics(columns, 0.002, 24.0, 0.05, 6.0))
+
+
+@pytest.mark.parametrize("duration", [12.0, 20.0, 60.0])
+def test_the_saturation_rule_judges_the_steady_window_whatever_the_run_length(duration):
+    """Vp at +24 V for the first second (500 steps: a start-up), then 5 V: 1/12 to 1/60 of
+    the run at the limit, which the whole run's share (over 1 %) would fail at every one of
+    these lengths; none of the steady window, so the run passes at every length. Vp that
+    rides the limit 10 % of the time in the steady window fails at every length."""
+    criteria = MarginCriteria(0.08, 0.01)
+    start_up = synthetic_run(duration, lambda t: np.where(t < 1.0, 24.0, 5.0))
+    assert start_up["Vp.saturated_fraction"] == pytest.approx(1.0 / duration, rel=1e-3)
+    assert start_up["Vp.saturated_fraction_steady"] == 0.0
+    assert criteria.verdict("complete", start_up) == "pass"
+    riding = synthetic_run(duration, lambda t: np.where((t >= 6.0) & (t % 1.0 < 0.1), 24.0, 5.0))
+    assert riding["Vp.saturated_fraction_steady"] == pytest.approx(0.1, abs=0.002)
+    assert criteria.verdict("complete", riding) == "saturated"
 
 
 # --- study files ----------------------------------------------------------------------------
@@ -118,6 +157,12 @@ def test_factor_axes_scale_their_nominal_and_what_they_scale(tmp_path):
     (("bound = 0.09\nmax_saturated_fraction = 0.05\n", ""), "margins.bound"),  # [margins] empty
     (('scales = ["Aero2Plant.Jy_pitch"]', 'scales = ["Aero2Plant.D_t"]'), "grid.Aero2Plant.Jy.scales"),
     (("max_saturated_fraction = 0.05", "max_saturated_fraction = 2"), "max_saturated_fraction"),
+    (("max_saturated_fraction = 0.05", "max_saturated_fraction = 0.05\nmax_oscillation = -0.001"),
+     "margins.max_oscillation"),
+    (("max_saturated_fraction = 0.05", "max_saturated_fraction = 0.05\nmax_oscillation = nan"),
+     "margins.max_oscillation"),
+    (("max_saturated_fraction = 0.05",
+      'max_saturated_fraction = 0.05\nmax_oscillation = "2 counts"'), "margins.max_oscillation"),
     (("duration = 2.5", "duration = 1.0"), "steady_state_from"),
     (('"Aero2Plant.Jy"', '"Aero2Plant.Dy" = [1.0]\n"Aero2Plant.Jy"'), "one or two [grid] axes"),
     (("[grid]", '[monte_carlo]\ncount = 2\n[monte_carlo.parameters]\n"Aero2Plant.Jp" = '
@@ -148,8 +193,10 @@ def margins(fmu_dir: Path, out: Path, *files: Path, extra: tuple[str, ...] = ())
     # Jy without the part of it that turns with pitch: at 0.5x no plant (Jy_pitch < Jy).
     (('[1.0, 1.2], scales = ["Aero2Plant.Jy_pitch"] }', '[0.5, 1.0] }'), "Jy_pitch"),
     (("factors = [0.01, 1.0, 1.1]", "factors = [0.0, 1.0]"), "D_t = 0.0"),
-    # A run whose last sample (1.498 s) comes before the steady error's window (from 1.5 s).
-    (("duration = 2.5", "duration = 1.501"), "before the steady error's window"),
+    # A run whose last sample (1.498 s) comes before the steady error's window (from 1.5 s),
+    # and one whose window (to 1.798 s) holds no two periods of 5 Hz, the rule's fastest.
+    (("duration = 2.5", "duration = 1.501"), "less than 0.4 s into the steady error's window"),
+    (("duration = 2.5", "duration = 1.8"), "less than 0.4 s into the steady error's window"),
     (('"Aero2Plant.Jy" = { factors = [1.0, 1.2], scales = ["Aero2Plant.Jy_pitch"] }',
       '"Aero2Plant.theta_0" = { factors = [1.0, 2.0] }'), "factors cannot scale"),
     (('"Aero2Plant.Jy" = { factors = [1.0, 1.2], scales = ["Aero2Plant.Jy_pitch"] }',

@@ -1,9 +1,10 @@
 """The region plot of a margin study: for each controller, where over the swept parameter
 pair it meets the bounds. A 2-D grid is one panel per controller, a cell per run: green
-when it passes, orange when an angle's steady error exceeds the bound, red when a motor
-rides the voltage limit too long, grey when the run failed; each cell shows the worse
-steady error over the bound, the nominal point is framed. A 1-D sweep is one line per
-controller of that ratio, with the bound at 1."""
+when it passes, orange when an angle's steady error exceeds the bound, purple when an angle
+oscillates beyond the limit cycle threshold, red when a motor rides the voltage limit too
+long, grey when the run failed (:meth:`MarginCriteria.verdict` says which comes first);
+each cell shows the worse steady error over the bound, the nominal point is framed. A 1-D
+sweep is one line per controller of that ratio, with the bound at 1."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -18,13 +19,14 @@ from matplotlib.patches import Rectangle  # noqa: E402
 
 from .file import Study  # noqa: E402
 from .margin_part import Part  # noqa: E402
-from .margins import BOUND_METRICS, SATURATION_METRICS  # noqa: E402
+from .margins import BOUND_METRICS, OSCILLATION_METRICS, SATURATION_METRICS  # noqa: E402
 from .results import read_table  # noqa: E402
 
 
-PASS, OVER_BOUND, SATURATED, FAILED, MISSING = range(5)
-VERDICTS = {"pass": PASS, "over_bound": OVER_BOUND, "saturated": SATURATED, "failed": FAILED}
-COLOURS = ListedColormap(["#4caf50", "#ff9800", "#e53935", "#9e9e9e", "#ffffff"])
+PASS, OVER_BOUND, OSCILLATING, SATURATED, FAILED, MISSING = range(6)
+VERDICTS = {"pass": PASS, "over_bound": OVER_BOUND, "oscillating": OSCILLATING,
+            "saturated": SATURATED, "failed": FAILED}
+COLOURS = ListedColormap(["#4caf50", "#ff9800", "#8e24aa", "#e53935", "#9e9e9e", "#ffffff"])
 
 
 def _cells(study: Study, part: Part, axes) -> tuple[np.ndarray, np.ndarray]:
@@ -36,7 +38,8 @@ def _cells(study: Study, part: Part, axes) -> tuple[np.ndarray, np.ndarray]:
     for i, status in enumerate(table.get("status", [])):
         index = tuple(int(np.argmin([abs(float(v) - table[name][i]) for v in values]))
                       for name, values in axes)
-        metrics = {name: float(table[name][i]) for name in (*BOUND_METRICS, *SATURATION_METRICS)}
+        metrics = {name: float(table[name][i])
+                   for name in (*BOUND_METRICS, *SATURATION_METRICS, *OSCILLATION_METRICS)}
         ratio[index] = max(metrics[m] for m in BOUND_METRICS) / study.margins.bound
         kind[index] = VERDICTS[study.margins.verdict(status, metrics)]
     return kind, ratio
@@ -61,7 +64,7 @@ def plot_region(study: Study, parts: list[Part], path: Path) -> Path:
                                constrained_layout=True, squeeze=False)
     for ax, part in zip(panels[0], parts):
         kind, ratio = _cells(study, part, axes)
-        ax.imshow(kind.T, origin="lower", cmap=COLOURS, vmin=0, vmax=4, aspect="auto")
+        ax.imshow(kind.T, origin="lower", cmap=COLOURS, vmin=0, vmax=MISSING, aspect="auto")
         for (i, j), r in np.ndenumerate(ratio):
             if np.isfinite(r):
                 ax.text(i, j, f"{r:.2g}", ha="center", va="center", fontsize=6)
@@ -75,8 +78,9 @@ def plot_region(study: Study, parts: list[Part], path: Path) -> Path:
         ax.set_title(part.controller, fontsize=9)
     panels[0][0].set_ylabel(y_label, fontsize=8)
     fig.suptitle(f"{study.name}: green meets the bounds (steady |e| <= {study.margins.bound:g} "
-                 f"rad on both true angles), orange exceeds them, red rides the voltage limit, "
-                 f"grey failed\ncells: worse steady |e| / bound; frame: the nominal plant",
+                 f"rad on both true angles), orange exceeds them, purple oscillates (more than "
+                 f"{study.margins.max_oscillation:g} rad), red rides the voltage limit, grey "
+                 f"failed\ncells: worse steady |e| / bound; frame: the nominal plant",
                  fontsize=8)
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -42,12 +42,15 @@ def format_margins(studies: list[Study], controllers: list[str],
             nominal = (f"{nominals.pop():.4g}" if len(nominals) == 1
                        else "per controller" if nominals else "-")
             lines.append("| " + " | ".join([study.name, _label(study, name), nominal, *cells]) + " |")
-    by_bound: dict[tuple[float, float], list[str]] = {}
+    by_bound: dict[tuple[float, float, float], list[str]] = {}
     for s in studies:
-        by_bound.setdefault((s.margins.bound, s.margins.max_saturated_fraction), []).append(s.name)
+        m = s.margins
+        by_bound.setdefault((m.bound, m.max_saturated_fraction, m.max_oscillation),
+                            []).append(s.name)
     bounds = "; ".join(f"{', '.join(names)}: steady |e| <= {bound:g} rad on both true angles, "
-                       f"at the voltage limit at most {saturated:.0%} of the run"
-                       for (bound, saturated), names in by_bound.items())
+                       f"no sustained oscillation above {oscillation:g} rad, at the voltage "
+                       f"limit at most {saturated:.0%} of the steady window"
+                       for (bound, saturated, oscillation), names in by_bound.items())
     return ("\n".join(lines) + "\n\nEach cell: the range of the swept value around its nominal "
             "one (the other swept parameter at its nominal value) over which the controller "
             f"meets the bounds ({bounds}); ≤ / ≥: the end of the sweep, so the margin is at "

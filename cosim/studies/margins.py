@@ -3,8 +3,12 @@ the largest mismatch of each swept parameter it tolerates.
 
 A run **passes** when it completed, the steady-state error of both true angles (max |e| from
 the scenario's ``steady_state_from``, ``theta.steady_state_band`` / ``psi.steady_state_band``)
-is at most ``bound``, and neither motor spent more than ``max_saturated_fraction`` of the
-run at the ±V_max limit ("within ±24 V": a law that rides the limit is not the law).
+is at most ``bound``, neither motor spent more than ``max_saturated_fraction`` of that same
+steady window at the ±V_max limit (``Vp.saturated_fraction_steady``: "within ±24 V", a law
+that rides the limit is not the law; the start-up transient does not count, and the share
+does not depend on the run's length), and neither angle oscillates in that window beyond
+``max_oscillation`` (``theta.oscillation_amplitude``, :mod:`cosim.report.oscillation`: a
+limit cycle fails whatever its error bound says).
 
 The **margin** of a parameter is read on the line of the grid through the nominal point
 (every other axis at its nominal value): from the nominal value, outwards in each direction,
@@ -22,7 +26,15 @@ from cosim.exceptions import ConfigError
 from cosim.tomlfile import Fields
 
 BOUND_METRICS = ("theta.steady_state_band", "psi.steady_state_band")
-SATURATION_METRICS = ("Vp.saturated_fraction", "Vy.saturated_fraction")
+SATURATION_METRICS = ("Vp.saturated_fraction_steady", "Vy.saturated_fraction_steady")
+OSCILLATION_METRICS = ("theta.oscillation_amplitude", "psi.oscillation_amplitude")
+MAX_OSCILLATION = 0.01
+"""rad: the default ``max_oscillation``, 6.5 yaw counts (2 pi / 4096 rad each) or 4.6 pitch
+counts (2 pi / 2880). Measured on the disturbed lab scenario, 20 s, judged from 10 s, the
+five controllers with their tuned gains (plant of 4d1e419): at the nominal plant (noise
+seeds 1-4, steps 1-50 ms) and without rotor lag at most 5.3 mrad (PID, yaw, 3.5 counts); at
+a rotor lag of 0.5 s, where every controller is on a limit cycle, at least 19.6 mrad (SMC,
+yaw, 12.8 counts). The threshold is a factor of about 2 from either (docs/studies.md)."""
 
 
 @dataclass(frozen=True)
@@ -35,22 +47,32 @@ class MarginCriteria:
         rad: the largest steady-state |e| of either true angle a passing run may have (the
         paper's 0.05 undisturbed, 0.08 disturbed).
     max_saturated_fraction : float
-        The largest fraction of the run either motor may spend at the voltage limit (default
-        0: a single sample at the limit fails the run).
+        The largest fraction of the steady window either motor may spend at the voltage
+        limit (default 0: a single sample at the limit fails the run).
+    max_oscillation : float
+        rad: the largest sustained oscillation either true angle may have in the steady
+        window (default :data:`MAX_OSCILLATION`).
     """
 
     bound: float
     max_saturated_fraction: float
+    max_oscillation: float = MAX_OSCILLATION
 
     def verdict(self, status: str, metrics: dict[str, float]) -> str:
-        """``pass``, ``failed`` (the run did not complete, or a metric is nan),
-        ``saturated`` (a motor at the limit too long) or ``over_bound``."""
+        """The first that applies of ``failed`` (the run did not complete, or a metric is
+        nan), ``saturated`` (a motor at the limit too long), ``oscillating`` (an angle on a
+        limit cycle beyond ``max_oscillation``), ``over_bound`` (a steady error over
+        ``bound``); else ``pass``."""
         errors = [metrics.get(name, math.nan) for name in BOUND_METRICS]
         saturated = [metrics.get(name, math.nan) for name in SATURATION_METRICS]
-        if status != "complete" or not all(math.isfinite(v) for v in errors + saturated):
+        oscillations = [metrics.get(name, math.nan) for name in OSCILLATION_METRICS]
+        if status != "complete" or not all(math.isfinite(v)
+                                           for v in errors + saturated + oscillations):
             return "failed"
         if any(s > self.max_saturated_fraction for s in saturated):
             return "saturated"
+        if any(a > self.max_oscillation for a in oscillations):
+            return "oscillating"
         return "over_bound" if any(e > self.bound for e in errors) else "pass"
 
     def passes(self, status: str, metrics: dict[str, float]) -> bool:
@@ -65,11 +87,15 @@ def read_criteria(f: Fields) -> MarginCriteria | None:
     sub = f.table("margins")
     bound = sub.positive("bound")
     saturated = sub.get("max_saturated_fraction", float, 0.0)
+    oscillation = sub.get("max_oscillation", float, MAX_OSCILLATION)
     sub.done()
     if not 0.0 <= saturated <= 1.0:
         raise ConfigError(f"{f.source}: field 'margins.max_saturated_fraction' must be from 0 "
                           f"to 1, got {saturated}")
-    return MarginCriteria(bound, saturated)
+    if not 0.0 <= oscillation < math.inf:
+        raise ConfigError(f"{f.source}: field 'margins.max_oscillation' must be finite and "
+                          f">= 0 (rad), got {oscillation}")
+    return MarginCriteria(bound, saturated, oscillation)
 
 
 class IncompleteSweep(ValueError):

@@ -15,12 +15,17 @@ from typing import Any
 from cosim.exceptions import ConfigError
 from cosim.master.system import SystemSpec
 from cosim.report.metrics import METRIC_NAMES
+from cosim.report.oscillation import BAND
 from cosim.scenarios.scenario import Scenario
 
 
 SAMPLE_TIME = "scenario.step"
 """The study parameter that sets the loop's communication step (s): the controller's and
 the estimator's sample time."""
+MIN_STEADY_WINDOW = 2.0 / BAND[1]
+"""s: the shortest steady window a margin study's run may record, two periods of the fastest
+oscillation its limit cycle rule looks for (a window under 2 / 0.2 Hz = 10 s sees
+oscillations from 2 / its length only: :mod:`cosim.report.oscillation`)."""
 
 
 @dataclass(frozen=True)
@@ -175,8 +180,8 @@ def check_runs(scenario: Scenario, targets: dict[str, Target], runs: list[dict[s
     run that has it: its sample time fits the scenario; with ``models``, its plant and the
     controller's model are valid parameter sets (not a yaw inertia below the part that turns
     with pitch, nor an inertia of 0: values chosen on a grid; random draws that leave the
-    valid set are recorded as failed runs instead); with ``judged_from`` (s), it records a
-    sample at or after that time.
+    valid set are recorded as failed runs instead); with ``judged_from`` (s), it records
+    :data:`MIN_STEADY_WINDOW` s from that time at least.
 
     Raises
     ------
@@ -191,9 +196,10 @@ def check_runs(scenario: Scenario, targets: dict[str, Target], runs: list[dict[s
         if run.step not in checked_steps:
             run.check_size(where)
             last = (run.steps - 1) * run.step
-            if judged_from is not None and last < judged_from:
-                raise ConfigError(f"{where}: its last sample is at {last:g} s, before the steady "
-                                  f"error's window starts ({judged_from:g} s)")
+            if judged_from is not None and last - judged_from < MIN_STEADY_WINDOW:
+                raise ConfigError(f"{where}: its last sample is at {last:g} s, less than "
+                                  f"{MIN_STEADY_WINDOW:g} s into the steady error's window (from "
+                                  f"{judged_from:g} s): too short to judge its oscillations")
             checked_steps.add(run.step)
         if not models:
             continue
