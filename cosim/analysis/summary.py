@@ -174,6 +174,11 @@ def assumptions(analysis: LinearAnalysis) -> list[str]:
         "voltage limit and anti-windup: linearised inside the limits (the operating "
         "voltages are within +-V_max, so the integrals integrate)",
     ]
+    if plant.delay_command > 0 or plant.delay_measurement > 0:
+        texts.append(f"transport delays (commands {plant.delay_command:g} s, measurements "
+                     f"{plant.delay_measurement:g} s) as the unit's histories, states of the "
+                     f"model: a delay of whole samples a shift register, any other the "
+                     f"unit's own piecewise-constant commands and interpolated samples")
     if isinstance(loop.estimator, LevantDifferentiator):
         if analysis.amplitude[0] > SMALL_STEP:
             texts.append(
@@ -189,6 +194,10 @@ def assumptions(analysis: LinearAnalysis) -> list[str]:
                 "encoders are exact")
     if analysis.controller in ("IPBSMC", "SMC"):
         texts.append("switching term gamma tanh(s/phi) linearised at s = 0: slope gamma/phi")
+    if analysis.controller == "IPBSMC":
+        texts.append("passivity term -1/2 M' s: a product of M' (proportional to theta', 0 "
+                     "at rest) and s (0 at rest), so it has no linear part: the law with and "
+                     "without it has one linear model")
     return texts
 
 
