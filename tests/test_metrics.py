@@ -200,6 +200,9 @@ def _reference(columns, h, v_max, band, steady_from, phi):
         outside = np.nonzero(abs_e > band)[0]
         settling = (t[0] if not len(outside) else math.nan if outside[-1] == len(e) - 1
                     else t[outside[-1] + 1])
+        coarse = np.nonzero(abs_e > 0.1)[0]  # the paper's hardware band, 0.1 rad
+        settling_100mrad = (t[0] if not len(coarse) else math.nan if coarse[-1] == len(e) - 1
+                            else t[coarse[-1] + 1])
         sign = np.sign(e[0]) or 1.0
         past = -sign * e
         crossed = np.nonzero(past > 0)[0]
@@ -218,6 +221,8 @@ def _reference(columns, h, v_max, band, steady_from, phi):
                      "max_abs_error": np.max(abs_e),
                      "steady_state_band": np.max(abs_e[t >= steady_from]),
                      "settling_time": settling, "overshoot": overshoot,
+                     "steady_state_band_4s": np.max(abs_e[t >= 4.0]),
+                     "settling_time_100mrad": settling_100mrad,
                      "s_sign_changes_per_s": np.count_nonzero(signs[1:] * signs[:-1] < 0) / (len(s) * h),
                      "boundary_layer_fraction": np.mean(np.abs(s) < phi),
                      "rate_error_rms": np.sqrt(np.mean(rate_error**2))}
@@ -254,6 +259,7 @@ def test_metrics_summed_chunk_by_chunk_equal_those_of_the_whole_run(chunk):
         for key, value in values.items():
             assert got[group][key] == pytest.approx(float(value), rel=1e-10, abs=1e-15), (group, key)
     assert 0 < got["theta"]["settling_time"] < 6.0 and got["theta"]["overshoot"] > 0
+    assert 0 < got["theta"]["settling_time_100mrad"] < got["theta"]["settling_time"]
     assert 0 < got["Vp"]["saturated_fraction_steady"] != got["Vp"]["saturated_fraction"]
     e = columns["theta_true"]
     assert summed.late_error()["theta"] == pytest.approx(np.max(np.abs(e[columns["time"] >= 4.0])))

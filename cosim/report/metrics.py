@@ -14,6 +14,9 @@ Tracking, per axis (e = angle - reference, rad):
     rmse, iae = sum|e| h, ise = sum e^2 h, itae = sum t|e| h, max_abs_error,
     steady_state_band = max|e| for t >= steady_state_from,
     settling_time = first t after which |e| stays <= settling_band (nan if never),
+    steady_state_band_4s = max|e| for t >= 4 s, and settling_time_100mrad = first t after
+        which |e| stays <= 0.1 rad: the windows of the paper's hardware figures ("below 0.1
+        rad within 4 s", its section 5), whatever the scenario's own windows,
     overshoot = the largest excursion past the reference, opposite to the initial error,
         in the first lobe after the error first changes sign (rad; 0 if it never does: a
         step response's overshoot, not a late excursion of the steady state).
@@ -56,6 +59,12 @@ CHATTER_FREQUENCY = 10.0
 """Hz: voltage content above this is counted as chattering (power_above_10hz)."""
 SATURATED = 0.999
 """A step is saturated when |V| >= this share of V_max."""
+HARDWARE_STEADY_FROM = 4.0
+"""s: the paper's hardware runs reach their steady error "within 4 s" (its section 5):
+the window of ``steady_state_band_4s``."""
+HARDWARE_BAND = 0.1
+"""rad: the band of the paper's hardware steady error ("below 0.1 rad"): the band of
+``settling_time_100mrad``."""
 
 
 def _max(running: float, chunk: np.ndarray) -> float:
@@ -96,41 +105,77 @@ class Overshoot:
         return self.peak if self.state != "before" else 0.0
 
 
-class AxisMetrics:
-    """Tracking metrics of one axis (see the module docstring), fed (t, e) chunk by chunk."""
+class Settling:
+    """The first t after which |e| stays within ``band`` (nan if the run ends outside it;
+    the first sample's t if it never leaves), fed (t, |e|) chunk by chunk."""
 
-    def __init__(self, h: float, settling_band: float, steady_state_from: float) -> None:
-        self.h, self.band, self.steady_from = h, settling_band, steady_state_from
-        self.n = 0
-        self.sum_abs = self.sum_squares = self.sum_t_abs = 0.0
-        self.max_abs = -math.inf
-        self.steady_max = -math.inf
+    def __init__(self, band: float) -> None:
+        self.band = band
         self.t_first = math.nan
         self.settled_at = math.nan  # t of the sample after the last one outside the band
         self.ever_outside = False
         self.last_outside = False  # the latest sample was outside
-        self.overshoot = Overshoot()
 
-    def add(self, t: np.ndarray, e: np.ndarray) -> None:
-        if not len(e):
+    def add(self, t: np.ndarray, abs_e: np.ndarray) -> None:
+        if not len(abs_e):
             return
-        if self.n == 0:
+        if math.isnan(self.t_first):
             self.t_first = float(t[0])
-        abs_e = np.abs(e)
         if self.last_outside:  # the previous chunk ended outside: this one's first sample follows
             self.settled_at = float(t[0])
         outside = np.nonzero(abs_e > self.band)[0]
         if len(outside):
             self.ever_outside = True
             last = outside[-1]
-            self.last_outside = last == len(e) - 1
+            self.last_outside = last == len(abs_e) - 1
             if not self.last_outside:
                 self.settled_at = float(t[last + 1])
         else:
             self.last_outside = False
-        steady = abs_e[t >= self.steady_from]
-        if len(steady):
-            self.steady_max = _max(self.steady_max, steady)
+
+    @property
+    def value(self) -> float:
+        return (self.t_first if not self.ever_outside
+                else math.nan if self.last_outside else self.settled_at)
+
+
+class WindowMax:
+    """max |e| for t >= ``start`` (nan: no sample so late), fed (t, |e|) chunk by chunk."""
+
+    def __init__(self, start: float) -> None:
+        self.start = start
+        self.peak = -math.inf
+
+    def add(self, t: np.ndarray, abs_e: np.ndarray) -> None:
+        inside = abs_e[t >= self.start]
+        if len(inside):
+            self.peak = _max(self.peak, inside)
+
+    @property
+    def value(self) -> float:
+        return self.peak if self.peak != -math.inf else math.nan
+
+
+class AxisMetrics:
+    """Tracking metrics of one axis (see the module docstring), fed (t, e) chunk by chunk."""
+
+    def __init__(self, h: float, settling_band: float, steady_state_from: float) -> None:
+        self.h = h
+        self.n = 0
+        self.sum_abs = self.sum_squares = self.sum_t_abs = 0.0
+        self.max_abs = -math.inf
+        self.steady = WindowMax(steady_state_from)
+        self.settling = Settling(settling_band)
+        self.hardware_steady = WindowMax(HARDWARE_STEADY_FROM)
+        self.hardware_settling = Settling(HARDWARE_BAND)
+        self.overshoot = Overshoot()
+
+    def add(self, t: np.ndarray, e: np.ndarray) -> None:
+        if not len(e):
+            return
+        abs_e = np.abs(e)
+        for tracker in (self.steady, self.settling, self.hardware_steady, self.hardware_settling):
+            tracker.add(t, abs_e)
         self.sum_abs += float(np.sum(abs_e))
         self.sum_squares += float(np.dot(e, e))
         self.sum_t_abs += float(np.dot(t, abs_e))
@@ -141,17 +186,17 @@ class AxisMetrics:
     def result(self) -> dict[str, float]:
         if self.n == 0:
             return dict.fromkeys(AXIS_METRICS, math.nan)
-        settling = (self.t_first if not self.ever_outside
-                    else math.nan if self.last_outside else self.settled_at)
         return {
             "rmse": math.sqrt(self.sum_squares / self.n),
             "iae": self.sum_abs * self.h,
             "ise": self.sum_squares * self.h,
             "itae": self.sum_t_abs * self.h,
             "max_abs_error": self.max_abs,
-            "steady_state_band": self.steady_max if self.steady_max != -math.inf else math.nan,
-            "settling_time": settling,
+            "steady_state_band": self.steady.value,
+            "settling_time": self.settling.value,
             "overshoot": self.overshoot.value,
+            "steady_state_band_4s": self.hardware_steady.value,
+            "settling_time_100mrad": self.hardware_settling.value,
         }
 
 
@@ -291,7 +336,7 @@ class RunMetrics:
                 "true": AxisMetrics(*track), "measured": AxisMetrics(*track),
                 "sliding": SlidingMetrics(self.h, boundary_layer),
                 "oscillation": Oscillation(self.h, self.steady_state_from),
-                "late": -math.inf,  # max |e| for t >= late_from so far
+                "late": WindowMax(self.late_from),
                 "angle": f"{axis}_true" if f"{axis}_true" in names else axis,
                 "rate": (f"{axis}_dot", f"{axis}_dot_true")
                 if {f"{axis}_dot", f"{axis}_dot_true"} <= names else None,
@@ -306,9 +351,7 @@ class RunMetrics:
             e = chunk[tracked["angle"]] - reference
             tracked["true"].add(t, e)
             tracked["oscillation"].add(t, e)
-            late = np.abs(e[t >= self.late_from])
-            if len(late):
-                tracked["late"] = _max(tracked["late"], late)
+            tracked["late"].add(t, np.abs(e))
             tracked["measured"].add(t, chunk[axis] - reference)
             rate = tracked["rate"]
             tracked["sliding"].add(chunk[tracked["s"]] if tracked["s"] else None,
@@ -335,8 +378,7 @@ class RunMetrics:
 
     def late_error(self) -> dict[str, float]:
         """max |e| of the true angle for t >= ``late_from``, per axis (nan: none so late)."""
-        return {axis: tracked["late"] if tracked["late"] != -math.inf else math.nan
-                for axis, tracked in self._axes.items()}
+        return {axis: tracked["late"].value for axis, tracked in self._axes.items()}
 
 
 def run_metrics(result: dict[str, np.ndarray], h: float, v_max: float,
@@ -351,7 +393,7 @@ def run_metrics(result: dict[str, np.ndarray], h: float, v_max: float,
 
 
 AXIS_METRICS = ("rmse", "iae", "ise", "itae", "max_abs_error", "steady_state_band",
-                "settling_time", "overshoot")
+                "settling_time", "overshoot", "steady_state_band_4s", "settling_time_100mrad")
 SLIDING_METRICS = ("s_sign_changes_per_s", "boundary_layer_fraction", "rate_error_rms")
 VOLTAGE_METRICS = ("peak_abs", "effort", "total_variation", "saturated_fraction",
                    "saturated_fraction_steady", "power_above_10hz")
