@@ -144,14 +144,16 @@ def short_runs(fmu_dir):
 
 def test_the_nominal_run_is_quiet_and_the_lagged_one_oscillates(short_runs):
     """Nominal: both axes well under the threshold (measured 0.7 and 1.2 mrad). At 0.5 s of
-    lag the yaw loop is past its phase margin: yaw on a limit cycle near 2.8 rad/s of about
-    70 mrad, several times the threshold. With a bound and a saturation share wide enough
-    to leave them out, the rule calls the first a pass and the second oscillating."""
+    lag the yaw loop is past its phase margin: yaw on a limit cycle at its crossover, above
+    the 0.05 Hz reference and under 1 Hz (measured 73 mrad at 2.8 rad/s with the gains of
+    3e72bc0, 2.1 rad/s with gains tuned since), several times the threshold. With a bound
+    and a saturation share wide enough to leave them out (the gains tuned since ride the
+    limit there too), the rule calls the first a pass and the second oscillating."""
     quiet, lagged = short_runs["nominal"], short_runs["lag 0.5 s"]
     for axis in ("theta", "psi"):
         assert quiet[f"{axis}.oscillation_amplitude"] < MAX_OSCILLATION / 3, quiet
     assert lagged["psi.oscillation_amplitude"] > 3 * MAX_OSCILLATION, lagged
-    assert 2.3 < lagged["psi.oscillation_frequency"] < 3.3, lagged
-    lenient = MarginCriteria(bound=0.5, max_saturated_fraction=0.5)
+    assert 2 * np.pi * 0.2 < lagged["psi.oscillation_frequency"] < 2 * np.pi * 1.0, lagged
+    lenient = MarginCriteria(bound=0.5, max_saturated_fraction=1.0)
     assert lenient.verdict("complete", quiet) == "pass"
     assert lenient.verdict("complete", lagged) == "oscillating"
