@@ -2,6 +2,7 @@
 matplotlib's Agg backend: no display needed)."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import control as ct
@@ -31,6 +32,8 @@ def bode_figure(responses: dict[str, ct.FrequencyResponseData], margins: dict[st
                         title=title, display_margins=False)
     magnitude_axes, phase_axes = plot.axes[0, 0], plot.axes[1, 0]
     for i, ((axis, m), line) in enumerate(zip(margins.items(), plot.lines[0, 0])):
+        if not math.isfinite(m.crossover_rad_s):  # |L| never crosses 1: nothing to mark
+            continue
         color = line.get_color()
         for ax in (magnitude_axes, phase_axes):
             ax.axvline(m.crossover_rad_s, color=color, linestyle=":", linewidth=1)
