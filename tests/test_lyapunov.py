@@ -56,10 +56,11 @@ def test_on_its_own_model_the_measured_rate_is_the_laws(fmu_dir, tmp_path):
 def test_under_lab_conditions_the_estimator_breaks_the_identity(fmu_dir, tmp_path):
     """The undisturbed lab scenario (encoder-derived rates through Levant's differentiator,
     rotor lag and friction the model lacks): where the model's V falls below 1e-8 J (test
-    above), V here stays at a median over 1e-5 J after 5 s (measured 4.6e-4): s is held
-    away from 0."""
+    above), V here stays at a median over 1e-6 J after 5 s (measured 6.9e-6 with the gains
+    tuned on the plant with static yaw friction, 4.6e-4 with the earlier, gentler ones): s
+    is held away from 0."""
     c = _run(tmp_path, fmu_dir, "undisturbed", (SCENARIO_DIR / "undisturbed.toml").read_text())
-    assert np.median(c["lyapunov_V"][c["time"] > 5.0]) > 1e-5
+    assert np.median(c["lyapunov_V"][c["time"] > 5.0]) > 1e-6
 
 
 def test_the_measured_rate_is_over_the_time_since_the_last_evaluation(fmu_dir):

@@ -37,13 +37,13 @@ def test_aero2_set_is_the_default(aero2):
 
 
 def test_aero2_hifi_adds_lag_friction_and_encoders(aero2, aero2_hifi):
-    """``aero2_hifi`` is ``aero2`` plus rotor lag, yaw friction, encoder counts and rate
-    channels derived from them."""
+    """``aero2_hifi`` is ``aero2`` plus rotor lag, yaw friction with its static level,
+    encoder counts and rate channels derived from them."""
     assert aero2_hifi.tau_rotor == 0.165
-    assert aero2_hifi.Fc_yaw == 0.0029
+    assert (aero2_hifi.Fc_yaw, aero2_hifi.Fs_yaw) == (0.0029, 0.0088)
     assert (aero2_hifi.counts_pitch, aero2_hifi.counts_yaw) == (2880, 4096)
     assert aero2_hifi.rate_window == 0.01
-    extras = {"tau_rotor", "Fc_yaw", "counts_pitch", "counts_yaw", "rate_window"}
+    extras = {"tau_rotor", "Fc_yaw", "Fs_yaw", "counts_pitch", "counts_yaw", "rate_window"}
     for name in set(PARAMETER_NAMES) - extras:
         assert getattr(aero2_hifi, name) == getattr(aero2, name), name
 

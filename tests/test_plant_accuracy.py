@@ -99,9 +99,11 @@ def test_plant_matches_solve_ivp_hifi(aero2_hifi):
     """aero2_hifi (rotor lag 0.165 s, tanh-smoothed yaw friction, encoders in the loop) at
     2 ms over the default scenario: the unquantized plant state stays within 1e-6 rad of
     DOP853. The friction's tanh(psi'/0.01) is the stiffest part (Fc/omega_c/Jy = 12 1/s),
-    still well inside what 2 ms RK4 resolves, so the same bound holds (measured ~1e-10 rad)."""
+    still well inside what 2 ms RK4 resolves, so the same bound holds (measured ~1e-10 rad).
+    Without the static friction: sticking is a switch of the model, not an ODE for DOP853
+    (tests/test_nonidealities.py checks it against values by hand)."""
     h = 0.002
-    params = aero2_hifi
+    params = aero2_hifi.with_values(Fs_yaw=0.0)
     plant, sensors = Aero2Plant(params), Aero2Sensors(params)
     ctrl = IPBSMCController(IPBSMCLaw(params, IPBSMCGains()))
     state, e_int = initial_state(), (0.0, 0.0)

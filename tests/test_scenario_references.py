@@ -65,7 +65,7 @@ def test_shipped_signals_are_the_bits_of_a_plain_sinusoid(path):
         plain = Sinusoid(**{k: float(v) for k, v in raw.get(axis, {}).items()})
         expected = np.array(plain.evaluate_many(times)).T
         assert np.array_equal(_bits(table[:, first:6:2]), _bits(expected))
-        for k in (0, 1, 4321, scenario.steps - 1):
+        for k in (0, 1, min(4321, scenario.steps // 2), scenario.steps - 1):
             assert _bits(table[k, first:6:2]).tolist() == _bits(plain.evaluate(times[k])).tolist()
 
 

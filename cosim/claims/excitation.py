@@ -65,8 +65,8 @@ def summary(term: str, figures: dict[str, Any]) -> str:
     share_total = rms[term][axis] / figures["rms_total_torque_Nm"][axis]
     what = f"{TERM_NAMES[term]} is {100 * share_total:.3g} % of the {AXES[axis]} torque (RMS)"
     if term == "switching":
-        return (f"{what}, s outside the boundary layer in "
-                f"{100 * figures['outside_layer_share'][axis]:.3g} % of the steps")
+        outside = " / ".join(f"{100 * x:.3g} %" for x in figures["outside_layer_share"])
+        return f"{what}, s outside the boundary layer in {outside} of the steps (pitch / yaw)"
     switching = rms["switching"][axis]
     return what + (f" and {100 * rms[term][axis] / switching:.3g} % of gamma sigma(s)"
                    if term == "passivity" and switching else "")
