@@ -16,7 +16,7 @@ from cosim.claims.spec import load_claims
 from cosim.claims.verdicts import VERDICTS, claim_effect
 from cosim.claims.weakenings import Change, load_weakenings
 from cosim.exceptions import ConfigError
-from cosim.report.checks import DEFAULT_BOUNDS, failed_checks
+from cosim.report.checks import DEFAULT_BOUNDS, failed_checks, margin_failures
 from cosim.scenarios.scenario import load_scenario
 from cosim.stats.inference import decide
 
@@ -214,10 +214,17 @@ def test_the_power_table_has_the_default_cases_then_each_claims_scenario():
 def test_the_default_studys_bounds():
     good = {"theta.steady_state_band": 0.01, "psi.steady_state_band": 0.049,
             "theta.settling_time": 1.0, "psi.settling_time": 3.0,
-            "Vp.saturated_fraction": 0.0, "Vy.saturated_fraction": 0.0}
+            "Vp.saturated_fraction": 0.0, "Vy.saturated_fraction": 0.0,
+            "theta.oscillation_amplitude": 0.001, "psi.oscillation_amplitude": 0.0099}
     assert failed_checks(DEFAULT_BOUNDS["undisturbed"], good) == []
     bad = {**good, "psi.steady_state_band": 0.06, "theta.settling_time": math.nan,
            "Vy.saturated_fraction": 0.01}
     failed = failed_checks(DEFAULT_BOUNDS["undisturbed"], bad)
     assert len(failed) == 3 and "steady |e| psi" in failed[1] and "settling theta" in failed[0]
     assert failed_checks(DEFAULT_BOUNDS["disturbed"], {**good, "psi.steady_state_band": 0.06}) == []
+    cycle = failed_checks(DEFAULT_BOUNDS["disturbed"], {**good, "psi.oscillation_amplitude": 0.02})
+    assert cycle == ["psi oscillates by 0.02 rad > 0.01"]
+    assert margin_failures({"theta": 0.057, "psi": 0.021}, True) == []
+    assert margin_failures({"theta": 0.057, "psi": 0.007}, True) == ["delay margin psi 7 ms < 20 ms"]
+    assert margin_failures({"theta": math.nan, "psi": 0.05}, False) == [
+        "the linearised closed loop is unstable"]

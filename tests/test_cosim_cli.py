@@ -68,7 +68,14 @@ def test_default_run_meets_its_stated_bounds_on_the_true_state(paper_study):
     judged on the plant's true angles: a start at least 0.05 rad off the reference on each
     axis, settled into the 0.05 rad band within 3 s (the paper: about 2 s), steady-state
     error below 0.05 rad undisturbed and 0.08 rad disturbed after 10 s, |V| within 24 V
-    without saturating, pitch within +-0.45 rad."""
+    without saturating, pitch within +-0.45 rad; no limit cycle; and the linearised loop keeps
+    at least 20 ms of delay margin on each axis. The job prints and writes (checks.json)
+    the same verdict as cosim.report.checks gives its metrics."""
+    from cosim.report.checks import DEFAULT_BOUNDS, MIN_DELAY_MARGIN, failed_checks
+
+    checks = json.loads((paper_study / "checks.json").read_text())
+    assert checks["met"] and checks["margins"]["stable"]
+    assert min(checks["margins"]["delay_margin_s"].values()) >= MIN_DELAY_MARGIN
     for case, bound in (("undisturbed", 0.05), ("disturbed", 0.08)):
         columns, status = read_result_csv(paper_study / case / "results.csv")
         summary = json.loads((paper_study / case / "metrics.json").read_text())
@@ -85,6 +92,9 @@ def test_default_run_meets_its_stated_bounds_on_the_true_state(paper_study):
         assert np.max(np.abs(columns["theta_true"])) < 0.45
         assert summary["parameter_set"] == "aero2_hifi"
         assert summary["controller_parameter_set"] == "aero2"
+        flat = {f"{g}.{k}": v for g, d in m.items() if isinstance(d, dict) for k, v in d.items()}
+        assert DEFAULT_BOUNDS[case].steady == bound and failed_checks(DEFAULT_BOUNDS[case], flat) == []
+        assert checks["failed"][case] == []
 
 
 def test_default_disturbance_is_ten_percent_of_the_peak_voltage(paper_study):

@@ -25,7 +25,8 @@ LAYERS = {
     "cosim.ssp": {"cosim.studies", "cosim.master", "cosim.fmus", "cosim.scenarios"},
     "cosim.analysis": {"cosim.scenarios"},
     "cosim.claims": {"cosim.studies", "cosim.master", "cosim.scenarios", "cosim.stats",
-                     "cosim.report"},
+                     "cosim.report", "cosim.analysis"},
+    "cosim.gap": {"cosim.studies", "cosim.master", "cosim.scenarios", "cosim.report"},
 }
 BASE = {"cosim.exceptions", "cosim.tomlfile"}
 

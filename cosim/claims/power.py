@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from cosim.report.checks import DEFAULT_BOUNDS, failed_checks
+from cosim.report.checks import DEFAULT_BOUNDS, failed_checks, margin_failures
 from cosim.scenarios.scenario import load_scenario
 from cosim.stats.inference import Decision, Effect, decide
 
@@ -110,18 +110,25 @@ def judge_power(planner: Planner, records: dict[int, RunRecord], scenarios: list
 
 def default_study_bounds(planner: Planner, records: dict[int, RunRecord],
                          weakenings: dict[str, Change]) -> dict[str, dict[str, Any]]:
-    """Per weakening (and ``shipped``), the bounds of the default study its seed-1 runs fail:
-    ``{"failed": [...], "detected": bool}``; detected when it fails a bound the shipped
-    controller meets."""
+    """Per weakening (and ``shipped``), the bounds of the default study its seed-1 runs and
+    its linearised undisturbed loop fail: ``{"failed": [...], "detected": bool}``; detected
+    when it fails a bound the shipped controller meets."""
+    from cosim.analysis.summary import analyse  # python-control: seconds to import
+
     def failures(change: Change | None) -> list[str]:
         failed = []
         for case, bounds in DEFAULT_BOUNDS.items():
             key: ArmKey = planner.arm(case, CLAIMED, change, {})
-            record = records.get(planner.arms[key].tasks[0].run_id)
+            first = planner.arms[key].tasks[0]
+            record = records.get(first.run_id)
             if record is None or record.status != "complete":
                 failed.append(f"{case}: the run failed")
             else:
                 failed += [f"{case}: {text}" for text in failed_checks(bounds, record.metrics)]
+            if case == "undisturbed":
+                linear = analyse(first.scenario, CLAIMED)
+                failed += margin_failures({a: m.delay_margin_s for a, m in linear.margins.items()},
+                                          linear.stable)
         return failed
 
     shipped = failures(None)

@@ -3,6 +3,7 @@ paper's two simulation cases as co-simulations of the FMUs, with files and a tab
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 from dataclasses import replace
@@ -15,6 +16,7 @@ from cosim.hil.options import HILOptions
 from cosim.hil.report import format_hil_report, hil_warnings
 from cosim.master.native.build import unavailable_reason
 from cosim.master.native.loop import LOOPS
+from cosim.master.results_file import replace_atomically
 from cosim.master.runner import run_scenario
 from cosim.master.system import DEFAULT_SYSTEM, load_system
 from cosim.report.summary import RunFiles, comparison_table, prepare_out_dir
@@ -111,8 +113,9 @@ def _noise_of_the_own_controller(scenario, own, args):
         calibrated_on=model_identifier(base_spec.components[base_spec.controller], args.fmu_dir)))
 
 
-def run_cases(names: list[str], args) -> int:
-    """Run scenarios by name or path with the command-line options; write and report."""
+def run_cases(names: list[str], args, ran: dict | None = None) -> int:
+    """Run scenarios by name or path with the command-line options; write and report. Each
+    run's scenario and summary go into ``ran`` by the run's label, when given."""
     if args.step is not None and not 0 < args.step < math.inf:
         raise ConfigError(f"--step {args.step}: the communication step must be finite and > 0")
     spec = _system(args)
@@ -158,6 +161,8 @@ def run_cases(names: list[str], args) -> int:
                 print(f"note: {loop_note}", file=sys.stderr)
             summary = files.finish(result, plots=not interrupted, lyapunov=args.plot_lyapunov)
             summaries[label if len(variants) > 1 else variant.name] = summary
+            if ran is not None:
+                ran[label] = (variant, summary)
             rtf = summary["real_time_factor"]
             print(f"{label}: {result.status}, {summary['steps_recorded']} steps in "
                   f"{result.wall_time:.2f} s ({rtf:.0f}x real time, {result.loop} loop) -> {out_dir}"
@@ -193,5 +198,58 @@ def run_command(args) -> int:
 
 
 def default_command(args) -> int:
-    """``python -m cosim``: both cases of the paper's section 4."""
-    return run_cases(list(PAPER_CASES), args)
+    """``python -m cosim``: both cases of the paper's section 4, then the default study's
+    bounds (:mod:`cosim.report.checks`): each case's, and the linearised loop's delay
+    margins, printed and written to ``<out>/checks.json``."""
+    ran: dict = {}
+    status = run_cases(list(PAPER_CASES), args, ran)
+    if status == 0 and args.preset == "aero2":
+        print()
+        print(default_checks(ran, args))
+    return status
+
+
+def default_checks(ran: dict, args) -> str:
+    """The default study's bounds met or failed, as lines; ``checks.json`` beside the cases."""
+    from cosim.report.checks import DEFAULT_BOUNDS, failed_checks, margin_failures
+
+    checks = {case: failed_checks(DEFAULT_BOUNDS[case], _flat(ran[case][1].get("metrics") or {}))
+              for case in PAPER_CASES if case in ran}
+    margins, why_not = _delay_margins(ran["undisturbed"][0], args)
+    if margins is not None:
+        checks["margins"] = margin_failures(margins["delay_margin_s"], margins["stable"])
+    lines = ["the default study's bounds (README, \"The default study\"):"]
+    for name, failed in checks.items():
+        lines.append(f"  {name:<12} " + ("met" if not failed else "FAILED: " + "; ".join(failed)))
+    if margins is not None:
+        shown = ", ".join(f"{axis} {1000 * m:.3g} ms" for axis, m in margins["delay_margin_s"].items())
+        lines[-1] += f" (delay margins {shown})"
+    else:
+        lines.append(f"  margins      not judged: {why_not}")
+    text = json.dumps({"met": not any(checks.values()), "failed": checks, "margins": margins},
+                      indent=2, allow_nan=True) + "\n"
+    replace_atomically(args.out / "checks.json", lambda handle: handle.write(text))
+    return "\n".join(lines)
+
+
+def _flat(metrics: dict) -> dict[str, float]:
+    return {f"{group}.{key}": value for group, values in metrics.items()
+            if isinstance(values, dict) for key, value in values.items()}
+
+
+def _delay_margins(scenario, args) -> tuple[dict | None, str]:
+    """Each axis' delay margin (s) and the closed loop's stability, from the linear analysis
+    of the scenario as run; None and why when the loop is not the project's own. (Imported
+    here: python-control takes seconds to import, and only this check needs it.)"""
+    from cosim.analysis.parts import CONTROLLERS
+    from cosim.analysis.summary import analyse
+
+    spec = _system(args)
+    plant = model_identifier(spec.components[spec.plant], args.fmu_dir)
+    controller = model_identifier(spec.components[spec.controller], args.fmu_dir)
+    if plant != "Aero2Plant" or controller not in CONTROLLERS:
+        return None, (f"the linear analysis knows the project's plant and {', '.join(CONTROLLERS)}, "
+                      f"not {plant} with {controller}")
+    analysis = analyse(scenario, controller)
+    return ({"delay_margin_s": {axis: m.delay_margin_s for axis, m in analysis.margins.items()},
+             "stable": bool(analysis.stable)}, "")

@@ -60,6 +60,14 @@ QUANTILE = 20.0
 PADDING = 8
 """Zero-padding factor of the spectrum (a grid 8 times finer than 1 / record length)."""
 OSCILLATION_METRICS = ("oscillation_amplitude", "oscillation_frequency")
+MAX_OSCILLATION = 0.01
+"""rad: a sustained oscillation beyond this is a limit cycle: the default ``max_oscillation``
+of margin studies and the default study's bound (:mod:`cosim.report.checks`); 6.5 yaw
+counts (2 pi / 4096 rad each) or 4.6 pitch counts (2 pi / 2880). Measured on the disturbed lab scenario, 20 s, judged from 10 s, the
+five controllers with their tuned gains (plant of 4d1e419): at the nominal plant (noise
+seeds 1-4, steps 1-50 ms) and without rotor lag at most 5.3 mrad (PID, yaw, 3.5 counts); at
+a rotor lag of 0.5 s, where every controller is on a limit cycle, at least 19.6 mrad (SMC,
+yaw, 12.8 counts). The threshold is a factor of about 2 from either (docs/studies.md)."""
 
 
 class Oscillation:

@@ -23,18 +23,12 @@ from dataclasses import dataclass
 from typing import Any, Sequence
 
 from cosim.exceptions import ConfigError
+from cosim.report.oscillation import MAX_OSCILLATION
 from cosim.tomlfile import Fields
 
 BOUND_METRICS = ("theta.steady_state_band", "psi.steady_state_band")
 SATURATION_METRICS = ("Vp.saturated_fraction_steady", "Vy.saturated_fraction_steady")
 OSCILLATION_METRICS = ("theta.oscillation_amplitude", "psi.oscillation_amplitude")
-MAX_OSCILLATION = 0.01
-"""rad: the default ``max_oscillation``, 6.5 yaw counts (2 pi / 4096 rad each) or 4.6 pitch
-counts (2 pi / 2880). Measured on the disturbed lab scenario, 20 s, judged from 10 s, the
-five controllers with their tuned gains (plant of 4d1e419): at the nominal plant (noise
-seeds 1-4, steps 1-50 ms) and without rotor lag at most 5.3 mrad (PID, yaw, 3.5 counts); at
-a rotor lag of 0.5 s, where every controller is on a limit cycle, at least 19.6 mrad (SMC,
-yaw, 12.8 counts). The threshold is a factor of about 2 from either (docs/studies.md)."""
 
 
 @dataclass(frozen=True)
