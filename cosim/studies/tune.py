@@ -179,15 +179,16 @@ class Evaluator:
         return self.evaluate(list(population))
 
 
-def initial_population(spec: TuneSpec) -> np.ndarray:
-    """A Latin hypercube of ``population`` points in the bounds (scipy puts the start point
-    in place of the first): the budget, (maxiter + 1) x population evaluations, does not
-    depend on how many parameters are tuned, so controllers with more or fewer gains get
-    the same number of runs."""
+def initial_population(bounds: list[tuple[float, float]], population: int,
+                       seed: int) -> np.ndarray:
+    """A Latin hypercube of ``population`` points in the ``bounds`` (low, high) of each
+    parameter, seeded (scipy puts the start point in place of the first): the budget,
+    (maxiter + 1) x population evaluations, does not depend on how many parameters are
+    tuned, so controllers with more or fewer gains get the same number of runs."""
     from scipy.stats import qmc
 
-    low, high = np.array(list(spec.bounds.values())).T
-    sample = qmc.LatinHypercube(d=len(spec.bounds), seed=spec.seed).random(spec.population)
+    low, high = np.array(bounds, dtype=float).T
+    sample = qmc.LatinHypercube(d=len(bounds), seed=seed).random(population)
     return qmc.scale(sample, low, high)
 
 
@@ -232,9 +233,10 @@ def tune(spec: TuneSpec, out_dir: Path, args: argparse.Namespace) -> int:
             evaluator = Evaluator(spec, prepared, engine, table, bar)
             try:
                 # scipy puts x0 first in the initial population: evaluation 0 is the start.
+                bounds = list(spec.bounds.values())
                 result = differential_evolution(
-                    lambda x: math.nan, list(spec.bounds.values()), x0=start, seed=spec.seed,
-                    maxiter=spec.maxiter, init=initial_population(spec), polish=False,
+                    lambda x: math.nan, bounds, x0=start, seed=spec.seed, maxiter=spec.maxiter,
+                    init=initial_population(bounds, spec.population, spec.seed), polish=False,
                     updating="deferred", workers=evaluator.map, tol=0.0)  # the whole budget
                 message = str(result.message)
             except (StudyInterrupted, KeyboardInterrupt) as exc:
