@@ -27,6 +27,8 @@ LAYERS = {
     "cosim.claims": {"cosim.studies", "cosim.master", "cosim.scenarios", "cosim.stats",
                      "cosim.report", "cosim.analysis"},
     "cosim.gap": {"cosim.studies", "cosim.master", "cosim.scenarios", "cosim.report"},
+    "cosim.logs": {"cosim.master", "cosim.scenarios", "cosim.report", "cosim.studies",
+                   "cosim.hil", "cosim.fmus"},
 }
 BASE = {"cosim.exceptions", "cosim.tomlfile"}
 

@@ -14,6 +14,7 @@ from cosim.fmus.build import DEFAULT_FMU_DIR, FMUS
 from cosim.fmus.lookup import model_identifier
 from cosim.hil.options import HILOptions
 from cosim.hil.report import format_hil_report, hil_warnings
+from cosim.logs.sink import LogSink, device_description, log_path
 from cosim.master.native.build import unavailable_reason
 from cosim.master.native.loop import LOOPS
 from cosim.master.results_file import replace_atomically
@@ -72,6 +73,10 @@ def add_common_options(parser: argparse.ArgumentParser) -> None:
                         help="also lyapunov.png: IPBSMC's V = 1/2 s'Ms and its rate against "
                              "-sum gamma s tanh(s/phi), where the reaching condition holds")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--log", type=Path, metavar="FILE",
+                        help="also write the run as a hardware log (docs/twin.md), the file "
+                             "replay and identify read; with several runs (the default job, "
+                             "--preset paper) FILE-<run>.csv for each")
 
 
 def register(subparsers) -> None:
@@ -122,13 +127,14 @@ def run_cases(names: list[str], args, ran: dict | None = None) -> int:
     hil = HILOptions(args.hil_backend, args.hil_address, args.hil_watchdog, args.hil_deadline,
                      args.emulator_preset)
     summaries, failed = {}, False
+    several = len(names) > 1 or args.preset != "aero2"  # one log per run then
     for name in names:
         own = load_scenario(name)
         if args.step is not None:
             own = own.with_changes(step=args.step)
             own.check_size(f"--step {args.step:g} on {own.source or own.name}")
-        scenario = own.for_controller(model_identifier(spec.components[spec.controller],
-                                                       args.fmu_dir))
+        controller = model_identifier(spec.components[spec.controller], args.fmu_dir)
+        scenario = own.for_controller(controller)
         if args.gains is not None:
             scenario = apply_gains(scenario, args.gains)
         if args.controller:
@@ -144,11 +150,15 @@ def run_cases(names: list[str], args, ran: dict | None = None) -> int:
                 raise ConfigError(f"--out {args.out}: cannot write the run's folder {out_dir}: "
                                   f"{exc.strerror or exc}") from None
             files = RunFiles(out_dir, variant, plots=not args.no_plots)
+            sinks = files.sinks
+            if args.log is not None:
+                sinks = [*sinks, LogSink(log_path(args.log, label, several), variant, spec,
+                                         controller, device_description(spec, args.fmu_dir, hil))]
             interrupted = False
             try:  # the steps go to out_dir as they are recorded; memory stays flat
                 result = run_scenario(variant, spec, args.fmu_dir, progress=not args.no_progress,
                                       algorithm=args.algorithm, hil=hil, loop=args.loop,
-                                      sinks=files.sinks, keep_columns=False)
+                                      sinks=sinks, keep_columns=False)
             except RunInterrupted as stop:  # Ctrl-C: this run's steps are written; no more runs
                 result, interrupted = stop.result, True
             if warning:

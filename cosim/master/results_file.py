@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import csv
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TextIO
 
@@ -40,15 +40,17 @@ def _status_line(status: str) -> bytes:
 
 
 class ResultFile:
-    """Sink (:mod:`cosim.master.recording`): results.csv at ``path``, streamed.
+    """Sink (:mod:`cosim.master.recording`): results.csv at ``path``, streamed; the lines of
+    ``comments`` (without ``#``) go between the status line and the header.
 
     Raises OSError from :meth:`start` if the file cannot be created, and from :meth:`add`
     or :meth:`close` if it cannot be written (a full disk): the rows before stay in it,
     under the ``incomplete`` status.
     """
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, comments: Sequence[str] = ()) -> None:
         self.path = Path(path)
+        self.comments = [" ".join(c.splitlines()) for c in comments]  # one line each
         self._fd: int | None = None
         self._names: list[str] = []
 
@@ -59,7 +61,8 @@ class ResultFile:
         partial = self.path.with_name(f".{self.path.name}.partial-{os.getpid()}")
         fd = os.open(partial, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         try:
-            write_all(fd, _status_line(UNFINISHED) + header.encode("utf-8") + b"\n")
+            notes = "".join(f"# {c}\n" for c in self.comments).encode("utf-8")
+            write_all(fd, _status_line(UNFINISHED) + notes + header.encode("utf-8") + b"\n")
             os.replace(partial, self.path)  # the descriptor now writes results.csv
         except BaseException:
             os.close(fd)
