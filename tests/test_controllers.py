@@ -2,11 +2,13 @@
 tuning reads, for a controller and for a variant of it, and the mistakes refused."""
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from cosim.exceptions import ConfigError
 from cosim.scenarios import controllers
-from cosim.scenarios.controllers import TUNING_SEEDS, controller_scenario, tunings
+from cosim.scenarios.controllers import CONTROLLERS, TUNING_SEEDS, controller_scenario, tunings
 from cosim.scenarios.scenario import load_scenario
 
 
@@ -49,3 +51,21 @@ def test_a_missing_tuning_or_a_tuning_of_the_defaults_is_refused(gains_dir):
         controller_scenario(load_scenario("disturbed"), "PID", "tuned")
     with pytest.raises(ConfigError, match="--gains default has no tuning 1"):
         controller_scenario(load_scenario("disturbed"), "IPBSMC", "default", 1)
+
+
+def test_every_controller_ships_three_tunings_and_the_best_of_them():
+    """<NAME>_tuned_seed<k>.toml for k = 1, 2, 3, each saying its command, seed and
+    objective; <NAME>_tuned.toml is the one of lowest objective, with a line saying so."""
+    for name in CONTROLLERS:
+        assert tunings(name, "tuned") == TUNING_SEEDS
+        texts = {k: (controllers.GAINS_DIR / f"{name}_tuned_seed{k}.toml").read_text()
+                 for k in TUNING_SEEDS}
+        objectives = {}
+        for k, text in texts.items():
+            assert (f"'python -m cosim tune tune_{name.lower()} --optimizer-seeds 3', optimiser "
+                    f"seed {k}, on scenario 'realistic'") in text, name
+            assert "J = 1 IAE + 10 steady + 1e-05 effort + 1e-05 TV" in text, name
+            objectives[k] = float(re.search(r"objective ([0-9.]+),", text).group(1))
+        best = min(objectives, key=objectives.get)
+        first, rest = (controllers.GAINS_DIR / f"{name}_tuned.toml").read_text().split("\n", 1)
+        assert f"seed {best}'s" in first and rest == texts[best], name

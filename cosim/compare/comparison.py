@@ -79,8 +79,6 @@ def case_values(case: str, seeds: int, nominal: dict[str, float]) -> list[dict[s
     return [{**draw, **seed} for draw, seed in zip(draws, seeded)]
 
 
-
-
 def compared_tunings(controller: str, gains: str, count: int) -> tuple[int | None, ...]:
     """The tunings ``compare`` runs: the first ``count`` of :func:`tunings`; one alone is
     the best tuning (None: ``<NAME>_tuned.toml``, or the defaults)."""
