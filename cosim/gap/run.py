@@ -43,6 +43,11 @@ class GapRuns:
         self.engine: Engine | None = None
         self.bar: RunBar | None = None
 
+    def use(self, engine: Engine, bar: RunBar) -> None:
+        """Run what is missing on ``engine``, counted on ``bar`` (the table is opened, and
+        checked, before any worker starts)."""
+        self.engine, self.bar = engine, bar
+
     def figures(self, configs: list[tuple[Config, int]]) -> list[dict[str, Figures]]:
         """Each configuration's figures per case, its runs from the given first id; the runs
         the table lacks are made (all configurations' at once, in parallel)."""

@@ -57,7 +57,7 @@ def run_gap(args: argparse.Namespace) -> int:
     bar = RunBar("gap", budget, len(runs.table.rows), not args.no_progress)
     try:
         with make_engine(plan.payload, args.workers, args.dask) as engine:
-            runs.engine, runs.bar = engine, bar
+            runs.use(engine, bar)
             result = _study(spec, targets, plan, floors, runs)
     except StudyInterrupted as exc:
         return _interrupted(str(exc), runs, budget, 1)
