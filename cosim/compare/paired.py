@@ -117,7 +117,8 @@ def format_paired(cells: list[PairedCell], decisions: list[Decision]) -> str:
     real = sum(d.outcome in REAL for d in decisions)
     lines += ["", f"controller - reference: the mean over the pairings of tunings of the mean "
                   f"difference over the runs; [interval]: the envelope of the pairings' t "
-                  f"intervals at the cell's Holm level (%); above / below: every pairing's "
+                  f"intervals at the cell's Holm level (%; with one run per tuning, no noise, "
+                  f"the range of the pairings' exact differences); above / below: every pairing's "
                   f"difference beyond + / - one encoder count of the axis, Holm over the "
                   f"{len(cells)} cells at a family-wise {ALPHA:.0%}; * real. "
                   f"{real} of {len(cells)} cells are real."]
