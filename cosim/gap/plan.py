@@ -91,10 +91,13 @@ class GapPlan:
         return out
 
     def fingerprint(self) -> str:
-        """What a resumed study must share with the one on disk: the terms, the budget, the
-        scenarios, the targets, the FMUs and the noise level."""
-        parts = (repr(self.spec.terms), self.spec.phases, self.spec.population,
-                 self.spec.maxiter, self.spec.seed, repr(self.targets),
+        """What a resumed study must share with the one on disk: the terms (their parameters
+        and ranges), the budget, the scenarios, the targets (the optimiser's distance), the
+        FMUs and the noise level; not the words that describe terms and targets."""
+        terms = [(t.name, t.parameters, t.low, t.high, t.relative) for t in self.spec.terms]
+        targets = [(t.case, t.figure, t.value, t.kind, t.weight) for t in self.targets]
+        parts = (terms, self.spec.phases, self.spec.population,
+                 self.spec.maxiter, self.spec.seed, targets,
                  [(case, repr(p.scenario), p.calm_rms) for case, p in self.cases.items()],
                  [b.digest for b in self.payload[1]])
         return hashlib.sha256(repr(parts).encode("utf-8")).hexdigest()
