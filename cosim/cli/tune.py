@@ -16,8 +16,9 @@ def register(subparsers) -> None:
     """Add the ``tune`` command."""
     parser = subparsers.add_parser(
         "tune", help="tune gains against an objective (differential evolution)",
-        description="Minimise a weighted sum of IAE, effort and total variation over the "
-                    "parameters of a tune file; write the best gains and the history.")
+        description="Minimise a weighted sum of IAE, steady-state error, effort and total "
+                    "variation over the parameters of a tune file; write the best gains and "
+                    "the history.")
     parser.add_argument("file", help="tune file (.toml) or shipped name: "
                                       + ", ".join(shipped_names("tune")))
     parser.add_argument("--out", type=Path, help=f"output folder (default: ./{DEFAULT_TUNE_OUT}/<name>)")
