@@ -224,7 +224,7 @@ def test_the_default_studys_bounds():
     assert failed_checks(DEFAULT_BOUNDS["disturbed"], {**good, "psi.steady_state_band": 0.06}) == []
     cycle = failed_checks(DEFAULT_BOUNDS["disturbed"], {**good, "psi.oscillation_amplitude": 0.02})
     assert cycle == ["psi oscillates by 0.02 rad > 0.01"]
-    assert margin_failures({"theta": 0.057, "psi": 0.021}, True) == []
-    assert margin_failures({"theta": 0.057, "psi": 0.007}, True) == ["delay margin psi 7 ms < 20 ms"]
-    assert margin_failures({"theta": math.nan, "psi": 0.05}, False) == [
+    assert margin_failures({"theta": 0.057, "psi": 0.021}, False) == []
+    assert margin_failures({"theta": 0.057, "psi": 0.007}, False) == ["delay margin psi 7 ms < 20 ms"]
+    assert margin_failures({"theta": math.nan, "psi": 0.05}, True) == [
         "the linearised closed loop is unstable"]

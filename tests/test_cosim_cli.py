@@ -74,7 +74,7 @@ def test_default_run_meets_its_stated_bounds_on_the_true_state(paper_study):
     from cosim.report.checks import DEFAULT_BOUNDS, MIN_DELAY_MARGIN, failed_checks
 
     checks = json.loads((paper_study / "checks.json").read_text())
-    assert checks["met"] and checks["margins"]["stable"]
+    assert checks["met"] and checks["margins"]["stable"] and not checks["margins"]["growing"]
     assert min(checks["margins"]["delay_margin_s"].values()) >= MIN_DELAY_MARGIN
     for case, bound in (("undisturbed", 0.05), ("disturbed", 0.08)):
         columns, status = read_result_csv(paper_study / case / "results.csv")

@@ -65,6 +65,13 @@ class LinearAnalysis:
         """Every eigenvalue of the discrete closed loop strictly inside the unit circle."""
         return self.spectral_radius < 1.0
 
+    @property
+    def growing(self) -> bool:
+        """A mode of the discrete closed loop outside the unit circle. A mode on it (within
+        :data:`UNIT_CIRCLE_TOLERANCE`) holds rather than grows: the error integral of a law
+        with lambda_i = 0, which integrates but acts on nothing."""
+        return self.spectral_radius > 1.0 + UNIT_CIRCLE_TOLERANCE
+
 
 def analyse(scenario: Scenario, controller: str = "IPBSMC", levant_counts: float = 1.0,
             label: str | None = None) -> LinearAnalysis:

@@ -128,7 +128,7 @@ def default_study_bounds(planner: Planner, records: dict[int, RunRecord],
             if case == "undisturbed":
                 linear = analyse(first.scenario, CLAIMED)
                 failed += margin_failures({a: m.delay_margin_s for a, m in linear.margins.items()},
-                                          linear.stable)
+                                          linear.growing)
         return failed
 
     shipped = failures(None)

@@ -227,7 +227,7 @@ def default_checks(ran: dict, args) -> str:
               for case in PAPER_CASES if case in ran}
     margins, why_not = _delay_margins(ran["undisturbed"][0], args)
     if margins is not None:
-        checks["margins"] = margin_failures(margins["delay_margin_s"], margins["stable"])
+        checks["margins"] = margin_failures(margins["delay_margin_s"], margins["growing"])
     lines = ["the default study's bounds (README, \"The default study\"):"]
     for name, failed in checks.items():
         lines.append(f"  {name:<12} " + ("met" if not failed else "FAILED: " + "; ".join(failed)))
@@ -262,4 +262,4 @@ def _delay_margins(scenario, args) -> tuple[dict | None, str]:
                       f"not {plant} with {controller}")
     analysis = analyse(scenario, controller)
     return ({"delay_margin_s": {axis: m.delay_margin_s for axis, m in analysis.margins.items()},
-             "stable": bool(analysis.stable)}, "")
+             "stable": bool(analysis.stable), "growing": bool(analysis.growing)}, "")

@@ -66,11 +66,12 @@ def failed_checks(bounds: CaseBounds, metrics: dict[str, float]) -> list[str]:
     return failed
 
 
-def margin_failures(delay_margins: dict[str, float], stable: bool,
+def margin_failures(delay_margins: dict[str, float], growing: bool,
                     least: float = MIN_DELAY_MARGIN) -> list[str]:
-    """The margin checks the linearised loop fails: an unstable closed loop, or an axis'
-    delay margin (s) below ``least`` (nan: no crossover, no margin to judge)."""
-    failed = [] if stable else ["the linearised closed loop is unstable"]
+    """The margin checks the linearised loop fails: a closed-loop mode that grows (outside
+    the unit circle), or an axis' delay margin (s) below ``least`` (nan: no crossover, no
+    margin to judge)."""
+    failed = ["the linearised closed loop is unstable"] if growing else []
     for axis, margin in delay_margins.items():
         if math.isfinite(margin) and margin < least:
             failed.append(f"delay margin {axis} {1000 * margin:.3g} ms < {1000 * least:g} ms")
