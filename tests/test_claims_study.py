@@ -1,7 +1,7 @@
 """``python -m cosim claims`` end to end on a reduced budget, through the FMUs: a claims file
-whose verdicts are known in kind (a mechanism that matters is supported, one that changes
-nothing is refuted, a bound that holds is supported), the power of a weakening the study must
-see, the files, and resuming."""
+whose verdicts are known in kind (a mechanism that matters is supported: the shipped yaw
+loop leans on its switching term; one that changes nothing is refuted; a bound that holds is
+supported), the power of a weakening the study must see, the files, and resuming."""
 from __future__ import annotations
 
 import json
@@ -43,11 +43,11 @@ sample_time = 0.1
 
 CLAIMS = """
 [[claim]]
-id = "integral"
-claim = "the integral removes the steady error"
+id = "switching"
+claim = "the switching term holds the errors down"
 scenario = "{scenario}"
 figure = "steady_error"
-ablation = "no_integral"
+ablation = "gamma_zero"
 
 [[claim]]
 id = "passivity"
@@ -73,11 +73,11 @@ rival = "SMC"
 """
 
 WEAKENINGS = """
-[no_integral]
-description = "lambda_i = 0"
-[no_integral.controller]
-lambda_i_theta = 0.0
-lambda_i_psi = 0.0
+[gamma_zero]
+description = "gamma = 0"
+[gamma_zero.controller]
+gamma_theta = 0.0
+gamma_psi = 0.0
 
 [no_passivity]
 description = "no passivity term"
@@ -115,7 +115,7 @@ def study(files, fmu_dir, tmp_path_factory):
 def test_claims_json_has_one_object_per_claim_with_the_issues_fields(study):
     data = json.loads((study / "claims.json").read_text())
     claims = {c["id"]: c for c in data["claims"]}
-    assert list(claims) == ["integral", "passivity", "bound", "effort"]
+    assert list(claims) == ["switching", "passivity", "bound", "effort"]
     for c in claims.values():
         for key in ("claim", "scenario", "ablation", "effect", "ci_low", "ci_high", "unit",
                     "verdict", "reason"):
@@ -123,7 +123,7 @@ def test_claims_json_has_one_object_per_claim_with_the_issues_fields(study):
         assert c["verdict"] in ("supported", "refuted", "not testable on the Aero 2")
         assert c["ci_low"] <= c["effect"] <= c["ci_high"]
     # a mechanism that matters, one that changes nothing the encoders see, a bound that holds
-    assert claims["integral"]["verdict"] == "supported"
+    assert claims["switching"]["verdict"] == "supported"
     assert claims["passivity"]["verdict"] == "refuted", claims["passivity"]["reason"]
     assert claims["bound"]["verdict"] == "supported"
     assert claims["effort"]["unit"] == "%" and claims["effort"]["ablation"] == "SMC (its tunings)"
@@ -132,13 +132,13 @@ def test_claims_json_has_one_object_per_claim_with_the_issues_fields(study):
     assert "steady \\|e\\|" in md and "**supported**" in md and "**refuted**" in md
 
 
-def test_the_power_sees_a_missing_integral(study):
+def test_the_power_sees_a_missing_switching_term(study):
     power = json.loads((study / "power.json").read_text())
     rows = {r["weakening"]: r for r in power["weakenings"]}
-    assert set(rows) == {"no_integral", "no_passivity"}
-    assert rows["no_integral"]["default_study_bounds"]["detected"]
-    assert "undisturbed: steady |e| psi" in rows["no_integral"]["default_study_bounds"]["failed"][0]
-    undisturbed = rows["no_integral"]["figures"]["undisturbed"]  # one run a case: exact
+    assert set(rows) == {"gamma_zero", "no_passivity"}
+    assert rows["gamma_zero"]["default_study_bounds"]["detected"]
+    assert "undisturbed: steady |e| psi" in rows["gamma_zero"]["default_study_bounds"]["failed"][0]
+    undisturbed = rows["gamma_zero"]["figures"]["undisturbed"]  # one run a case: exact
     assert undisturbed["detected"] and "steady_error" in undisturbed["by"]
     assert not rows["no_passivity"]["default_study_bounds"]["detected"]
     assert not any(v["detected"] for v in rows["no_passivity"]["figures"].values())

@@ -117,6 +117,11 @@ def transform(fig: Figure, value: float) -> float:
     return math.log(value) if value > 0 else math.nan
 
 
+def untransform(fig: Figure, compared: float) -> float:
+    """A figure back from the value it is compared in (the exp of a ratio figure's log)."""
+    return math.exp(compared) if fig.ratio else compared
+
+
 def shown(fig: Figure, effect: float) -> float:
     """An effect in the unit reports give: % for a ratio figure (from its log ratio)."""
     return 100.0 * math.expm1(effect) if fig.ratio else effect

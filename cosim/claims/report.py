@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from .excitation import TERM_NAMES
-from .figures import FIGURES, shown
+from .figures import FIGURES, shown, untransform
 from .power import PowerCell, PowerScenario, cell_summary
 from .verdicts import Verdict
 from .weakenings import Change
@@ -103,9 +103,7 @@ def write_power(cells: list[PowerCell], bounds: dict[str, dict[str, Any]],
 
 def _figure_value(fig, value: float) -> str:
     """A mean figure as a table shows it (a ratio figure's mean log back in its unit)."""
-    if not math.isfinite(value):
-        return "n/a"
-    return f"{math.exp(value):.3g}" if fig.ratio else f"{value:.3g}"
+    return f"{untransform(fig, value):.3g}" if math.isfinite(value) else "n/a"
 
 
 def _write(path: Path, text: str) -> None:

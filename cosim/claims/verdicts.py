@@ -19,7 +19,7 @@ import numpy as np
 from cosim.scenarios.scenario import Scenario, load_scenario
 from cosim.stats.inference import Decision, Effect, decide
 
-from .figures import Figure, shown, transform
+from .figures import Figure, shown, transform, untransform
 from .plan import ArmKey, Planner
 from .run import RunRecord
 from .spec import Claim
@@ -36,6 +36,8 @@ class Verdict:
     floor: float
     """In the figure's comparison unit (log for ratio figures)."""
     claimed_mean: float
+    """The claimed arms' mean figure in its comparison unit (log for a ratio figure; with
+    plant draws, the mean degradation); claims.json gives it in the figure's unit."""
     other_mean: float
     reason: str
 
@@ -51,8 +53,11 @@ class Verdict:
                 "ci_high": shown(fig, d.high), "unit": fig.unit, "floor": shown(fig, self.floor),
                 "confidence": d.confidence, "p_adjusted": d.p_adjusted,
                 "verdict": self.verdict, "reason": self.reason, "pairs": d.pairs,
-                "tunings_pairings": d.groups, "claimed_mean": self.claimed_mean,
-                "other_mean": self.other_mean,
+                "tunings_pairings": d.groups,
+                "claimed_mean": untransform(fig, self.claimed_mean) if not self.claim.draws
+                else self.claimed_mean,
+                "other_mean": untransform(fig, self.other_mean) if not self.claim.draws
+                else self.other_mean,
                 "per_tuning": [{"effect": shown(fig, m), "ci_low": shown(fig, lo),
                                 "ci_high": shown(fig, hi)} for m, lo, hi in d.per_group]}
 
