@@ -10,7 +10,7 @@ import pytest
 
 from cosim.hil.process import EmulatorProcess
 from fmu_src.device import protocol
-from fmu_src.device.udp import parse_address, query_status
+from fmu_src.device.udp import EmulatorBackend, parse_address, query_status
 
 from fmu_helpers import SCHEDULING_SLACK, WATCHDOG, emulator_token, trust
 
@@ -330,3 +330,29 @@ def test_an_emulator_started_by_hand_keeps_its_secret_private(tmp_path):
         proc.wait(timeout=30)
         proc.stdout.close()
     assert proc.returncode == 0 and not path.exists()
+
+
+def test_a_client_not_scheduled_for_a_while_has_not_lost_its_device(emulator):
+    """Contact is lost after the watchdog's time of asking unanswered, not of silence: a
+    client the machine did not run for three watchdogs (an FMU host starved between opening
+    the device and its first step) gets its answer, and the emulator's own watchdog had the
+    motors at 0 V meanwhile."""
+    backend = EmulatorBackend(emulator.address, WATCHDOG, 24.0, token=emulator_token())
+    backend.open()
+    try:
+        time.sleep(3 * WATCHDOG)
+        backend.reply_timeout = 1e-6  # the first exchanges go unanswered in time
+        for _ in range(3):
+            assert backend.exchange(1.0, 1.0) is None
+    finally:
+        backend.safe_stop()
+
+
+def test_the_emulator_does_not_overwrite_a_log(tmp_path, capsys):
+    from cosim.cli import main
+    log = tmp_path / "unit.csv"
+    log.write_text("a lab's run\n")
+    assert main(["emulator", "--port", "0", "--log", str(log)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: --log ") and "exists" in err and len(err.splitlines()) == 1
+    assert log.read_text() == "a lab's run\n"

@@ -1,7 +1,6 @@
 """Command line: ``python -m cosim [COMMAND]``.
 
-One module per command in this package (``run``, ``study``, ``margins``, ``tune``, ``compare``,
-``claims``, ``gap``, ``linear``, ``replay``, ``emulator``, ``export_ssp``, ``build``), each with a ``register(subparsers)`` that adds its
+One module per command in this package, each with a ``register(subparsers)`` that adds its
 parser and sets its handler; :data:`COMMANDS` lists them in the order ``--help`` shows.
 """
 from __future__ import annotations
@@ -15,11 +14,11 @@ import traceback
 
 from cosim.exceptions import BuildError, ConfigError, FMUError, ParameterError
 
-from . import (build, claims, compare, emulator, export_ssp, gap, linear, margins, replay, run,
-               study, tune)
+from . import (build, claims, compare, emulator, export_ssp, gap, identify, linear, margins,
+               replay, run, study, tune)
 
-COMMANDS = (build, run, study, margins, tune, compare, claims, gap, linear, replay, emulator,
-            export_ssp)
+COMMANDS = (build, run, study, margins, tune, compare, claims, gap, linear, replay, identify,
+            emulator, export_ssp)
 USER_ERRORS = (BuildError, ConfigError, FMUError, ParameterError, OSError)
 
 

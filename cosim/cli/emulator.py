@@ -7,8 +7,10 @@ import signal
 import sys
 from pathlib import Path
 
+import cosim
 from cosim.exceptions import ConfigError
 from cosim.hil.emulator import LOOPBACK, Emulator, EmulatorConfig
+from cosim.logs.emulator_log import EmulatorLog
 from fmu_src.device.udp import TOKEN_ENV, token_path
 
 
@@ -48,6 +50,9 @@ def register(subparsers) -> None:
                    help="fault: stop answering after this many s")
     p.add_argument("--duration", type=float, default=math.inf, help="exit after this many s")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise and fault draws")
+    p.add_argument("--log", type=Path, metavar="FILE",
+                   help="write what the model applied and measured, from the first command "
+                        "on, as a hardware log (docs/twin.md); refused if FILE exists")
     p.add_argument("--parent-pid", type=int, default=0,
                    help="exit when the process of this id is no longer the parent")
     p.set_defaults(handler=emulator_command)
@@ -65,6 +70,13 @@ def emulator_command(args) -> int:
                             args.delay, args.silent_after, args.duration, args.seed,
                             args.parent_pid, args.allow_remote, token)
     emulator = Emulator(config)
+    if args.log is not None:
+        emulator.recorder = EmulatorLog(args.log, [
+            f"producer: ipbsmc-aero2 {cosim.__version__}, python -m cosim emulator "
+            f"(format: docs/twin.md)",
+            f"plant: the emulator, parameter set {config.preset}, {config.rate:g} Hz",
+            "columns: Vp, Vy: the voltages the model was driven by (after the emulator's "
+            "clamp and watchdog); theta, psi: the encoders; t: the model's clock"])
     host, port = emulator.address
     secret = "given by the process that started it"
     if not given:  # started by hand: the secret goes where only this user can read it

@@ -35,6 +35,7 @@ import socket
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from cosim.exceptions import ConfigError
 from fmu_src.device import protocol
@@ -140,12 +141,25 @@ class EmulatorStats:
     status_requests: int = 0
 
 
+class TickRecorder(Protocol):
+    """What :class:`Emulator` tells an observer of its model (``--log``:
+    :class:`cosim.logs.emulator_log.EmulatorLog`)."""
+
+    def add(self, t: float, vp: float, vy: float, pitch_counts: int, yaw_counts: int) -> None:
+        """One tick from the first accepted command on: model time s, the voltages driving
+        the model over the tick V, the encoders at t as the protocol reports them."""
+
+    def close(self) -> None:
+        """The emulator stops."""
+
+
 class Emulator:
     """The virtual Aero 2. :meth:`serve` runs until :meth:`stop` (or a signal)."""
 
-    def __init__(self, config: EmulatorConfig) -> None:
+    def __init__(self, config: EmulatorConfig, recorder: TickRecorder | None = None) -> None:
         config.check()
         self.config = config
+        self.recorder = recorder
         try:
             params = load_parameter_set(config.preset)
         except ValueError as exc:
@@ -204,6 +218,8 @@ class Emulator:
                 self._tripped.add(s.address)
             self.session = _Session()
         vp, vy = self.session.applied
+        if self.recorder is not None and self.stats.accepted:
+            self.recorder.add(self.model_time, vp, vy, self._sample[0], self._sample[1])
         self.state = self.unit.step(self.state, self.model_time, dt, vp, vy, 0.0, 0.0)
         self._sample = self._measure(self.model_time + dt)
 
@@ -358,6 +374,8 @@ class Emulator:
         finally:
             self.session = _Session()
             self.sock.close()
+            if self.recorder is not None:
+                self.recorder.close()
 
     def stop(self, *_args) -> None:
         """Ask :meth:`serve` to return (safe from a signal handler)."""

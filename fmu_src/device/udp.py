@@ -112,6 +112,11 @@ class EmulatorBackend(Backend):
         self._sock: socket.socket | None = None
         self._seq = 0
         self._last_reply = 0.0
+        self._unanswered_since: float | None = None
+        """When the first exchange since the last reply was sent (None: the last one was
+        answered). Contact is lost after ``watchdog_timeout`` s of asking unanswered, not of
+        silence: a process the machine did not schedule for a while has not lost its
+        device (the emulator's own watchdog has stopped the motors meanwhile)."""
         self._round_trip = float("nan")
 
     def open(self) -> None:
@@ -124,6 +129,7 @@ class EmulatorBackend(Backend):
         self._seq = 0
         self.stats = type(self.stats)()
         self._last_reply = time.perf_counter()
+        self._unanswered_since = None
         # The first command carries the encoder reset; repeat it until the emulator answers.
         deadline = self._last_reply + self.watchdog_timeout
         while True:
@@ -156,13 +162,18 @@ class EmulatorBackend(Backend):
             Vp, Vy = clamp_voltage(Vp, self.v_max), clamp_voltage(Vy, self.v_max)
         else:
             Vp = Vy = 0.0
+        asked = time.perf_counter()
         reading = self._send_and_wait(Vp, Vy, enable, False, self.reply_timeout)
         if reading is None:
             self.stats.lost += 1
-            silent = time.perf_counter() - self._last_reply
+            if self._unanswered_since is None:
+                self._unanswered_since = asked
+            silent = time.perf_counter() - self._unanswered_since
             if silent > self.watchdog_timeout:
                 raise DeviceError(f"lost contact with the emulator at {self.host}:{self.port}: "
                                   f"no reply for {silent:.3f} s (watchdog {self.watchdog_timeout:g} s)")
+        else:
+            self._unanswered_since = None
         return reading
 
     def _send_and_wait(self, Vp: float, Vy: float, enable: bool, zero: bool,
