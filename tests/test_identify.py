@@ -94,6 +94,8 @@ def test_the_emulators_log_is_identified_back(emulator_log, tmp_path, capsys):
     # At the true parameters only the encoders' rounding is left: 1/sqrt(12) of a count.
     for axis in ("theta", "psi"):
         assert 0.2 < report["residual_rms_counts"][axis] < 0.5, report["residual_rms_counts"]
+    fs = report["parameters"]["Fs_yaw"]  # static friction is fitted above the Coulomb level
+    assert fs["bounds"][0] == pytest.approx(report["parameters"]["Fc_yaw"]["value"])
     out = capsys.readouterr().out
     assert "std error" in out and "identified.toml" in out
     # The result is a parameter set every command takes.

@@ -11,7 +11,7 @@ from pathlib import Path
 from cosim.exceptions import ConfigError
 from cosim.report.metrics import METRIC_NAMES
 from cosim.studies.engine import make_engine
-from cosim.studies.results import ResultsTable, check_table_free
+from cosim.studies.results import ResultsTable, check_same_plan, check_table_free
 from cosim.studies.study import RunBar, execute
 from cosim.studies.worker import RunOutcome
 
@@ -37,11 +37,8 @@ def open_table(plan: Plan, out: Path, resume: bool) -> tuple[ResultsTable, set[i
     out.mkdir(parents=True, exist_ok=True)
     table_path, plan_path = out / "runs.csv", out / PLAN_FILE
     fingerprint = plan.fingerprint()
-    if resume and plan_path.is_file():
-        earlier = json.loads(plan_path.read_text(encoding="utf-8")).get("fingerprint")
-        if earlier != fingerprint:
-            raise ConfigError(f"{plan_path}: the claims study on disk planned other runs (other "
-                              f"claims, options, scenarios or FMUs): use another --out")
+    check_same_plan(plan_path, fingerprint, resume, "the claims study on disk planned other "
+                    "runs (other claims, options, scenarios or FMUs)")
     check_table_free(table_path, resume)
     table = ResultsTable(table_path, [], resume=resume, extra=EXTRA_COLUMNS)
     labels = {t.run_id: arm.key.label for arm in plan.arms.values() for t in arm.tasks}

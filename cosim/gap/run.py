@@ -11,7 +11,7 @@ from pathlib import Path
 from cosim.exceptions import ConfigError
 from cosim.report.metrics import METRIC_NAMES
 from cosim.studies.engine import Engine
-from cosim.studies.results import ResultsTable, check_table_free
+from cosim.studies.results import ResultsTable, check_same_plan, check_table_free
 from cosim.studies.study import RunBar, execute
 
 from .figures import Figures, figures_of
@@ -30,11 +30,8 @@ class GapRuns:
         out.mkdir(parents=True, exist_ok=True)
         table_path, plan_path = out / "runs.csv", out / PLAN_FILE
         fingerprint = plan.fingerprint()
-        if resume and plan_path.is_file():
-            earlier = json.loads(plan_path.read_text(encoding="utf-8")).get("fingerprint")
-            if earlier != fingerprint:
-                raise ConfigError(f"{plan_path}: the gap study on disk planned other runs (other "
-                                  f"terms, budget, scenarios or FMUs): use another --out")
+        check_same_plan(plan_path, fingerprint, resume, "the gap study on disk planned other "
+                        "runs (other terms, budget, scenarios or FMUs)")
         check_table_free(table_path, resume)
         self.table = ResultsTable(table_path, plan.names, resume=resume, extra=EXTRA_COLUMNS)
         plan_path.write_text(json.dumps({"fingerprint": fingerprint,

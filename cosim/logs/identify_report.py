@@ -25,7 +25,7 @@ def fit_summary(fit: Fit, log: Log) -> dict[str, Any]:
         "log": str(log.path), "samples": len(log.t), "duration_s": log.duration,
         "parameters": {n: {"value": fit.values[n], "standard_error": fit.standard_errors[n],
                            "unit": FREE[n].unit, "start": fit.start[n],
-                           "bounds": [FREE[n].lower, FREE[n].upper],
+                           "bounds": _bounds(fit, n),
                            "most_correlated_with": {"name": fit.correlations[n][0],
                                                     "correlation": fit.correlations[n][1]}}
                        for n in fit.names},
@@ -34,6 +34,15 @@ def fit_summary(fit: Fit, log: Log) -> dict[str, Any]:
         "segments": fit.segments, "sim_step_s": fit.sim_step, "evaluations": fit.evaluations,
         "message": fit.message, "notes": fit.notes, "start_set": START_SET,
         "sensors_from": SENSOR_SET}
+
+
+def _bounds(fit: Fit, name: str) -> list[float]:
+    """The range the fit kept ``name`` in: static friction's is from its Coulomb level up
+    (the fit moves the excess Fs - Fc)."""
+    if name.startswith("Fs_"):
+        coulomb = getattr(fit.params, f"Fc_{name[3:]}")
+        return [coulomb, coulomb + FREE[name].upper]
+    return [FREE[name].lower, FREE[name].upper]
 
 
 def write_fit(fit: Fit, log: Log, out: Path) -> tuple[Path, Path]:

@@ -50,6 +50,15 @@ def check_table_free(path: Path, resume: bool, resumable: bool = True) -> None:
                           + (" or --resume to complete it" if resumable else ""))
 
 
+def check_same_plan(plan_path: Path, fingerprint: str, resume: bool, other: str) -> None:
+    """Resuming into a folder whose plan file (``{"fingerprint": ...}``) records another
+    plan is a :class:`ConfigError`: ``other`` says what the runs on disk were planned with."""
+    if resume and plan_path.is_file():
+        earlier = json.loads(plan_path.read_text(encoding="utf-8")).get("fingerprint")
+        if earlier != fingerprint:
+            raise ConfigError(f"{plan_path}: {other}: use another --out")
+
+
 class ResultsTable:
     """``runs.csv`` of a study, opened for appending."""
 
