@@ -36,7 +36,7 @@ Timing = tuple[float, float | None]
 """(whole run, stepping alone or None), seconds."""
 _KEEP_ALIVE: list = []
 """libcosim executions and FMPy instances: pythonfmu libraries are never freed while other
-pythonfmu instances live (shared/notes/fmi-toolchain.md); they go with the process."""
+pythonfmu instances live (docs/native-tools.md); they go with the process."""
 
 
 def time_master(scenario: Scenario, fmu_dir: Path, loop: str, algorithm: str) -> Timing:

@@ -2,10 +2,17 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
 from pathlib import Path
 
 import pytest
+
+# A suite started in the background by a shell without job control inherits SIGINT ignored
+# (POSIX), and so would every process it starts: the tests that interrupt a run with it
+# would see nothing. Give it its default back (a caught signal is default again after exec).
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 # The helpers module lives next to the tests (tests/ is not a package).
 sys.path.insert(0, str(Path(__file__).parent))

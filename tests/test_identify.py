@@ -18,6 +18,7 @@ import pytest
 from cosim.cli import main
 from cosim.hil.process import EmulatorProcess
 from cosim.logs.format import read_log, write_log
+from cosim.logs.free import FREE, START_SET
 from cosim.logs.identify import check_log, parse_names
 from cosim.scenarios.scenario import SCENARIO_DIR
 from cosim.exceptions import ConfigError
@@ -26,17 +27,22 @@ from fmu_src.parameters import load_parameter_set
 
 from fmu_helpers import trust
 
-HIDDEN = {"K_sp": 0.0112, "Kpp": 0.0035, "Kyy": 0.0055, "Dy": 0.0025, "Fs_yaw": 0.0075,
-          "tau_rotor": 0.19, "delay_command": 0.004}
-"""The emulated unit's values that differ from aero2_hifi (the identifier starts from aero2:
-K_sp x1.5, the thrust gains -10 / +9 %, yaw damping +30 %, static friction -15 %, a slower
-rotor and two samples of delay)."""
+HIDDEN = {"K_sp": 0.0112, "Kpp": 0.0035, "Kpy": 0.0012, "Kyp": -0.0035, "Kyy": 0.0055,
+          "Dp": 0.0024, "Dy": 0.0025, "Fc_yaw": 0.0035, "Fs_yaw": 0.0075, "tau_rotor": 0.19,
+          "delay_command": 0.008}
+"""The emulated unit: aero2_hifi with every parameter the identifier fits by default moved
+beyond its tolerance from where the fit starts (the aero2 set, or a typical size where
+aero2 has the effect off): K_sp x1.5, the four thrust gains by 9-12 %, the dampings by
++20 / +30 %, the yaw friction +17 % (sliding, from the start's 0.003) and -17 % (static,
+from 0.009), a slower rotor (0.19 s against 0.165) and four samples of delay (8 ms against
+the start's 4)."""
 TOLERANCE = {"K_sp": 0.03, "Kpp": 0.03, "Kpy": 0.05, "Kyp": 0.03, "Kyy": 0.03, "Dp": 0.15,
              "Dy": 0.10, "Fc_yaw": 0.05, "Fs_yaw": 0.05, "tau_rotor": 0.05,
-             "delay_command": 0.002}
-"""Relative error allowed on each default parameter (the delay: absolute, s, one sample).
-Measured on this log: every gain within 1.3 %, Dp 4.6 %, Dy 0.7 %, friction 0.4 %, the
-rotor lag 0.7 %, the delay 0.6 ms; with one count of noise on the angles, docs/twin.md."""
+             "delay_command": 0.003}
+"""Relative error allowed on each default parameter (the delay: absolute, s, a sample and a
+half: 12 s pins it no better, its standard error about 2.5 ms, correlated with the rotor
+lag).
+Measured on this log in docs/twin.md, with and without a count of noise on the angles."""
 WATCHDOG = 0.5
 """s, the emulator's and the slave's: as the fault tests' relaxed one, so that a starved
 scheduler on a loaded machine (the emulator unscheduled for 0.1 s) does not stop the run
@@ -47,6 +53,16 @@ NOISY_FACTOR = 2.0
 
 def truth() -> dict[str, float]:
     return load_parameter_set("aero2_hifi").with_values(**HIDDEN).as_dict()
+
+
+def test_every_fitted_parameter_starts_beyond_its_tolerance():
+    """So that a fit that moved nothing fails the recovery."""
+    true, start = truth(), load_parameter_set(START_SET).as_dict()
+    for name, tolerance in TOLERANCE.items():
+        begin = start[name] or FREE[name].typical
+        error = abs(begin - true[name]) if name == "delay_command" else \
+            abs(begin / true[name] - 1.0)
+        assert error > tolerance, (name, begin, true[name])
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,17 @@ from cosim.ssp.export import REFERENCE_FIELDS, exportable, internal_reference_va
 from fmu_src.reference import Ramp, Reference, Sinusoid, Step
 from fmu_src.simulation import ClosedLoopCase, simulate_closed_loop
 
-SHIPPED = sorted(SCENARIO_DIR.glob("*.toml"))
+COMPOSITE = ("sinusoids", "steps", "ramps", "prefilter_omega")
+
+
+def _plain(path: Path) -> bool:
+    """A shipped scenario whose references are the plain form (one sinusoid an axis)."""
+    raw = tomllib.loads(path.read_text(encoding="utf-8")).get("reference", {})
+    return not any(key in table for table in raw.values() for key in COMPOSITE)
+
+
+SHIPPED = [p for p in sorted(SCENARIO_DIR.glob("*.toml")) if _plain(p)]
+"""The shipped scenarios of the plain form (identify_excitation's multisines are composite)."""
 UNDISTURBED = SCENARIO_DIR / "undisturbed.toml"
 _SECTION = re.compile(r"^\[reference\.(theta|psi)\][^\n]*\n(?:(?!\[)[^\n]*\n)*", re.MULTILINE)
 
