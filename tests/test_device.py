@@ -56,6 +56,15 @@ def test_every_malformed_packet_is_rejected_with_its_reason(packet, reason):
     assert info.value.reason == reason
 
 
+def test_a_status_nested_too_deep_is_rejected_not_raised():
+    """1,000 '[' is valid in length, past the JSON parser's recursion: a ProtocolError like
+    any malformed status, never a RecursionError out of the client."""
+    packet = protocol._pack(protocol.STATUS, 1, b"[" * 1000)
+    with pytest.raises(protocol.ProtocolError) as info:
+        protocol.decode(packet)
+    assert info.value.reason == "type"
+
+
 def test_counts_to_radians():
     """Pitch 2880 and yaw 4096 counts per revolution; rates in counts/s."""
     reading = SensorReading(720, 1024, 2880.0, -4096.0)

@@ -9,6 +9,7 @@ import pytest
 from cosim.cli import main
 from cosim.exceptions import ConfigError
 from cosim.master.system import DEFAULT_SYSTEM, load_system
+from cosim.report.run_folder import LOCK_FILE
 from cosim.scenarios.scenario import SCENARIO_DIR
 from cosim.studies.file import load_study
 
@@ -44,6 +45,8 @@ def _refused(capsys, argv: list[str], *needles: str) -> str:
     ("verify_undisturbed", "[plant]", "[plant]\nmax_substep = 1e-300", "max_substep"),
     ("verify_undisturbed", "[plant]", "[plant]\ncounts_pitch = 4294967296", "counts_pitch"),
     ("verify_undisturbed", "[plant]", "[plant]\ntheta_0 = 1e308", "theta_0"),
+    # a controller's name mistyped would drop the [controller] gains from the run unsaid
+    ("undisturbed", 'gains_for = "IPBSMC"', 'gains_for = "IPBSMc"', "nearest is 'IPBSMC'"),
 ])
 def test_bad_scenario_values_are_refused(fmu_dir, tmp_path, capsys, name, old, new, needle):
     scenario = _copy(tmp_path, name, old, new)
@@ -53,7 +56,7 @@ def test_bad_scenario_values_are_refused(fmu_dir, tmp_path, capsys, name, old, n
     assert not list(out.rglob("results.csv"))
 
 
-@pytest.mark.parametrize("step", ["inf", "100", "1e-9"])
+@pytest.mark.parametrize("step", ["inf", "100", "1e-9", "0.7"])
 def test_bad_step_option_is_refused(fmu_dir, tmp_path, capsys, step):
     """The line names the option, not the scenario file's own step."""
     _refused(capsys, ["run", "--scenario", "verify_undisturbed", "--step", step, "--fmu-dir",
@@ -155,7 +158,7 @@ def test_an_earlier_runs_files_are_gone_before_a_run_that_fails(fmu_dir, tmp_pat
                      'method = "kalman"\nKyp = 0.0\nKyy = 0.0')
     _refused(capsys, ["run", "--scenario", str(scenario), "--fmu-dir", str(fmu_dir), "--out",
                       str(out.parent), "--no-progress"], "unstable")
-    assert sorted(p.name for p in out.iterdir()) == []
+    assert sorted(p.name for p in out.iterdir()) == [LOCK_FILE]  # what the run claimed it by
 
 
 def test_an_unwritable_out_is_found_before_the_first_step(fmu_dir, tmp_path, capsys):
@@ -188,3 +191,12 @@ def test_another_estimator_on_the_two_fmu_system_is_refused(fmu_dir, tmp_path, c
     _refused(capsys, ["run", "--scenario", str(path), "--system", DIRECT, "--fmu-dir",
                       str(fmu_dir), "--out", str(tmp_path / "out"), "--no-plots"],
              "table [estimator]", "has no estimator component")
+
+
+@pytest.mark.parametrize("value", ["abc", "0", "-5", "1e3"])
+def test_a_bad_max_steps_variable_is_one_line(fmu_dir, tmp_path, capsys, monkeypatch, value):
+    """$COSIM_MAX_STEPS is read when a scenario is checked: a bad value names the variable
+    (it was a ValueError traceback at import)."""
+    monkeypatch.setenv("COSIM_MAX_STEPS", value)
+    _refused(capsys, ["run", "--scenario", "verify_undisturbed", "--fmu-dir", str(fmu_dir),
+                      "--out", str(tmp_path), "--no-progress"], "$COSIM_MAX_STEPS", repr(value))

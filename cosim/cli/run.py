@@ -20,7 +20,8 @@ from cosim.master.native.loop import LOOPS
 from cosim.master.results_file import replace_atomically
 from cosim.master.runner import run_scenario
 from cosim.master.system import DEFAULT_SYSTEM, load_system
-from cosim.report.summary import RunFiles, comparison_table, prepare_out_dir
+from cosim.report.run_folder import RunFolder
+from cosim.report.summary import RunFiles, comparison_table
 from cosim.scenarios.presets import PRESETS, preset_variants
 from cosim.scenarios.scenario import apply_gains, load_scenario, shipped_scenarios
 from cosim.studies.study import calibrate_noise
@@ -144,32 +145,14 @@ def run_cases(names: list[str], args, ran: dict | None = None) -> int:
             if warning:
                 print(f"WARNING: {warning}", file=sys.stderr)
             out_dir = args.out / label  # <out>/<scenario>/, for run and the default job alike
-            try:  # writable, and no earlier run's files left in it
-                prepare_out_dir(out_dir)
+            try:  # writable, claimed for this run, and no earlier run's files left in it
+                folder = RunFolder(out_dir).claim()
             except OSError as exc:
                 raise ConfigError(f"--out {args.out}: cannot write the run's folder {out_dir}: "
                                   f"{exc.strerror or exc}") from None
-            files = RunFiles(out_dir, variant, plots=not args.no_plots)
-            sinks = files.sinks
-            if args.log is not None:
-                sinks = [*sinks, LogSink(log_path(args.log, label, several), variant, spec,
-                                         controller, device_description(spec, args.fmu_dir, hil))]
-            interrupted = False
-            try:  # the steps go to out_dir as they are recorded; memory stays flat
-                result = run_scenario(variant, spec, args.fmu_dir, progress=not args.no_progress,
-                                      algorithm=args.algorithm, hil=hil, loop=args.loop,
-                                      sinks=sinks, keep_columns=False)
-            except RunInterrupted as stop:  # Ctrl-C: this run's steps are written; no more runs
-                result, interrupted = stop.result, True
-            if warning:
-                result.notes.append(warning)
-            hil_notes = hil_warnings(result.hil) if result.hil is not None else []
-            result.notes.extend(hil_notes)
-            loop_note = _python_loop_note(args.loop, result)
-            if loop_note:
-                result.notes.append(loop_note)
-                print(f"note: {loop_note}", file=sys.stderr)
-            summary = files.finish(result, plots=not interrupted, lyapunov=args.plot_lyapunov)
+            with folder:
+                result, summary, interrupted = _run_in(out_dir, label, variant, warning, spec,
+                                                       controller, hil, args, several)
             summaries[label if len(variants) > 1 else variant.name] = summary
             if ran is not None:
                 ran[label] = (variant, summary)
@@ -179,8 +162,8 @@ def run_cases(names: list[str], args, ran: dict | None = None) -> int:
                   if rtf else f"{label}: {result.status} -> {out_dir}")
             if result.hil is not None:
                 print(format_hil_report(result.hil))
-            for note in hil_notes:
-                print(f"WARNING: {note}", file=sys.stderr)
+                for note in hil_warnings(result.hil):
+                    print(f"WARNING: {note}", file=sys.stderr)
             if not result.complete:
                 print(f"error: run {label} stopped: {result.error}; the steps before it are in "
                       f"{out_dir / 'results.csv'} (marked incomplete)", file=sys.stderr)
@@ -190,6 +173,33 @@ def run_cases(names: list[str], args, ran: dict | None = None) -> int:
     print()
     print(comparison_table(summaries))
     return 1 if failed else 0
+
+
+def _run_in(out_dir, label, variant, warning, spec, controller, hil, args, several):
+    """One run into its claimed folder: the result, its summary, and whether Ctrl-C ended
+    it."""
+    files = RunFiles(out_dir, variant, plots=not args.no_plots)
+    sinks = files.sinks
+    if args.log is not None:
+        sinks = [*sinks, LogSink(log_path(args.log, label, several), variant, spec,
+                                 controller, device_description(spec, args.fmu_dir, hil))]
+    interrupted = False
+    try:  # the steps go to out_dir as they are recorded; memory stays flat
+        result = run_scenario(variant, spec, args.fmu_dir, progress=not args.no_progress,
+                              algorithm=args.algorithm, hil=hil, loop=args.loop,
+                              sinks=sinks, keep_columns=False)
+    except RunInterrupted as stop:  # Ctrl-C: this run's steps are written; no more runs
+        result, interrupted = stop.result, True
+    if warning:
+        result.notes.append(warning)
+    hil_notes = hil_warnings(result.hil) if result.hil is not None else []
+    result.notes.extend(hil_notes)
+    loop_note = _python_loop_note(args.loop, result)
+    if loop_note:
+        result.notes.append(loop_note)
+        print(f"note: {loop_note}", file=sys.stderr)
+    summary = files.finish(result, plots=not interrupted, lyapunov=args.plot_lyapunov)
+    return result, summary, interrupted
 
 
 def _python_loop_note(loop: str, result) -> str | None:

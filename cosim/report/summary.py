@@ -9,7 +9,7 @@ from typing import Any
 
 from cosim.hil.report import hil_report_json
 from cosim.master.recording import Layout
-from cosim.master.results_file import ResultFile, ensure_writable_dir, replace_atomically
+from cosim.master.results_file import ResultFile, replace_atomically
 from cosim.master.runner import RunResult
 from cosim.scenarios.scenario import Scenario
 
@@ -93,28 +93,6 @@ def summarize(result: RunResult, metrics: RunMetrics) -> dict[str, Any]:
     }
 
 
-RUN_FILES = ("results.csv", "metrics.json", "hil_report.json", "tracking.png", "errors.png",
-             "voltages.png", "disturbances.png", "sensing.png", "lyapunov.png")
-"""What a run writes into its folder."""
-
-
-def prepare_out_dir(out_dir: Path) -> None:
-    """Before a run: make ``out_dir``, check that it takes files, and remove an earlier
-    run's files from it, so that a run stopped before it writes leaves nothing that could
-    be taken for its own results.
-
-    Raises
-    ------
-    OSError
-        If the folder cannot be made or written (the command line reports it in one line).
-    """
-    ensure_writable_dir(out_dir)
-    for name in RUN_FILES:
-        (out_dir / name).unlink(missing_ok=True)
-        for partial in out_dir.glob(f".{name}.partial-*"):  # left by a killed run
-            partial.unlink(missing_ok=True)
-
-
 HIL_REPORT_EVERY = 2.0
 """s of a device run between two refreshes of its hil_report.json (marked incomplete until
 the run ends), so that a killed HIL run leaves its timing and counters so far."""
@@ -125,7 +103,7 @@ class RunFiles:
     results.csv streamed (:class:`~cosim.master.results_file.ResultFile`), the metrics
     summed, the plots' points kept, and for a device in the loop hil_report.json refreshed
     every :data:`HIL_REPORT_EVERY` s. :meth:`finish` writes the rest once the run is over.
-    Call :func:`prepare_out_dir` first.
+    Enter :class:`~cosim.report.run_folder.RunFolder` first.
     """
 
     def __init__(self, out_dir: Path, scenario: Scenario, plots: bool = True) -> None:

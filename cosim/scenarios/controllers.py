@@ -18,9 +18,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from cosim.exceptions import ConfigError
-from .scenario import Scenario, apply_gains
+from .scenario import CONTROLLER_FMUS, Scenario, apply_gains
 
-CONTROLLERS = ("IPBSMC", "PID", "LQR", "SMC")
+CONTROLLERS = CONTROLLER_FMUS
 VARIANTS = {"IPBSMC_no_passivity": ("IPBSMC", {"passivity_term": False})}
 """Controllers that are another's FMU and gains with some parameters changed."""
 GAINS = ("default", "tuned")

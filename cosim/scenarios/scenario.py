@@ -5,6 +5,7 @@ Every key is checked: an unknown key or a wrong type is an error naming file and
 """
 from __future__ import annotations
 
+import difflib
 import math
 import os
 from dataclasses import dataclass, field, replace
@@ -23,9 +24,25 @@ from fmu_src.reference import Ramp, Reference, Sinusoid, Step
 from fmu_src.simulation import ClosedLoopCase
 
 SCENARIO_DIR = Path(__file__).parent
-MAX_STEPS = int(os.environ.get("COSIM_MAX_STEPS", "1000000"))
-"""Steps a run may have (1,000,000: 2,000 s at 2 ms, about 350 MB of recorded values);
-``COSIM_MAX_STEPS`` raises it."""
+DEFAULT_MAX_STEPS = 1_000_000
+"""Steps a run may have (2,000 s at 2 ms, about 350 MB of recorded values)."""
+
+
+def max_steps() -> int:
+    """The steps a run may have: ``$COSIM_MAX_STEPS`` (a positive integer), else
+    :data:`DEFAULT_MAX_STEPS`; read when a scenario is checked, so that a bad value is one
+    line naming the variable, not an error at import."""
+    text = os.environ.get("COSIM_MAX_STEPS")
+    if text is None:
+        return DEFAULT_MAX_STEPS
+    try:
+        value = int(text.strip())
+    except ValueError:
+        value = 0
+    if not 0 < value < 10 ** 12:
+        raise ConfigError(f"$COSIM_MAX_STEPS {text[:40]!r}: must be a whole number of steps "
+                          f"from 1 to 10^12 (default {DEFAULT_MAX_STEPS:,})")
+    return value
 SIGNALS = ("theta_ref", "psi_ref", "theta_ref_dot", "psi_ref_dot", "theta_ref_ddot",
            "psi_ref_ddot", "dVp", "dVy")
 """Signals a scenario provides to the system (``scenario.<name>`` in connections)."""
@@ -91,9 +108,9 @@ class Scenario:
 
     def check_size(self, where: str | None = None) -> None:
         """Raise :class:`ConfigError` unless the run can be made: a finite positive step no
-        longer than the finite duration, at most :data:`MAX_STEPS` steps (a step is a row of
-        results.csv, about 600 bytes, and costs its time), a noise hold no shorter than the
-        step. Checked when a scenario is read and again before a run; ``where`` names what
+        longer than the finite duration that divides it into whole steps, at most
+        :func:`max_steps` steps (a step is a row of results.csv, about 600 bytes, and costs
+        its time), a noise hold no shorter than the step. Checked when a scenario is read and again before a run; ``where`` names what
         set the values when it was not the scenario file (``--step``, a study file)."""
         where = where or f"{self.source or self.name}"
         if not (0 < self.step < math.inf and 0 < self.duration < math.inf):
@@ -102,10 +119,15 @@ class Scenario:
         if self.step > self.duration:
             raise ConfigError(f"{where}: field 'step' ({self.step}) exceeds 'duration' "
                               f"({self.duration})")
-        if self.duration / self.step > MAX_STEPS:
-            raise ConfigError(f"{where}: {self.duration / self.step:.3g} steps ('duration' / "
-                              f"'step') exceed the limit of {MAX_STEPS:,} (set the environment "
-                              f"variable COSIM_MAX_STEPS to raise it)")
+        steps, limit = self.duration / self.step, max_steps()
+        if steps > limit:
+            raise ConfigError(f"{where}: {steps:.3g} steps ('duration' / 'step') exceed the "
+                              f"limit of {limit:,} (set the environment variable "
+                              f"COSIM_MAX_STEPS to raise it)")
+        if abs(steps - round(steps)) > STEP_FIT * steps:
+            raise ConfigError(f"{where}: 'step' ({self.step:g} s) does not divide 'duration' "
+                              f"({self.duration:g} s) into whole steps ({steps:.6g}): the last "
+                              f"step would end past the duration")
         d = self.disturbance
         if d.enabled and d.sample_time < self.step:
             raise ConfigError(f"{where}: field 'disturbance.sample_time' ({d.sample_time}) is "
@@ -320,6 +342,25 @@ def apply_gains(scenario: Scenario, path: Path) -> Scenario:
                                  plant_values={**scenario.plant_values, **plant})
 
 
+STEP_FIT = 1e-9
+"""How far, relative to their number, ``duration / step`` may be from whole steps (the
+rounding of the two decimal numbers; 30 / 0.002 is 15000.000000000002)."""
+CONTROLLER_FMUS = ("IPBSMC", "PID", "LQR", "SMC")
+"""The project's controller FMUs: what a scenario's ``gains_for`` may name."""
+
+
+def _gains_for(f: Fields) -> str:
+    """``gains_for``: a controller of :data:`CONTROLLER_FMUS` (another name would drop the
+    ``[controller]`` gains from every run without a word)."""
+    name = f.get("gains_for", str, "IPBSMC")
+    if name not in CONTROLLER_FMUS:
+        nearest = difflib.get_close_matches(name.upper(), CONTROLLER_FMUS, n=1, cutoff=0.0)
+        raise ConfigError(f"{f.source}: field 'gains_for' = {name!r} is not a controller of "
+                          f"the project ({', '.join(CONTROLLER_FMUS)}); the nearest is "
+                          f"{nearest[0]!r}")
+    return name
+
+
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """Read a scenario file and check every field.
 
@@ -344,7 +385,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         disturbance=_disturbance(f.table("disturbance")),
         metrics=_metric_windows(f.table("metrics")),
         source=path,
-        controller_for=f.get("gains_for", str, "IPBSMC"),
+        controller_for=_gains_for(f),
         estimator_values=_values(f.table("estimator")),
     )
     reference = f.table("reference")

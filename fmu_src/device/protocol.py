@@ -146,6 +146,7 @@ def decode(packet: bytes) -> tuple[int, int, Any]:
     if kind == STATUS:
         try:
             return kind, seq, json.loads(payload.decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError):
+        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):
+            # RecursionError: JSON nested deeper than the parser goes ('[' x 1000)
             raise ProtocolError("type", "status payload is not JSON") from None
     raise ProtocolError("type", f"unknown packet type {kind}")
