@@ -52,3 +52,20 @@ def test_hil_warnings_name_the_share_and_say_what_lost_means():
     assert WARN_SHARE == 0.01 and hil_warnings({**report, "missed_deadlines": 10}) == []
     text = format_hil_report(report)
     assert "no reply within half a period" in text and "after their exchange had given up" in text
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["run", "--scenario", "undisturbed", "--bogus"], "unrecognized arguments: --bogus"),
+    (["study", "noise_seeds", "--workers", "x"], "--workers: invalid int value: 'x'"),
+    (["nosuchcommand"], "invalid choice: 'nosuchcommand'"),
+    (["run"], "required: --scenario"),
+])
+def test_a_usage_error_is_one_line(capsys, argv, needle):
+    """argparse's errors, like every other: one line and exit 2 (it printed the whole
+    usage first, 4 to 14 lines); the line says where the usage is."""
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: python -m cosim") and needle in err[0]
+    assert "--help" in err[0]

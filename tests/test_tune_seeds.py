@@ -55,7 +55,7 @@ def test_tuning_over_three_optimiser_seeds(fmu_dir, tmp_path, capsys):
     assert first.startswith("# The best of optimiser seeds 4, 5, 6") and f"seed {best}" in first
     assert rest == (out / f"seed_{best}" / "best_gains.toml").read_text()
     header = (out / "seed_5" / "best_gains.toml").read_text()
-    assert f"--optimizer-seeds 3', optimiser seed 5, on scenario 'realistic'" in header
+    assert "--optimizer-seeds 3', optimiser seed 5, on scenario 'realistic'" in header
     assert "J = 1 IAE (+ 1000 (1 + sat) if saturated)" in header
     # Different seeds search differently (their initial Latin hypercubes differ).
     assert len({json.dumps(r["best"], sort_keys=True) for r in per_seed.values()}) > 1
@@ -77,3 +77,16 @@ def test_an_occupied_seed_folder_is_refused_before_any_seed_runs(tmp_path, capsy
     assert main(["tune", str(path), "--optimizer-seeds", "2", "--out", str(tmp_path / "tune")]) == 2
     assert "seed_5/history.csv: a table is already there" in capsys.readouterr().err
     assert not (tmp_path / "tune" / "seed_4").exists()
+
+
+def test_a_tuning_whose_every_run_fails_writes_no_gains(fmu_dir, tmp_path, capsys):
+    """Bounds the controller refuses (a negative surface slope): exit 1 with one line, no
+    best_gains.toml (it used to be written, with lambda_theta = -1, and exit 0)."""
+    path = tmp_path / "short_tune.toml"
+    path.write_text(SHORT_TUNE.replace("{ low = 0.5, high = 12.0 }", "{ low = -2.0, high = -1.0 }"))
+    out = tmp_path / "tune"
+    assert main(["tune", str(path), "--out", str(out), "--fmu-dir", str(fmu_dir), "--no-progress",
+                 "--no-plots", "--workers", "1"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "every one of the 10 evaluations failed" in err[-1] and "history.csv" in err[-1]
+    assert not (out / "best_gains.toml").exists()

@@ -22,9 +22,18 @@ COMMANDS = (build, run, study, margins, tune, compare, claims, gap, linear, repl
 USER_ERRORS = (BuildError, ConfigError, FMUError, ParameterError, OSError)
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line, as every other error of the
+    command line is (argparse prints the whole usage, 4 to 14 lines, first); ``--help``
+    gives the usage. Its subcommands' parsers are of this class too."""
+
+    def error(self, message: str):
+        self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def make_parser() -> argparse.ArgumentParser:
     """The argument parser with every command."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m cosim",
         description="IPBSMC of the Quanser Aero 2 as FMI co-simulation. Without a command: "
                     "build the FMUs if needed and reproduce the paper's simulation study "

@@ -250,6 +250,11 @@ def tune(spec: TuneSpec, out_dir: Path, args: argparse.Namespace) -> int:
         return status
     start_score = evaluator.scores[0]
     best_score, best = evaluator.best
+    if best_score >= FAILED_OBJECTIVE:  # no gains to give: every run failed
+        print(f"error: {spec.source}: every one of the {len(evaluator.scores)} evaluations "
+              f"failed (their errors are in {table.path}): no gains file written; narrow the "
+              f"[parameters] bounds to gains the controller accepts", file=sys.stderr)
+        return 1
     shipped = spec.source.parent.resolve() == STUDY_DIR.resolve()
     command = f"python -m cosim tune {spec.source.stem if shipped else spec.source}"
     if args.optimizer_seeds > 1:
