@@ -230,6 +230,26 @@ def test_export_ssp_command(tmp_path, fmu_dir, capsys):
                      "--fmu-dir", str(fmu_dir)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "disturbance.enabled" in err[0]
+    # The package is replaced whole: a folder, or a file that is not a package, is refused
+    # (notes.txt used to become a zip); an earlier package is replaced; --force replaces any.
+    notes = tmp_path / "notes.txt"
+    notes.write_text("a lab's notes\n")
+    for target, needle in ((tmp_path, "a folder"), (notes, "not an SSP package")):
+        assert cli_main(["export-ssp", "--out", str(target), "--fmu-dir", str(fmu_dir)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0] and "Errno" not in err[0]
+    assert notes.read_text() == "a lab's notes\n"
+    assert cli_main(["export-ssp", "--out", str(out), "--fmu-dir", str(fmu_dir)]) == 0
+    assert cli_main(["export-ssp", "--out", str(notes), "--force", "--fmu-dir", str(fmu_dir)]) == 0
+    assert zipfile.is_zipfile(notes)
+
+
+def test_build_into_a_file_is_one_line(tmp_path, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    assert cli_main(["build", "--out", str(blocker)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "a file, not a folder" in err[0] and "Errno" not in err[0]
 
 
 # --- FMPy: fmpy.ssp and the container -----------------------------------------------------

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from cosim.exceptions import ConfigError
 from cosim.fmus.build import DEFAULT_FMU_DIR, FMUS, build_all
 
 
@@ -20,6 +21,8 @@ def register(subparsers) -> None:
 
 def build_command(args) -> int:
     """``python -m cosim build``."""
+    if args.out.exists() and not args.out.is_dir():
+        raise ConfigError(f"--out {args.out}: a file, not a folder: the FMUs go into a folder")
     for name, path in build_all(args.out, tuple(args.names) or None).items():
         print(f"built {name}: {path}")
     return 0

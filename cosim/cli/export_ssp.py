@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import argparse
+import zipfile
 from pathlib import Path
 
+from cosim.exceptions import ConfigError
 from cosim.fmus.build import DEFAULT_FMU_DIR
 from cosim.fmus.lookup import model_identifier
 from cosim.master.system import DEFAULT_SYSTEM, load_system
@@ -23,7 +25,11 @@ def register(subparsers) -> None:
     parser.add_argument("--scenario", default="undisturbed",
                         help=f"a shipped scenario name ({', '.join(shipped_scenarios())}) or a "
                              ".toml file (default: undisturbed)")
-    parser.add_argument("--out", type=Path, required=True, help="the .ssp file to write")
+    parser.add_argument("--out", type=Path, required=True,
+                        help="the .ssp file to write (an existing file is replaced only if it "
+                             "is an SSP package, or with --force)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace --out even if it is not an SSP package")
     parser.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR,
                         help="where the project's FMUs are built and found "
                              f"(default: ./{DEFAULT_FMU_DIR})")
@@ -32,8 +38,27 @@ def register(subparsers) -> None:
     parser.set_defaults(handler=export_ssp_command)
 
 
+def check_target(path: Path, force: bool) -> None:
+    """Refuse, in one line, an ``--out`` that is a folder, or an existing file that is not
+    an SSP package (a zip with SystemStructure.ssd) unless ``force``: the export replaces
+    the file whole."""
+    if path.is_dir():
+        raise ConfigError(f"--out {path}: a folder; give the .ssp file to write "
+                          f"(e.g. --out {path / 'system.ssp'})")
+    if path.exists() and not force:
+        try:
+            with zipfile.ZipFile(path) as package:
+                ssp = "SystemStructure.ssd" in package.namelist()
+        except (zipfile.BadZipFile, OSError):
+            ssp = False
+        if not ssp:
+            raise ConfigError(f"--out {path}: exists and is not an SSP package; the export "
+                              f"would replace it: give another path, or --force")
+
+
 def export_ssp_command(args: argparse.Namespace) -> int:
     """``python -m cosim export-ssp``."""
+    check_target(args.out, args.force)
     spec = load_system(args.system)
     scenario = load_scenario(args.scenario).for_controller(
         model_identifier(spec.components[spec.controller], args.fmu_dir))
