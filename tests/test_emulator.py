@@ -3,6 +3,7 @@ kind of bad datagram (dropped, counted, never moving a motor or stopping the emu
 from __future__ import annotations
 
 import math
+import os
 import socket
 import time
 
@@ -356,3 +357,36 @@ def test_the_emulator_does_not_overwrite_a_log(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: --log ") and "exists" in err and len(err.splitlines()) == 1
     assert log.read_text() == "a lab's run\n"
+
+
+def test_an_emulator_started_by_hand_removes_token_files_of_killed_ones(tmp_path, monkeypatch):
+    """A token file says which process wrote it; one whose writer is gone (SIGKILL leaves
+    it) is removed when the next emulator starts by hand, a live one's is kept."""
+    import subprocess
+    import sys
+
+    from fmu_src.device.udp import TOKEN_ENV, find_token
+
+    monkeypatch.setenv("COSIM_CACHE_DIR", str(tmp_path))
+    monkeypatch.delenv(TOKEN_ENV, raising=False)
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    stale, live = tmp_path / "emulator-1.token", tmp_path / "emulator-2.token"
+    stale.write_text(f"{'00' * protocol.TOKEN_SIZE}\npid {gone.pid}\n")
+    live.write_text(f"{'11' * protocol.TOKEN_SIZE}\npid {os.getpid()}\n")
+    env = {k: v for k, v in os.environ.items() if k != TOKEN_ENV}
+    emulator = subprocess.Popen([sys.executable, "-m", "cosim", "emulator", "--port", "0",
+                                 "--parent-pid", str(os.getpid())],
+                                stdout=subprocess.PIPE, text=True, env=env)
+    try:
+        line = emulator.stdout.readline()
+        assert line.startswith("emulator listening on "), line
+        address = line.split()[3]
+        assert not stale.exists() and live.exists()
+        own = tmp_path / f"emulator-{parse_address(address)[1]}.token"
+        assert own.read_text().splitlines()[1] == f"pid {emulator.pid}"
+        assert len(find_token(address)) == protocol.TOKEN_SIZE  # the first line, the secret
+    finally:
+        emulator.terminate()
+        emulator.wait(timeout=30)
+        emulator.stdout.close()

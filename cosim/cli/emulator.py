@@ -11,7 +11,7 @@ import cosim
 from cosim.exceptions import ConfigError
 from cosim.hil.emulator import LOOPBACK, Emulator, EmulatorConfig
 from cosim.logs.emulator_log import EmulatorLog
-from fmu_src.device.udp import TOKEN_ENV, token_path
+from fmu_src.device.udp import TOKEN_ENV, remove_stale_tokens, token_path, token_text
 
 
 def write_private(path: Path, text: str) -> None:
@@ -80,8 +80,9 @@ def emulator_command(args) -> int:
     host, port = emulator.address
     secret = "given by the process that started it"
     if not given:  # started by hand: the secret goes where only this user can read it
+        remove_stale_tokens()
         path = token_path(port)
-        write_private(path, emulator.token.hex() + "\n")
+        write_private(path, token_text(emulator.token))
         secret = f"in {path}"
     if host not in LOOPBACK:
         print(f"WARNING: the emulator listens on {host}, not loopback (--allow-remote)",

@@ -37,6 +37,43 @@ def token_path(port: int) -> Path:
     return cache_dir() / f"emulator-{port}.token"
 
 
+def token_text(secret: bytes) -> str:
+    """A token file's content: the secret in hex, then the pid of the emulator that wrote it
+    (so that a later one can tell a file left by a killed emulator)."""
+    return f"{secret.hex()}\npid {os.getpid()}\n"
+
+
+def remove_stale_tokens() -> list[Path]:
+    """Remove the token files of emulators that are gone (SIGKILL leaves its file behind):
+    those whose writer's pid no longer runs. A file without a pid line is left alone.
+    Returns the files removed."""
+    removed = []
+    try:
+        paths = sorted(cache_dir().glob("emulator-*.token"))
+    except (OSError, RuntimeError):
+        return removed
+    for path in paths:
+        try:
+            lines = path.read_text(encoding="ascii").splitlines()
+            pid = int(lines[1].removeprefix("pid ")) if len(lines) > 1 else 0
+        except (OSError, UnicodeDecodeError, ValueError):
+            continue
+        if pid > 0 and not _running(pid):
+            path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process: it runs
+        return True
+    return True
+
+
 def find_token(address: str, given: str = "") -> bytes:
     """The session secret of the emulator at ``address``: ``given`` (hex), else
     ``$COSIM_EMULATOR_TOKEN``, else the token file of its port.
@@ -51,7 +88,8 @@ def find_token(address: str, given: str = "") -> bytes:
     if not text:
         path = token_path(parse_address(address)[1])
         try:
-            text, source = path.read_text(encoding="ascii").strip(), str(path)
+            lines = path.read_text(encoding="ascii").splitlines()
+            text, source = (lines[0].strip() if lines else ""), str(path)
         except (OSError, RuntimeError, UnicodeDecodeError):
             raise DeviceError(f"no session secret for the emulator at {address}: not in "
                               f"${TOKEN_ENV} nor in {path} (the emulator writes it there when "
