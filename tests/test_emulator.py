@@ -326,7 +326,8 @@ def test_an_emulator_started_by_hand_keeps_its_secret_private(tmp_path):
         path = tmp_path / f"emulator-{port}.token"
         assert f"session secret in {path}" in line
         assert stat.S_IMODE(path.stat().st_mode) == 0o600
-        assert len(bytes.fromhex(path.read_text().strip())) == protocol.TOKEN_SIZE
+        first, writer = path.read_text().splitlines()
+        assert len(bytes.fromhex(first)) == protocol.TOKEN_SIZE and writer == f"pid {proc.pid}"
     finally:
         proc.wait(timeout=30)
         proc.stdout.close()
@@ -390,3 +391,13 @@ def test_an_emulator_started_by_hand_removes_token_files_of_killed_ones(tmp_path
         emulator.terminate()
         emulator.wait(timeout=30)
         emulator.stdout.close()
+
+
+def test_a_started_emulators_secret_is_not_in_its_environment(emulator, client):
+    """The master hands the secret over a pipe: /proc/PID/environ (readable by the same user)
+    does not have it, and the emulator acts on commands that carry it."""
+    from pathlib import Path
+
+    environ = Path(f"/proc/{emulator.process.pid}/environ").read_bytes()
+    assert emulator.token.hex().encode() not in environ and b"COSIM_EMULATOR_TOKEN" not in environ
+    assert command(client, 1, 2.0, 2.0)[6:8] == (2.0, 2.0)

@@ -55,16 +55,23 @@ def register(subparsers) -> None:
                         "on, as a hardware log (docs/twin.md); refused if FILE exists")
     p.add_argument("--parent-pid", type=int, default=0,
                    help="exit when the process of this id is no longer the parent")
+    p.add_argument("--token-stdin", action="store_true",
+                   help="read the session secret (hex) as the first line of stdin, as a master "
+                        "that starts the emulator gives it (never in the environment, which "
+                        "/proc shows)")
     p.set_defaults(handler=emulator_command)
 
 
 def emulator_command(args) -> int:
     """``python -m cosim emulator``."""
-    given = os.environ.pop(TOKEN_ENV, "")  # from the master that started us, if one did
+    source = "the first line of stdin" if args.token_stdin else f"${TOKEN_ENV}"
+    given = sys.stdin.readline().strip() if args.token_stdin else os.environ.pop(TOKEN_ENV, "")
     try:
         token = bytes.fromhex(given) if given else b""
     except ValueError:
-        raise ConfigError(f"${TOKEN_ENV}: not hex") from None
+        raise ConfigError(f"{source}: the session secret is not hex") from None
+    if args.token_stdin and not token:
+        raise ConfigError(f"--token-stdin: no session secret on {source}")
     config = EmulatorConfig(args.host, args.port, args.preset, args.rate, args.watchdog,
                             args.speed, args.rate_noise, args.drop, args.delay_probability,
                             args.delay, args.silent_after, args.duration, args.seed,

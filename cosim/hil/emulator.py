@@ -187,7 +187,9 @@ class Emulator:
         self.address = self.sock.getsockname()
         self._seq = 0
         self._held: list[tuple[float, tuple[str, int], bytes]] = []
-        self._running = False
+        self._stopping = False
+        """Set by :meth:`stop`, never cleared: a stop asked for before :meth:`serve` starts
+        (a SIGTERM right after the listening line) is kept, not overwritten."""
         self._ticks = 0
         self._last_seq: OrderedDict[tuple[str, int], int] = OrderedDict()
         self._tripped: set[tuple[str, int]] = set()
@@ -357,11 +359,10 @@ class Emulator:
         c = self.config
         period = 1.0 / c.rate
         dt = c.speed * period
-        self._running = True
         self._started = start = time.perf_counter()
         k = 0
         try:
-            while self._running and k * period < c.duration:
+            while not self._stopping and k * period < c.duration:
                 if c.parent_pid and k % PARENT_CHECK_TICKS == 0 and os.getppid() != c.parent_pid:
                     break  # the process that started us is gone: no one will stop us
                 deadline = start + (k + 1) * period
@@ -378,7 +379,7 @@ class Emulator:
                 self.recorder.close()
 
     def stop(self, *_args) -> None:
-        """Ask :meth:`serve` to return (safe from a signal handler)."""
-        self._running = False
+        """Ask :meth:`serve` to return (safe from a signal handler), also before it starts."""
+        self._stopping = True
 
 

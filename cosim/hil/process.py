@@ -29,18 +29,22 @@ class EmulatorProcess:
         # it), so it must notice by itself when the master dies.
         self.args = [sys.executable, "-m", "cosim", "emulator", "--host", "127.0.0.1",
                      "--port", "0", "--preset", preset, "--watchdog", repr(watchdog),
-                     "--parent-pid", str(os.getpid()), *extra_args]
+                     "--parent-pid", str(os.getpid()), "--token-stdin", *extra_args]
         self.process: subprocess.Popen | None = None
         self.address = ""
         self.token = os.urandom(TOKEN_SIZE)
-        """The session secret, given to the emulator privately (its environment) and to the
-        run's HIL slave (a parameter): no other process learns it."""
+        """The session secret, given to the emulator privately (a pipe to its stdin, not its
+        environment, which /proc/PID/environ shows) and to the run's HIL slave (a parameter):
+        no other process learns it."""
         self.output: list[str] = []
 
     def __enter__(self) -> "EmulatorProcess":
-        self.process = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                        text=True, start_new_session=True,
-                                        env={**os.environ, TOKEN_ENV: self.token.hex()})
+        env = {k: v for k, v in os.environ.items() if k != TOKEN_ENV}
+        self.process = subprocess.Popen(self.args, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                        stderr=subprocess.STDOUT, text=True,
+                                        start_new_session=True, env=env)
+        self.process.stdin.write(self.token.hex() + "\n")
+        self.process.stdin.close()
         selector = selectors.DefaultSelector()
         selector.register(self.process.stdout, selectors.EVENT_READ)
         end = time.monotonic() + EMULATOR_START_TIMEOUT
