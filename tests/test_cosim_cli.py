@@ -392,3 +392,23 @@ def test_fmu_of_other_sources_is_built_again(fmu_dir, tmp_path):
         with zipfile.ZipFile(stale) as archive:
             assert archive.read(f"resources/{FINGERPRINT}").decode().strip() == source_fingerprint("Aero2Plant")
         shutil.rmtree(folder)
+
+
+def test_metrics_json_is_strict_json_with_each_undefined_figure_explained(fmu_dir, tmp_path):
+    """A run shorter than its steady window cannot give the steady figures: metrics.json
+    has null for each (a bare NaN is not JSON) and says why under 'undefined'."""
+    text = (SCENARIO_DIR / "undisturbed.toml").read_text()
+    assert "duration = 30.0" in text
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(text.replace("duration = 30.0", "duration = 2.0"))
+    assert _run(fmu_dir, tmp_path / "out", "--scenario", str(scenario)) == 0
+
+    def refuse(constant):
+        raise ValueError(f"{constant} in metrics.json")
+
+    data = json.loads((tmp_path / "out" / "undisturbed" / "metrics.json").read_text(),
+                      parse_constant=refuse)
+    assert data["metrics"]["theta"]["steady_state_band"] is None
+    assert "steady window" in data["undefined"]["metrics.theta.steady_state_band"]
+    assert "before 15 s" in data["undefined"]["max_abs_error_after_15s.psi"]
+    assert data["metrics"]["theta"]["iae"] > 0 and "metrics.theta.iae" not in data["undefined"]

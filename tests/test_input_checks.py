@@ -45,6 +45,10 @@ def _refused(capsys, argv: list[str], *needles: str) -> str:
     ("verify_undisturbed", "[plant]", "[plant]\nmax_substep = 1e-300", "max_substep"),
     ("verify_undisturbed", "[plant]", "[plant]\ncounts_pitch = 4294967296", "counts_pitch"),
     ("verify_undisturbed", "[plant]", "[plant]\ntheta_0 = 1e308", "theta_0"),
+    # the model description's types are the file's: a Boolean is no Real, -1 no Boolean
+    ("verify_undisturbed", "lambda_theta = 3.0", "lambda_theta = true", "the variable is Real"),
+    ("verify_undisturbed", "lambda_theta = 3.0", "lambda_theta = 1" + "0" * 400, "beyond the range"),
+    ("verify_undisturbed", "lambda_theta = 3.0", "use_sign = -1\nlambda_theta = 3.0", "is Boolean"),
     # a controller's name mistyped would drop the [controller] gains from the run unsaid
     ("undisturbed", 'gains_for = "IPBSMC"', 'gains_for = "IPBSMc"', "nearest is 'IPBSMC'"),
 ])

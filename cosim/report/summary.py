@@ -93,6 +93,38 @@ def summarize(result: RunResult, metrics: RunMetrics) -> dict[str, Any]:
     }
 
 
+UNDEFINED_REASONS = (
+    ("_4s", "the run ends before 4 s"),
+    ("steady", "no steady window in the run: it ends before steady_state_from_s"),
+    ("oscillation", "no steady window in the run: it ends before steady_state_from_s"),
+    ("settling_time", "the error does not settle into the band before the run ends"),
+    ("after_15s", "the run ends before 15 s"),
+)
+"""Why a figure a run cannot give is undefined, by a part of its name (the first that
+matches); any other: 'not defined for this run'."""
+
+
+def json_ready(summary: dict[str, Any]) -> dict[str, Any]:
+    """``summary`` as strict JSON: each non-finite number (a figure the run cannot give)
+    becomes null, and ``undefined`` maps its dotted name to the reason (NaN is not JSON)."""
+    undefined: dict[str, str] = {}
+
+    def clean(value: Any, name: str) -> Any:
+        if isinstance(value, dict):
+            return {k: clean(v, f"{name}.{k}" if name else str(k)) for k, v in value.items()}
+        if isinstance(value, list | tuple):
+            return [clean(v, f"{name}[{i}]") for i, v in enumerate(value)]
+        if isinstance(value, float) and not math.isfinite(value):
+            undefined[name] = next((why for part, why in UNDEFINED_REASONS if part in name),
+                                   "not defined for this run")
+            return None
+        return value
+
+    data = clean(summary, "")
+    data["undefined"] = undefined
+    return data
+
+
 HIL_REPORT_EVERY = 2.0
 """s of a device run between two refreshes of its hil_report.json (marked incomplete until
 the run ends), so that a killed HIL run leaves its timing and counters so far."""
@@ -127,7 +159,7 @@ class RunFiles:
         put in place whole, lyapunov.png too with ``lyapunov`` (when the controller reports
         its Lyapunov function); returns the summary."""
         summary = summarize(result, self.metrics)
-        text = json.dumps(summary, indent=2, allow_nan=True) + "\n"
+        text = json.dumps(json_ready(summary), indent=2, allow_nan=False) + "\n"
         replace_atomically(self.out_dir / "metrics.json", lambda handle: handle.write(text))
         if result.hil is not None:
             report = hil_report_json({"status": result.status, **result.hil})
