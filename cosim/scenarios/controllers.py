@@ -18,7 +18,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from cosim.exceptions import ConfigError
-from .scenario import CONTROLLER_FMUS, Scenario, apply_gains
+from .limits import CONTROLLER_FMUS
+from .scenario import Scenario, apply_gains
 
 CONTROLLERS = CONTROLLER_FMUS
 VARIANTS = {"IPBSMC_no_passivity": ("IPBSMC", {"passivity_term": False})}

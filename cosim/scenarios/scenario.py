@@ -5,9 +5,7 @@ Every key is checked: an unknown key or a wrong type is an error naming file and
 """
 from __future__ import annotations
 
-import difflib
 import math
-import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
@@ -23,26 +21,9 @@ from fmu_src.parameters import PlantParameters, load_parameter_set
 from fmu_src.reference import Ramp, Reference, Sinusoid, Step
 from fmu_src.simulation import ClosedLoopCase
 
+from .limits import STEP_FIT, gains_for, max_steps
+
 SCENARIO_DIR = Path(__file__).parent
-DEFAULT_MAX_STEPS = 1_000_000
-"""Steps a run may have (2,000 s at 2 ms, about 350 MB of recorded values)."""
-
-
-def max_steps() -> int:
-    """The steps a run may have: ``$COSIM_MAX_STEPS`` (a positive integer), else
-    :data:`DEFAULT_MAX_STEPS`; read when a scenario is checked, so that a bad value is one
-    line naming the variable, not an error at import."""
-    text = os.environ.get("COSIM_MAX_STEPS")
-    if text is None:
-        return DEFAULT_MAX_STEPS
-    try:
-        value = int(text.strip())
-    except ValueError:
-        value = 0
-    if not 0 < value < 10 ** 12:
-        raise ConfigError(f"$COSIM_MAX_STEPS {text[:40]!r}: must be a whole number of steps "
-                          f"from 1 to 10^12 (default {DEFAULT_MAX_STEPS:,})")
-    return value
 SIGNALS = ("theta_ref", "psi_ref", "theta_ref_dot", "psi_ref_dot", "theta_ref_ddot",
            "psi_ref_ddot", "dVp", "dVy")
 """Signals a scenario provides to the system (``scenario.<name>`` in connections)."""
@@ -342,25 +323,6 @@ def apply_gains(scenario: Scenario, path: Path) -> Scenario:
                                  plant_values={**scenario.plant_values, **plant})
 
 
-STEP_FIT = 1e-9
-"""How far, relative to their number, ``duration / step`` may be from whole steps (the
-rounding of the two decimal numbers; 30 / 0.002 is 15000.000000000002)."""
-CONTROLLER_FMUS = ("IPBSMC", "PID", "LQR", "SMC")
-"""The project's controller FMUs: what a scenario's ``gains_for`` may name."""
-
-
-def _gains_for(f: Fields) -> str:
-    """``gains_for``: a controller of :data:`CONTROLLER_FMUS` (another name would drop the
-    ``[controller]`` gains from every run without a word)."""
-    name = f.get("gains_for", str, "IPBSMC")
-    if name not in CONTROLLER_FMUS:
-        nearest = difflib.get_close_matches(name.upper(), CONTROLLER_FMUS, n=1, cutoff=0.0)
-        raise ConfigError(f"{f.source}: field 'gains_for' = {name!r} is not a controller of "
-                          f"the project ({', '.join(CONTROLLER_FMUS)}); the nearest is "
-                          f"{nearest[0]!r}")
-    return name
-
-
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """Read a scenario file and check every field.
 
@@ -385,7 +347,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         disturbance=_disturbance(f.table("disturbance")),
         metrics=_metric_windows(f.table("metrics")),
         source=path,
-        controller_for=_gains_for(f),
+        controller_for=gains_for(f),
         estimator_values=_values(f.table("estimator")),
     )
     reference = f.table("reference")

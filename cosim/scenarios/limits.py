@@ -1,0 +1,48 @@
+"""What a scenario file may ask for: the steps a run may have, how exactly its step must
+divide its duration, and the controllers its ``gains_for`` may name."""
+from __future__ import annotations
+
+import difflib
+import os
+
+from cosim.exceptions import ConfigError
+from cosim.tomlfile import Fields
+
+DEFAULT_MAX_STEPS = 1_000_000
+"""Steps a run may have (2,000 s at 2 ms, about 350 MB of recorded values)."""
+
+
+def max_steps() -> int:
+    """The steps a run may have: ``$COSIM_MAX_STEPS`` (a positive integer), else
+    :data:`DEFAULT_MAX_STEPS`; read when a scenario is checked, so that a bad value is one
+    line naming the variable, not an error at import."""
+    text = os.environ.get("COSIM_MAX_STEPS")
+    if text is None:
+        return DEFAULT_MAX_STEPS
+    try:
+        value = int(text.strip())
+    except ValueError:
+        value = 0
+    if not 0 < value < 10 ** 12:
+        raise ConfigError(f"$COSIM_MAX_STEPS {text[:40]!r}: must be a whole number of steps "
+                          f"from 1 to 10^12 (default {DEFAULT_MAX_STEPS:,})")
+    return value
+
+
+STEP_FIT = 1e-9
+"""How far, relative to their number, ``duration / step`` may be from whole steps (the
+rounding of the two decimal numbers; 30 / 0.002 is 15000.000000000002)."""
+CONTROLLER_FMUS = ("IPBSMC", "PID", "LQR", "SMC")
+"""The project's controller FMUs: what a scenario's ``gains_for`` may name."""
+
+
+def gains_for(f: Fields) -> str:
+    """``gains_for``: a controller of :data:`CONTROLLER_FMUS` (another name would drop the
+    ``[controller]`` gains from every run without a word)."""
+    name = f.get("gains_for", str, "IPBSMC")
+    if name not in CONTROLLER_FMUS:
+        nearest = difflib.get_close_matches(name.upper(), CONTROLLER_FMUS, n=1, cutoff=0.0)
+        raise ConfigError(f"{f.source}: field 'gains_for' = {name!r} is not a controller of "
+                          f"the project ({', '.join(CONTROLLER_FMUS)}); the nearest is "
+                          f"{nearest[0]!r}")
+    return name
