@@ -14,10 +14,20 @@ NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
 """A plain name: what names a file or a component (no path separators, no '..')."""
 
 
+MAX_FILE_BYTES = 16 * 2 ** 20
+"""The largest TOML file read (16 MiB; the shipped ones are a few kB): a larger one is
+refused before it is read (a 1 GiB file took 20 s and 2.1 GB to be refused)."""
+
+
 def read_toml(path: Path) -> dict[str, Any]:
-    """Parse ``path``; a missing or malformed file is a :class:`ConfigError` naming it."""
+    """Parse ``path``; a missing, oversized or malformed file is a :class:`ConfigError`
+    naming it."""
     if not path.is_file():
         raise ConfigError(f"{path}: file not found")
+    size = path.stat().st_size
+    if size > MAX_FILE_BYTES:
+        raise ConfigError(f"{path}: {size / 2 ** 20:.0f} MiB is no scenario, study, system or "
+                          f"parameter file (at most {MAX_FILE_BYTES // 2 ** 20} MiB)")
     try:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:

@@ -218,6 +218,11 @@ def resolve_set_path(name_or_path: str | Path) -> Path:
     return shipped
 
 
+MAX_SET_BYTES = 16 * 2 ** 20
+"""The largest parameter-set file read (a set is under 4 kB): a larger one is refused before
+it is read."""
+
+
 def load_parameter_set(name_or_path: str | Path) -> PlantParameters:
     """Read a parameter set by shipped name or file path.
 
@@ -231,8 +236,11 @@ def load_parameter_set(name_or_path: str | Path) -> PlantParameters:
     """
     path = resolve_set_path(name_or_path)
     try:
+        if path.stat().st_size > MAX_SET_BYTES:
+            raise ParameterError(f"{path}: {path.stat().st_size / 2 ** 20:.0f} MiB is no "
+                                 f"parameter set (at most {MAX_SET_BYTES // 2 ** 20} MiB)")
         data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise ParameterError(f"{path}: not valid TOML: {exc}") from None
     return parameters_from_mapping(data, source=str(path))
 

@@ -204,3 +204,16 @@ def test_a_bad_max_steps_variable_is_one_line(fmu_dir, tmp_path, capsys, monkeyp
     monkeypatch.setenv("COSIM_MAX_STEPS", value)
     _refused(capsys, ["run", "--scenario", "verify_undisturbed", "--fmu-dir", str(fmu_dir),
                       "--out", str(tmp_path), "--no-progress"], "$COSIM_MAX_STEPS", repr(value))
+
+
+@pytest.mark.parametrize("option", ["--scenario", "--emulator-preset"])
+def test_an_oversized_file_is_refused_before_it_is_read(fmu_dir, tmp_path, capsys, option):
+    """A 17 MiB 'scenario' or parameter set (sparse: no time to write) is one line, at once
+    (a 1 GiB file took 20 s and 2.1 GB before)."""
+    big = tmp_path / "big.toml"
+    with big.open("wb") as handle:
+        handle.truncate(17 * 2 ** 20)
+    argv = ["run", "--scenario", str(big)] if option == "--scenario" else \
+        ["run", "--scenario", "verify_undisturbed", "--plant", "hil", option, str(big)]
+    _refused(capsys, [*argv, "--fmu-dir", str(fmu_dir), "--out", str(tmp_path / "out"),
+                      "--no-progress"], "17 MiB", "big.toml")
