@@ -257,7 +257,11 @@ def parameters_from_mapping(data: dict[str, Any], source: str = "parameters") ->
         if isinstance(value, bool) or not isinstance(value, int if integer else (int, float)):
             wanted = "an integer" if integer else "a number"
             raise ParameterError(f"{source}: {key} must be {wanted}, got {value!r}")
-        values[key] = value if integer else float(value)
+        try:
+            values[key] = value if integer else float(value)
+        except OverflowError:
+            raise ParameterError(f"{source}: {key} = {str(value)[:20]}...: beyond the range of "
+                                 f"a float") from None
     try:
         return PlantParameters(**values)
     except ParameterError as exc:

@@ -204,6 +204,9 @@ def test_emulator_rejects_bad_options(tmp_path):
     (["--watchdog", "inf"], "--watchdog"),
     (["--watchdog", "5"], "--watchdog"),
     (["--host", "0.0.0.0"], "--allow-remote"),
+    # these ran on without end and ignored SIGTERM
+    (["--rate", "1e308"], "--rate"),
+    (["--speed", "1e308"], "--speed"),
 ])
 def test_unsafe_emulator_options_are_refused(args, needle):
     """No watchdog (inf) or a long one, and a bind beyond loopback without --allow-remote,

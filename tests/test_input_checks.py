@@ -217,3 +217,9 @@ def test_an_oversized_file_is_refused_before_it_is_read(fmu_dir, tmp_path, capsy
         ["run", "--scenario", "verify_undisturbed", "--plant", "hil", option, str(big)]
     _refused(capsys, [*argv, "--fmu-dir", str(fmu_dir), "--out", str(tmp_path / "out"),
                       "--no-progress"], "17 MiB", "big.toml")
+
+
+def test_a_401_digit_number_in_a_parameter_set_is_one_line(tmp_path, capsys):
+    preset = tmp_path / "unit.toml"
+    preset.write_text("Jp = 1" + "0" * 400 + "\n")
+    _refused(capsys, ["emulator", "--port", "0", "--preset", str(preset)], "Jp", "beyond the range")

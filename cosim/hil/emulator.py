@@ -60,6 +60,11 @@ first): per-address state stays bounded whatever a flood of ports sends."""
 LATE_DRAIN_BUDGET = 0.0005
 """s a tick may spend first on the commands that arrived while the emulator itself was not
 running (a busy machine can deschedule it for longer than the watchdog)."""
+MAX_RATE = 100_000.0
+"""Hz: the fastest model rate (a tick of 10 us); beyond it the loop would only fall behind."""
+MAX_SPEED = 1000.0
+"""Model seconds per wall second at most: a model step of ``speed / rate`` s beyond a
+second's worth would leave the plant's RK4 meaningless and the loop without pause."""
 PARENT_CHECK_TICKS = 100
 """Ticks between checks that the parent (``--parent-pid``) still lives."""
 
@@ -103,10 +108,10 @@ class EmulatorConfig:
         if not self.allow_remote and self.host not in LOOPBACK:
             raise ConfigError(f"--host {self.host}: not a loopback address; anyone who reaches "
                               f"it could drive the motors: add --allow-remote to bind it")
-        rules = (("rate", self.rate > 0 and math.isfinite(self.rate), "> 0"),
+        rules = (("rate", 0 < self.rate <= MAX_RATE, f"> 0 and at most {MAX_RATE:g} Hz"),
                  ("watchdog", 0 < self.watchdog <= MAX_WATCHDOG,
                   f"> 0 and at most {MAX_WATCHDOG:g} s (the motors must stop when contact is lost)"),
-                 ("speed", self.speed > 0 and math.isfinite(self.speed), "> 0"),
+                 ("speed", 0 < self.speed <= MAX_SPEED, f"> 0 and at most {MAX_SPEED:g}"),
                  ("rate-noise", self.rate_noise >= 0, ">= 0"),
                  ("drop", 0 <= self.drop < 1, "in [0, 1)"),
                  ("delay-probability", 0 <= self.delay_probability <= 1, "in [0, 1]"),
