@@ -193,9 +193,9 @@ def margins(fmu_dir: Path, out: Path, *files: Path, extra: tuple[str, ...] = ())
     # Jy without the part of it that turns with pitch: at 0.5x no plant (Jy_pitch < Jy).
     (('[1.0, 1.2], scales = ["Aero2Plant.Jy_pitch"] }', '[0.5, 1.0] }'), "Jy_pitch"),
     (("factors = [0.01, 1.0, 1.1]", "factors = [0.0, 1.0]"), "D_t = 0.0"),
-    # A run whose last sample (1.498 s) comes before the steady error's window (from 1.5 s),
-    # and one whose window (to 1.798 s) holds no two periods of 5 Hz, the rule's fastest.
-    (("duration = 2.5", "duration = 1.501"), "less than 0.4 s into the steady error's window"),
+    # A run whose steady error's window (from 1.5 s) holds its last sample alone, and one
+    # whose window (to 1.798 s) holds no two periods of 5 Hz, the rule's fastest.
+    (("duration = 2.5", "duration = 1.502"), "less than 0.4 s into the steady error's window"),
     (("duration = 2.5", "duration = 1.8"), "less than 0.4 s into the steady error's window"),
     (('"Aero2Plant.Jy" = { factors = [1.0, 1.2], scales = ["Aero2Plant.Jy_pitch"] }',
       '"Aero2Plant.theta_0" = { factors = [1.0, 2.0] }'), "factors cannot scale"),
