@@ -4,9 +4,9 @@ The emulator (a separate process, on 127.0.0.1) runs a plant whose parameters th
 is not told, IPBSMC drives it through the HIL slave on 12 s of the shipped excitation, and
 the emulator writes its own log (``--log``: what its model was driven by and measured, on
 its clock, so the machine's load changes the run but not the log's truth). That log, with
-the hardware's encoders, is identified back within :data:`TOLERANCE`; so is the same log
-with white noise of one count on the angles. Refusals in one line, each naming what is
-missing."""
+the hardware's encoders, is identified back within :data:`TOLERANCE` (the delay with the
+rotor lag within :data:`LAG_TOLERANCE`: 12 s pins their sum); so is the same log with white
+noise of one count on the angles. Refusals in one line, each naming what is missing."""
 from __future__ import annotations
 
 import json
@@ -37,12 +37,14 @@ aero2 has the effect off): K_sp x1.5, the four thrust gains by 9-12 %, the dampi
 from 0.009), a slower rotor (0.19 s against 0.165) and four samples of delay (8 ms against
 the start's 4)."""
 TOLERANCE = {"K_sp": 0.03, "Kpp": 0.03, "Kpy": 0.05, "Kyp": 0.03, "Kyy": 0.03, "Dp": 0.15,
-             "Dy": 0.10, "Fc_yaw": 0.05, "Fs_yaw": 0.05, "tau_rotor": 0.05,
-             "delay_command": 0.003}
-"""Relative error allowed on each default parameter (the delay: absolute, s, a sample and a
-half: 12 s pins it no better, its standard error about 2.5 ms, correlated with the rotor
-lag).
-Measured on this log in docs/twin.md, with and without a count of noise on the angles."""
+             "Dy": 0.10, "Fc_yaw": 0.05, "Fs_yaw": 0.05, "tau_rotor": 0.05}
+"""Relative error allowed on each default parameter but the delay. Measured on this log in
+docs/twin.md, with and without a count of noise on the angles."""
+LAG_TOLERANCE = 0.03
+"""Relative error allowed on the delay plus the rotor lag (s). 12 s of the excitation pins
+that sum, not its split: two logs gave delays of 5.7 and 15.5 ms against the true 8 (standard
+errors 2.5 and 3.5 ms, correlation with the lag -0.84), and sums of 0.1986 and 0.1997 s
+against 0.198."""
 WATCHDOG = 0.5
 """s, the emulator's and the slave's: as the fault tests' relaxed one, so that a starved
 scheduler on a loaded machine (the emulator unscheduled for 0.1 s) does not stop the run
@@ -60,9 +62,11 @@ def test_every_fitted_parameter_starts_beyond_its_tolerance():
     true, start = truth(), load_parameter_set(START_SET).as_dict()
     for name, tolerance in TOLERANCE.items():
         begin = start[name] or FREE[name].typical
-        error = abs(begin - true[name]) if name == "delay_command" else \
-            abs(begin / true[name] - 1.0)
+        error = abs(begin / true[name] - 1.0)
         assert error > tolerance, (name, begin, true[name])
+    lag = start["delay_command"] or FREE["delay_command"].typical
+    begin = lag + start["tau_rotor"]
+    assert abs(begin / (true["delay_command"] + true["tau_rotor"]) - 1.0) > LAG_TOLERANCE
 
 
 @pytest.fixture(scope="module")
@@ -96,9 +100,12 @@ def assert_recovered(report: dict, widen: float = 1.0) -> None:
         if name not in report["parameters"]:
             continue
         value = report["parameters"][name]["value"]
-        error = abs(value - true[name]) if name == "delay_command" else \
-            abs(value / true[name] - 1.0)
-        assert error <= widen * tolerance, (name, value, true[name])
+        assert abs(value / true[name] - 1.0) <= widen * tolerance, (name, value, true[name])
+    fitted = report["parameters"]
+    if "delay_command" in fitted:
+        lag = fitted["delay_command"]["value"] + fitted["tau_rotor"]["value"]
+        true_lag = true["delay_command"] + true["tau_rotor"]
+        assert abs(lag / true_lag - 1.0) <= widen * LAG_TOLERANCE, (lag, true_lag)
 
 
 def test_the_emulators_log_is_identified_back(emulator_log, tmp_path, capsys):
@@ -131,7 +138,7 @@ def test_noise_on_the_angles_is_identified_through(emulator_log, tmp_path):
     for axis, size in zip(("theta", "psi"), count):
         columns[axis] = log[axis] + rng.normal(0.0, size, len(log.t))
     noisy = write_log(tmp_path / "noisy.csv", columns)
-    names = [n for n in TOLERANCE if n != "delay_command"]
+    names = list(TOLERANCE)
     report = identified(noisy, tmp_path / "id", "--params", ",".join(names))
     assert set(report["parameters"]) == set(names)
     assert_recovered(report, NOISY_FACTOR)
