@@ -225,3 +225,13 @@ def test_linear_command_refuses_a_user_mistake_in_one_line(tmp_path, capsys):
         err = capsys.readouterr().err
         assert len(err.splitlines()) == 1 and err.startswith("error:") and needle in err, err
     assert not (tmp_path / "out" / "linear.json").exists()
+
+
+def test_the_command_knows_the_analysis_controllers():
+    """The command checks --controller against the project's controllers without importing
+    the analysis (python-control: seconds of every command's start); they must be the
+    analysis' own."""
+    from cosim.analysis.parts import CONTROLLERS as ANALYSED
+    from cosim.scenarios.controllers import CONTROLLERS
+
+    assert set(ANALYSED) == set(CONTROLLERS)

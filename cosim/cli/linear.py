@@ -7,12 +7,9 @@ import argparse
 import json
 from pathlib import Path
 
-from cosim.analysis.parts import CONTROLLERS
-from cosim.analysis.plots import bode_figure, nyquist_figure
-from cosim.analysis.summary import analyse, report, table
 from cosim.exceptions import ConfigError
 from cosim.master.results_file import replace_atomically
-from cosim.scenarios.controllers import VARIANTS, controller_scenario
+from cosim.scenarios.controllers import CONTROLLERS, VARIANTS, controller_scenario
 from cosim.scenarios.scenario import apply_gains, load_scenario, shipped_scenarios
 
 from .study import check_out_dir
@@ -49,6 +46,11 @@ def register(subparsers) -> None:
 
 def linear_command(args: argparse.Namespace) -> int:
     """``python -m cosim linear --scenario NAME``."""
+    # Here, not at the top: python-control, scipy.optimize and matplotlib take about 2 s to
+    # import, which every other command (and --help) would pay for nothing.
+    from cosim.analysis.plots import bode_figure, nyquist_figure
+    from cosim.analysis.summary import analyse, report, table
+
     if args.controller not in CONTROLLERS and args.controller not in VARIANTS:
         raise ConfigError(f"--controller {args.controller!r}: the linear analysis knows "
                           f"{', '.join([*CONTROLLERS, *VARIANTS])}")

@@ -19,7 +19,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.signal import welch
 
 from cosim.exceptions import ConfigError
 from cosim.master.results_file import replace_atomically
@@ -73,6 +72,8 @@ def compare(t: np.ndarray, recorded: np.ndarray, simulated: np.ndarray,
     else:
         uniform = difference
     segment = min(len(uniform), 2 ** int(math.log2(max(8.0, 20.0 / h))))  # about 20 s
+    from scipy.signal import welch  # here: scipy.signal takes 1 s to import, --help would pay it
+
     frequency, density = welch(uniform, fs=1.0 / h, nperseg=segment, axis=0, detrend=False)
     result.spectrum = (frequency, np.sqrt(density))
     df = frequency[1] - frequency[0] if len(frequency) > 1 else 1.0
