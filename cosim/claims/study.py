@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from cosim.exceptions import StudyInterrupted
 
@@ -25,7 +24,6 @@ from .spec import load_claims
 from .verdicts import judge
 from .weakenings import load_weakenings
 
-DEFAULT_CLAIMS_OUT = Path("results") / "claims"
 
 
 def run_claims(args: argparse.Namespace) -> int:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cosim.claims.study import DEFAULT_CLAIMS_OUT, run_claims
+from cosim.defaults import CLAIMS_OUT
 from cosim.exceptions import ConfigError
 
 from .study import add_engine_options, check_out_dir, check_workers
@@ -20,8 +20,8 @@ def register(subparsers) -> None:
                     "tunings; write claims.md/.json with a verdict per claim (supported, "
                     "refuted, not testable on the Aero 2), and power.md/.json: which weakened "
                     "controllers the default study and each scenario detect.")
-    parser.add_argument("--out", type=Path, default=DEFAULT_CLAIMS_OUT,
-                        help=f"output folder (default: ./{DEFAULT_CLAIMS_OUT})")
+    parser.add_argument("--out", type=Path, default=CLAIMS_OUT,
+                        help=f"output folder (default: ./{CLAIMS_OUT})")
     parser.add_argument("--seeds", type=int, default=10,
                         help="noise seeds (and plant draws) per arm (default 10)")
     parser.add_argument("--tunings", type=int, default=3,
@@ -45,4 +45,6 @@ def claims_command(args: argparse.Namespace) -> int:
     if not 1 <= args.tunings <= 3:
         raise ConfigError(f"--tunings {args.tunings}: must be 1, 2 or 3 (the shipped tunings)")
     check_out_dir(args.out)
+    from cosim.claims.study import run_claims
+
     return run_claims(args)

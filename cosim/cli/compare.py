@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cosim.compare.comparison import DEFAULT_COMPARE_OUT, EXTRA_SCENARIOS, SCENARIOS, compare
+from cosim.defaults import COMPARE_EXTRA_SCENARIOS, COMPARE_OUT, COMPARE_SCENARIOS
 from cosim.scenarios.controllers import CONTROLLERS, GAINS, TUNING_SEEDS, VARIANTS
 from cosim.exceptions import ConfigError
 
@@ -19,8 +19,8 @@ def register(subparsers) -> None:
                     "scenarios, noise seeds and plant perturbations; write a table, paired "
                     "differences against the first controller (Holm over the table) and "
                     "overlay plots.")
-    parser.add_argument("--scenarios", nargs="+", choices=SCENARIOS + EXTRA_SCENARIOS,
-                        default=list(SCENARIOS),
+    parser.add_argument("--scenarios", nargs="+", choices=COMPARE_SCENARIOS + COMPARE_EXTRA_SCENARIOS,
+                        default=list(COMPARE_SCENARIOS),
                         help="cases (default: %(default)s; also strong_disturbance, noise "
                              "comparable to gamma, and passivity, fast pitch while yawing)")
     parser.add_argument("--controllers", nargs="+", choices=CONTROLLERS + tuple(VARIANTS),
@@ -37,8 +37,8 @@ def register(subparsers) -> None:
                              "paired intervals include the tuner's spread); 1: only the best "
                              "tuning (quick, the noise seed's spread alone)")
     parser.add_argument("--duration", type=float, help="shorten every scenario to this many s")
-    parser.add_argument("--out", type=Path, default=DEFAULT_COMPARE_OUT,
-                        help=f"output folder (default ./{DEFAULT_COMPARE_OUT})")
+    parser.add_argument("--out", type=Path, default=COMPARE_OUT,
+                        help=f"output folder (default ./{COMPARE_OUT})")
     add_engine_options(parser)
     parser.set_defaults(handler=compare_command)
 
@@ -57,4 +57,6 @@ def compare_command(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise ConfigError(f"--duration {args.duration}: must be > 0")
     check_out_dir(args.out)
+    from cosim.compare.comparison import compare
+
     return compare(args)

@@ -10,7 +10,6 @@ from cosim.fmus.build import DEFAULT_FMU_DIR
 from cosim.fmus.lookup import model_identifier
 from cosim.master.system import DEFAULT_SYSTEM, load_system
 from cosim.scenarios.scenario import load_scenario, shipped_scenarios
-from cosim.ssp.export import export_ssp
 
 
 def register(subparsers) -> None:
@@ -59,6 +58,8 @@ def check_target(path: Path, force: bool) -> None:
 def export_ssp_command(args: argparse.Namespace) -> int:
     """``python -m cosim export-ssp``."""
     check_target(args.out, args.force)
+    from cosim.ssp.export import export_ssp
+
     spec = load_system(args.system)
     scenario = load_scenario(args.scenario).for_controller(
         model_identifier(spec.components[spec.controller], args.fmu_dir))

@@ -5,8 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cosim.gap.study import DEFAULT_GAP_OUT, run_gap
-from cosim.gap.terms import TERMS_FILE
+from cosim.defaults import GAP_OUT
 
 from .study import add_engine_options, check_out_dir, check_workers
 
@@ -21,10 +20,10 @@ def register(subparsers) -> None:
                     "finds closest to the paper's hardware figures; write gap.md (the table, "
                     "on the encoder and the true angles, beside the paper's figures), "
                     "gap.json, closest.toml (a parameter set) and runs.csv.")
-    parser.add_argument("--out", type=Path, default=DEFAULT_GAP_OUT,
-                        help=f"output folder (default: ./{DEFAULT_GAP_OUT})")
+    parser.add_argument("--out", type=Path, default=GAP_OUT,
+                        help=f"output folder (default: ./{GAP_OUT})")
     parser.add_argument("--terms", type=Path,
-                        help=f"terms file (default: the shipped {TERMS_FILE.name})")
+                        help="terms file (default: the shipped terms.toml)")
     parser.add_argument("--resume", action="store_true", help="run only the runs not yet in runs.csv")
     add_engine_options(parser)
     parser.set_defaults(handler=gap_command)
@@ -34,4 +33,6 @@ def gap_command(args: argparse.Namespace) -> int:
     """``python -m cosim gap``."""
     check_workers(args)
     check_out_dir(args.out)
+    from cosim.gap.study import run_gap
+
     return run_gap(args)

@@ -6,16 +6,12 @@ import argparse
 import math
 from pathlib import Path
 
+from cosim.defaults import IDENTIFY_OUT
 from cosim.exceptions import ConfigError
-from cosim.logs.format import read_log
 from cosim.logs.free import DEFAULT_PARAMETERS, FREE
-from cosim.logs.identify import identify, parse_names
 from cosim.logs.segments import MAX_ITERATIONS, SEGMENT
-from cosim.logs.identify_report import table, write_fit
 
 from .study import check_out_dir
-
-DEFAULT_IDENTIFY_OUT = Path("results") / "identify"
 
 
 def register(subparsers) -> None:
@@ -35,7 +31,7 @@ def register(subparsers) -> None:
                         help=f"comma-separated parameters to fit (default "
                              f"{','.join(DEFAULT_PARAMETERS)}; any of {', '.join(FREE)})")
     parser.add_argument("--out", type=Path,
-                        help=f"output folder (default: ./{DEFAULT_IDENTIFY_OUT}/<log name>)")
+                        help=f"output folder (default: ./{IDENTIFY_OUT}/<log name>)")
     parser.add_argument("--segment", type=float, default=SEGMENT, metavar="S",
                         help=f"s per segment (default {SEGMENT:g})")
     parser.add_argument("--max-iterations", type=int, default=MAX_ITERATIONS, metavar="N",
@@ -50,9 +46,13 @@ def identify_command(args: argparse.Namespace) -> int:
         raise ConfigError(f"--segment {args.segment}: must be finite and > 0 s")
     if args.max_iterations < 1:
         raise ConfigError(f"--max-iterations {args.max_iterations}: must be at least 1")
+    from cosim.logs.format import read_log
+    from cosim.logs.identify import identify, parse_names
+    from cosim.logs.identify_report import table, write_fit
+
     names = parse_names(args.params)
     log = read_log(args.log)
-    out = check_out_dir(args.out or DEFAULT_IDENTIFY_OUT / log.path.stem)
+    out = check_out_dir(args.out or IDENTIFY_OUT / log.path.stem)
     fit = identify(log, names, args.segment, max_iterations=args.max_iterations)
     toml, report = write_fit(fit, log, out)
     print(table(fit))

@@ -7,14 +7,13 @@ import argparse
 import json
 from pathlib import Path
 
+from cosim.defaults import LINEAR_OUT
 from cosim.exceptions import ConfigError
 from cosim.master.results_file import replace_atomically
 from cosim.scenarios.controllers import CONTROLLERS, VARIANTS, controller_scenario
 from cosim.scenarios.scenario import apply_gains, load_scenario, shipped_scenarios
 
 from .study import check_out_dir
-
-DEFAULT_LINEAR_OUT = Path("results") / "linear"
 
 
 def register(subparsers) -> None:
@@ -40,7 +39,7 @@ def register(subparsers) -> None:
                              "stand for Levant's differentiator (default 1; 0: its plain "
                              "Jacobian, the discrete sliding mode)")
     parser.add_argument("--out", type=Path,
-                        help=f"output folder (default: ./{DEFAULT_LINEAR_OUT}/<scenario>)")
+                        help=f"output folder (default: ./{LINEAR_OUT}/<scenario>)")
     parser.set_defaults(handler=linear_command)
 
 
@@ -57,7 +56,7 @@ def linear_command(args: argparse.Namespace) -> int:
     scenario, fmu = controller_scenario(load_scenario(args.scenario), args.controller, "default")
     if args.gains is not None:
         scenario = apply_gains(scenario, args.gains)
-    out = check_out_dir(args.out or DEFAULT_LINEAR_OUT / scenario.name)
+    out = check_out_dir(args.out or LINEAR_OUT / scenario.name)
     analysis = analyse(scenario, fmu, args.levant_amplitude, label=args.controller)
     text = json.dumps(report(analysis), indent=2) + "\n"
     replace_atomically(out / "linear.json", lambda handle: handle.write(text))

@@ -5,14 +5,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from cosim.defaults import MARGINS_OUT
 from cosim.exceptions import ConfigError
 from cosim.studies.file import load_study, shipped_names
-from cosim.studies.margin_run import run_studies
 
 from .study import add_engine_options, check_out_dir, check_workers
 
 MARGIN_PREFIX = "margins_"
-DEFAULT_MARGINS_OUT = Path("results") / "margins"
 
 
 def register(subparsers) -> None:
@@ -27,8 +26,8 @@ def register(subparsers) -> None:
     parser.add_argument("files", nargs="*", metavar="FILE",
                         help="margin study files or shipped names (default: every shipped "
                              "one: " + ", ".join(shipped) + ")")
-    parser.add_argument("--out", type=Path, default=DEFAULT_MARGINS_OUT,
-                        help=f"output folder (default: ./{DEFAULT_MARGINS_OUT})")
+    parser.add_argument("--out", type=Path, default=MARGINS_OUT,
+                        help=f"output folder (default: ./{MARGINS_OUT})")
     parser.add_argument("--resume", action="store_true", help="run only the runs not yet on disk")
     add_engine_options(parser)
     parser.set_defaults(handler=margins_command, shipped=shipped)
@@ -45,4 +44,6 @@ def margins_command(args: argparse.Namespace) -> int:
     if len(set(names)) != len(names):
         raise ConfigError(f"two margin studies are named {sorted(n for n in names if names.count(n) > 1)[0]!r}: "
                           f"their folders would collide (set 'name')")
+    from cosim.studies.margin_run import run_studies
+
     return run_studies(studies, check_out_dir(args.out), args, nested=True)

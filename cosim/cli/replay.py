@@ -6,16 +6,13 @@ import argparse
 import math
 from pathlib import Path
 
+from cosim.defaults import REPLAY_OUT
 from cosim.exceptions import ConfigError
 from cosim.fmus.build import DEFAULT_FMU_DIR
-from cosim.logs.format import read_log
-from cosim.logs.provenance import run_record
-from cosim.logs.replay import RESTART_EVERY, replay, twin_of
+from cosim.logs.replay import RESTART_EVERY
 from cosim.scenarios.controllers import CONTROLLERS
 
 from .study import check_out_dir
-
-DEFAULT_REPLAY_OUT = Path("results") / "replay"
 
 
 def register(subparsers) -> None:
@@ -35,7 +32,7 @@ def register(subparsers) -> None:
                              "identified.toml of identify (default: the plant of a log the "
                              "project simulated, else aero2_hifi)")
     parser.add_argument("--out", type=Path,
-                        help=f"output folder (default: ./{DEFAULT_REPLAY_OUT}/<log name>)")
+                        help=f"output folder (default: ./{REPLAY_OUT}/<log name>)")
     parser.add_argument("--restart-every", type=float, default=RESTART_EVERY, metavar="S",
                         help=f"s between the restarts of the restarted open-loop run (default "
                              f"{RESTART_EVERY:g})")
@@ -57,10 +54,14 @@ def replay_command(args: argparse.Namespace) -> int:
     """``python -m cosim replay LOG``."""
     if not (math.isfinite(args.restart_every) and args.restart_every > 0):
         raise ConfigError(f"--restart-every {args.restart_every}: must be finite and > 0 s")
+    from cosim.logs.format import read_log
+    from cosim.logs.provenance import run_record
+    from cosim.logs.replay import replay, twin_of
+
     log = read_log(args.log)
     record = run_record(log.metadata, log.path)
     params, label = twin_of(record, args.plant_set)
-    out = check_out_dir(args.out or DEFAULT_REPLAY_OUT / log.path.stem)
+    out = check_out_dir(args.out or REPLAY_OUT / log.path.stem)
     summary = replay(log, record, params, label, out, args.fmu_dir, args.restart_every,
                      args.scenario, args.gains, args.controller, plots=not args.no_plots)
     print(table(summary))

@@ -9,6 +9,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from cosim.defaults import RESULTS as DEFAULT_OUT
 from cosim.exceptions import ConfigError, RunInterrupted
 from cosim.fmus.build import DEFAULT_FMU_DIR, FMUS
 from cosim.fmus.lookup import model_identifier
@@ -20,14 +21,13 @@ from cosim.master.native.loop import LOOPS
 from cosim.master.results_file import replace_atomically
 from cosim.master.runner import run_scenario
 from cosim.master.system import DEFAULT_SYSTEM, load_system
+from cosim.report.plot_worker import PlotWorker
 from cosim.report.run_folder import RunFolder
 from cosim.report.summary import RunFiles, comparison_table
 from cosim.scenarios.presets import PRESETS, preset_variants
 from cosim.scenarios.scenario import apply_gains, load_scenario, shipped_scenarios
 from cosim.studies.study import calibrate_noise
 
-DEFAULT_OUT = Path("results")
-"""Where results go, relative to the working directory."""
 PAPER_CASES = ("undisturbed", "disturbed")
 
 
@@ -127,8 +127,18 @@ def run_cases(names: list[str], args, ran: dict | None = None) -> int:
     spec = _system(args)
     hil = HILOptions(args.hil_backend, args.hil_address, args.hil_watchdog, args.hil_deadline,
                      args.emulator_preset)
-    summaries, failed = {}, False
     several = len(names) > 1 or args.preset != "aero2"  # one log per run then
+    # Forked now, before any FMU is loaded or thread started (cosim/report/plot_worker.py)
+    plotter = None if args.no_plots else PlotWorker.start()
+    try:
+        return _run_names(names, args, spec, hil, several, plotter, ran)
+    finally:
+        if plotter is not None:
+            plotter.close()
+
+
+def _run_names(names, args, spec, hil, several, plotter, ran) -> int:
+    summaries, failed = {}, False
     for name in names:
         own = load_scenario(name)
         if args.step is not None:
@@ -152,7 +162,7 @@ def run_cases(names: list[str], args, ran: dict | None = None) -> int:
                                   f"{exc.strerror or exc}") from None
             with folder:
                 result, summary, interrupted = _run_in(out_dir, label, variant, warning, spec,
-                                                       controller, hil, args, several)
+                                                       controller, hil, args, several, plotter)
             summaries[label if len(variants) > 1 else variant.name] = summary
             if ran is not None:
                 ran[label] = (variant, summary)
@@ -175,10 +185,10 @@ def run_cases(names: list[str], args, ran: dict | None = None) -> int:
     return 1 if failed else 0
 
 
-def _run_in(out_dir, label, variant, warning, spec, controller, hil, args, several):
+def _run_in(out_dir, label, variant, warning, spec, controller, hil, args, several, plotter):
     """One run into its claimed folder: the result, its summary, and whether Ctrl-C ended
     it."""
-    files = RunFiles(out_dir, variant, plots=not args.no_plots)
+    files = RunFiles(out_dir, variant, plots=not args.no_plots, plotter=plotter)
     sinks = files.sinks
     if args.log is not None:
         sinks = [*sinks, LogSink(log_path(args.log, label, several), variant, spec,

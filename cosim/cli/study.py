@@ -4,13 +4,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from cosim.defaults import STUDY_OUT
 from cosim.exceptions import ConfigError
 from cosim.fmus.build import DEFAULT_FMU_DIR
 from cosim.master.results_file import ensure_writable_dir
 from cosim.master.system import DEFAULT_SYSTEM
 from cosim.studies.file import load_study, shipped_names
-from cosim.studies.margin_run import run_studies
-from cosim.studies.study import DEFAULT_STUDY_OUT, run_study
 
 
 def add_engine_options(parser: argparse.ArgumentParser) -> None:
@@ -33,7 +32,7 @@ def register(subparsers) -> None:
                     "as runs finish, summary.json/.csv and plots.")
     parser.add_argument("file", help="study file (.toml) or shipped name: "
                                       + ", ".join(shipped_names("study")))
-    parser.add_argument("--out", type=Path, help=f"output folder (default: ./{DEFAULT_STUDY_OUT}/<name>)")
+    parser.add_argument("--out", type=Path, help=f"output folder (default: ./{STUDY_OUT}/<name>)")
     parser.add_argument("--resume", action="store_true", help="run only the runs not yet in runs.csv")
     add_engine_options(parser)
     parser.set_defaults(handler=study_command)
@@ -58,7 +57,11 @@ def study_command(args: argparse.Namespace) -> int:
     """``python -m cosim study FILE``."""
     check_workers(args)
     study = load_study(args.file)
-    out = check_out_dir(args.out or DEFAULT_STUDY_OUT / study.name)
+    out = check_out_dir(args.out or STUDY_OUT / study.name)
     if study.controllers or study.margins is not None:
+        from cosim.studies.margin_run import run_studies
+
         return run_studies([study], out, args, nested=False)
+    from cosim.studies.study import run_study
+
     return run_study(study, out, args)

@@ -4,10 +4,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from cosim.defaults import TUNE_OUT
 from cosim.exceptions import ConfigError
 from cosim.studies.file import shipped_names
-from cosim.studies.tune import DEFAULT_TUNE_OUT, load_tune, tune
-from cosim.studies.tune_seeds import tune_over_seeds
 
 from .study import add_engine_options, check_out_dir, check_workers
 
@@ -21,7 +20,7 @@ def register(subparsers) -> None:
                     "the history.")
     parser.add_argument("file", help="tune file (.toml) or shipped name: "
                                       + ", ".join(shipped_names("tune")))
-    parser.add_argument("--out", type=Path, help=f"output folder (default: ./{DEFAULT_TUNE_OUT}/<name>)")
+    parser.add_argument("--out", type=Path, help=f"output folder (default: ./{TUNE_OUT}/<name>)")
     parser.add_argument("--optimizer-seeds", type=int, default=1, metavar="N",
                         help="repeat the tuning with N optimiser seeds (the file's seed and "
                              "the next ones), each into seed_<k>/, and report the spread of the "
@@ -35,8 +34,11 @@ def tune_command(args: argparse.Namespace) -> int:
     check_workers(args)
     if args.optimizer_seeds < 1:
         raise ConfigError(f"--optimizer-seeds {args.optimizer_seeds}: must be >= 1")
+    from cosim.studies.tune import load_tune, tune
+    from cosim.studies.tune_seeds import tune_over_seeds
+
     spec = load_tune(args.file)
-    out = check_out_dir(args.out or DEFAULT_TUNE_OUT / spec.name)
+    out = check_out_dir(args.out or TUNE_OUT / spec.name)
     if args.optimizer_seeds == 1:
         return tune(spec, out, args)
     return tune_over_seeds(spec, out, args, args.optimizer_seeds)

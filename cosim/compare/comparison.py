@@ -36,11 +36,6 @@ from cosim.studies.worker import RunOutcome, RunTask
 from .paired import REAL, encoder_counts, paired_cells, write_paired
 from .tables import Row, format_brief, summarize, write_tables
 
-SCENARIOS = ("undisturbed", "disturbed", "mismatch")
-EXTRA_SCENARIOS = ("strong_disturbance", "passivity")
-"""Also available: the lab case whose noise is comparable to gamma, and the one where the
-passivity term acts most (fast pitch while yawing)."""
-DEFAULT_COMPARE_OUT = Path("results") / "compare"
 
 
 def base_scenario(name: str, duration: float | None) -> Scenario:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from cosim.exceptions import StudyInterrupted
 from cosim.studies.engine import make_engine
@@ -28,7 +27,6 @@ from .result import GapResult, Row
 from .search import search
 from .terms import TERMS_FILE, GapSpec, load_terms
 
-DEFAULT_GAP_OUT = Path("results") / "gap"
 
 
 class Blocks:

@@ -32,7 +32,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve as linear_solve
 
 from fmu_src.device.backend import PITCH_COUNTS_PER_REV, YAW_COUNTS_PER_REV
 from fmu_src.parameters import PlantParameters, load_parameter_set
@@ -263,6 +262,8 @@ def _step(problem: Problem, jacobian: np.ndarray, residual: np.ndarray, x: np.nd
         damped = reduced + damping * np.diag(np.diag(reduced))
         free = ~held
         delta = np.zeros(ng)
+        from scipy.linalg import solve as linear_solve  # here: 0.3 s of import for --help
+
         delta[free] = -linear_solve(damped[np.ix_(free, free)], rhs[free], assume_a="sym")
         target = x[:ng] + delta
         pushed = ((target < problem.lower) & (x[:ng] <= problem.lower + 1e-12)) | \

@@ -53,6 +53,7 @@ import numpy as np
 
 from cosim.master.recording import Layout
 
+from .filters import SectionFilter, butterworth
 from .oscillation import OSCILLATION_METRICS, Oscillation
 
 CHATTER_FREQUENCY = 10.0
@@ -242,21 +243,15 @@ class HighPassPower:
     """Mean square of a signal above ``frequency`` Hz (the module docstring's definition)."""
 
     def __init__(self, h: float, frequency: float = CHATTER_FREQUENCY) -> None:
-        self.sos = None
-        if frequency < 0.5 / h:
-            from scipy.signal import butter
-            self.sos = butter(4, frequency, "highpass", fs=1.0 / h, output="sos")
-        self.state = None
+        self.filter = (SectionFilter(butterworth(4, frequency, 1.0 / h))
+                       if frequency < 0.5 / h else None)
         self.n = 0
         self.sum_squares = 0.0
 
     def add(self, v: np.ndarray) -> None:
-        if self.sos is None or not len(v):
+        if self.filter is None or not len(v):
             return
-        from scipy.signal import sosfilt, sosfilt_zi
-        if self.state is None:
-            self.state = sosfilt_zi(self.sos) * v[0]  # at rest on the first sample
-        y, self.state = sosfilt(self.sos, v, zi=self.state)
+        y = self.filter(v)
         self.sum_squares += float(np.dot(y, y))
         self.n += len(v)
 

@@ -49,6 +49,8 @@ import math
 
 import numpy as np
 
+from .filters import SectionFilter, butterworth, gain_at
+
 BAND = (0.2, 5.0)
 """Hz: where limit cycles of the Aero 2's loops lie, above the references' 0.05 Hz."""
 RATE = 25.0
@@ -82,28 +84,21 @@ class Oscillation:
     """
 
     def __init__(self, h: float, steady_from: float) -> None:
-        from scipy.signal import butter
-
         self.h, self.steady_from = h, steady_from
         self.every = max(1, int(1.0 / (RATE * h) + 1e-9))
         self.rate = 1.0 / (self.every * h)
         self.top = min(BAND[1], 0.4 / h)  # below the Nyquist frequency of the step
-        self.sos = (butter(4, [BAND[0], self.top], "bandpass", fs=1.0 / h, output="sos")
-                    if self.top > BAND[0] else None)
-        self.state = None
+        self.sos = butterworth(4, (BAND[0], self.top), 1.0 / h) if self.top > BAND[0] else None
+        self.filter = SectionFilter(self.sos) if self.sos is not None else None
         self.seen = 0  # samples filtered so far: the decimation's phase
         self.ring = np.empty(max(1, int(round(WINDOW * self.rate))))
         self.kept = 0  # samples written into the ring (the latest at (kept - 1) % size)
 
     def add(self, t: np.ndarray, e: np.ndarray) -> None:
         """Feed the samples at times ``t`` (s) of the error ``e`` (rad)."""
-        if self.sos is None or not len(e):
+        if self.filter is None or not len(e):
             return
-        from scipy.signal import sosfilt, sosfilt_zi
-
-        if self.state is None:
-            self.state = sosfilt_zi(self.sos) * e[0]  # at rest on the first sample
-        y, self.state = sosfilt(self.sos, e, zi=self.state)
+        y = self.filter(e)
         first = (-self.seen) % self.every  # the chunk's first index on the decimation grid
         picked = slice(first, None, self.every)
         kept = y[picked][t[picked] >= self.steady_from]
@@ -128,9 +123,7 @@ class Oscillation:
         if found is None:
             return dict.fromkeys(OSCILLATION_METRICS, math.nan)
         frequency, envelope = found
-        from scipy.signal import sosfreqz
-
-        gain = float(abs(sosfreqz(self.sos, worN=[frequency], fs=1.0 / self.h)[1][0]))
+        gain = gain_at(self.sos, frequency, 1.0 / self.h)
         return {"oscillation_amplitude": float(np.percentile(envelope, QUANTILE)) / gain,
                 "oscillation_frequency": 2.0 * math.pi * frequency}
 

@@ -1,19 +1,21 @@
-"""PNG plots of a run in the style of the paper's figures 2-6."""
+"""PNG plots of a run in the style of the paper's figures 2-6, one function per figure.
+
+Which figures a run gets is decided by :func:`cosim.report.plot_worker.figures_of` without
+importing matplotlib; :func:`draw` draws one, in this process or in the plot worker.
+"""
 from __future__ import annotations
 
 import os
 from pathlib import Path
 
 import matplotlib
-import numpy as np
 
 matplotlib.use("Agg")  # files only: the master runs headless
 import matplotlib.pyplot as plt  # noqa: E402
 
-from cosim.master.runner import RunResult  # noqa: E402
-
 from .plot_points import AXES as _AXES  # noqa: E402
 from .plot_points import PlotPoints  # noqa: E402
+
 
 def _figure(title: str):
     fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True, constrained_layout=True)
@@ -22,12 +24,13 @@ def _figure(title: str):
     return fig, axes
 
 
-def plot_run(result: RunResult, out_dir: Path, points: PlotPoints) -> list[Path]:
-    """Write tracking.png, errors.png, voltages.png (and sensing.png when the plant reports
-    its true state, disturbances.png when there is a disturbance) from ``points``."""
-    name = result.scenario.name
-    written = []
+def draw(figure: str, name: str, points: PlotPoints, path: Path) -> Path:
+    """Draw ``figure`` (a key of :data:`DRAWERS`) of the run ``name`` from ``points`` into
+    the PNG file ``path``, put in place whole."""
+    return _save(DRAWERS[figure](name, points), path)
 
+
+def _tracking(name: str, points: PlotPoints):
     fig, axes = _figure(f"{name}: tracking (paper figs. 2, 5)")
     for ax, (axis, label, unit) in zip(axes, _AXES):
         ax.plot(*points.line(f"{axis}_ref"), "k--", lw=1.2, label="reference")
@@ -35,42 +38,43 @@ def plot_run(result: RunResult, out_dir: Path, points: PlotPoints) -> list[Path]
         ax.set_ylabel(f"{label} ({unit})")
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right")
-    written.append(_save(fig, out_dir / "tracking.png"))
+    return fig
 
+
+def _errors(name: str, points: PlotPoints):
     fig, axes = _figure(f"{name}: tracking error")
     for ax, (axis, label, unit) in zip(axes, _AXES):
         ax.plot(*points.line(f"e_{axis}"), lw=1.0)
         ax.set_ylabel(f"e_{axis} ({unit})")
         ax.grid(alpha=0.3)
-    written.append(_save(fig, out_dir / "errors.png"))
+    return fig
 
+
+def _voltages(name: str, points: PlotPoints):
     fig, axes = _figure(f"{name}: motor voltages (paper figs. 3, 6)")
     for ax, (volt, label) in zip(axes, (("Vp", "front (pitch)"), ("Vy", "rear (yaw)"))):
         ax.plot(*points.line(volt), lw=1.0)
         ax.set_ylabel(f"{volt} (V), {label}")
         ax.grid(alpha=0.3)
-    written.append(_save(fig, out_dir / "voltages.png"))
-
-    if points.has_truth:
-        written.append(plot_sensing(result, points.sensing(), out_dir / "sensing.png"))
-
-    if result.disturbance_std is not None:
-        fig, axes = _figure(f"{name}: disturbances (paper fig. 4)")
-        for ax, volt in zip(axes, ("dVp", "dVy")):
-            ax.step(*points.line(volt), where="post", lw=0.8)
-            ax.set_ylabel(f"{volt} (V)")
-            ax.grid(alpha=0.3)
-        written.append(_save(fig, out_dir / "disturbances.png"))
-    return written
+    return fig
 
 
-def plot_sensing(result: RunResult, c: dict[str, np.ndarray], path: Path) -> Path:
-    """sensing.png: per axis, the true angle beside the one the controller was given, and
-    the true rate beside the estimated one, over :data:`~cosim.report.plot_points.SENSING_WINDOW` (``c``: those
-    columns over that span)."""
+def _disturbances(name: str, points: PlotPoints):
+    fig, axes = _figure(f"{name}: disturbances (paper fig. 4)")
+    for ax, volt in zip(axes, ("dVp", "dVy")):
+        ax.step(*points.line(volt), where="post", lw=0.8)
+        ax.set_ylabel(f"{volt} (V)")
+        ax.grid(alpha=0.3)
+    return fig
+
+
+def _sensing(name: str, points: PlotPoints):
+    """Per axis, the true angle beside the one the controller was given, and the true rate
+    beside the estimated one, over :data:`~cosim.report.plot_points.SENSING_WINDOW`."""
+    c = points.sensing()
     t = c["time"]
     fig, axes = plt.subplots(2, 2, figsize=(10, 5.5), sharex=True, constrained_layout=True)
-    fig.suptitle(f"{result.scenario.name}: what the controller is given against the truth")
+    fig.suptitle(f"{name}: what the controller is given against the truth")
     for column, (axis, label, unit) in enumerate(_AXES):
         angle, rate = axes[0][column], axes[1][column]
         angle.plot(t, c[f"{axis}_true"], "k", lw=1.4, label="true")
@@ -83,15 +87,15 @@ def plot_sensing(result: RunResult, c: dict[str, np.ndarray], path: Path) -> Pat
         for ax in (angle, rate):
             ax.grid(alpha=0.3)
             ax.legend(loc="best")
-    return _save(fig, path)
+    return fig
 
 
-def plot_lyapunov(result: RunResult, points: PlotPoints, path: Path) -> Path:
-    """lyapunov.png: V = 1/2 s^T M s, and its rate over each step against -sum gamma_i s_i
-    sigma(s_i), the rate the law gives it with a perfect model: where the measured rate is
-    above, the reaching condition of the paper's proof does not hold (the model, the
-    estimator, the lag or the limit)."""
-    fig, axes = _figure(f"{result.scenario.name}: Lyapunov function (paper eqs. 14-20)")
+def _lyapunov(name: str, points: PlotPoints):
+    """V = 1/2 s^T M s, and its rate over each step against -sum gamma_i s_i sigma(s_i),
+    the rate the law gives it with a perfect model: where the measured rate is above, the
+    reaching condition of the paper's proof does not hold (the model, the estimator, the
+    lag or the limit)."""
+    fig, axes = _figure(f"{name}: Lyapunov function (paper eqs. 14-20)")
     top, bottom = axes
     top.plot(*points.line("lyapunov_V"), lw=1.0)
     top.set_yscale("symlog", linthresh=1e-9)
@@ -103,7 +107,12 @@ def plot_lyapunov(result: RunResult, points: PlotPoints, path: Path) -> Path:
     bottom.legend(loc="upper right")
     for ax in axes:
         ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return fig
+
+
+DRAWERS = {"tracking": _tracking, "errors": _errors, "voltages": _voltages,
+           "sensing": _sensing, "disturbances": _disturbances, "lyapunov": _lyapunov}
+"""Figure name (its PNG file's stem) -> the function that draws it."""
 
 
 def _save(fig, path: Path) -> Path:

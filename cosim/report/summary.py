@@ -17,6 +17,7 @@ from fmu_src.noise import lag_std_ratio
 
 from .metrics import RunMetrics
 from .plot_points import PlotPoints
+from .plot_worker import PlotWorker, draw_here, figures_of
 
 PAPER = {
     # Section 4 of the paper, as reported (simulation).
@@ -138,8 +139,10 @@ class RunFiles:
     Enter :class:`~cosim.report.run_folder.RunFolder` first.
     """
 
-    def __init__(self, out_dir: Path, scenario: Scenario, plots: bool = True) -> None:
+    def __init__(self, out_dir: Path, scenario: Scenario, plots: bool = True,
+                 plotter: PlotWorker | None = None) -> None:
         self.out_dir = out_dir
+        self.plotter = plotter
         self.results = ResultFile(out_dir / "results.csv")
         self.metrics = RunMetrics(scenario.step, scenario.plant_parameters().V_max,
                                   scenario.metrics.settling_band, scenario.metrics.steady_state_from)
@@ -157,18 +160,27 @@ class RunFiles:
                lyapunov: bool = False) -> dict[str, Any]:
         """metrics.json, the final hil_report.json and (with ``plots``) the PNG plots, each
         put in place whole, lyapunov.png too with ``lyapunov`` (when the controller reports
-        its Lyapunov function); returns the summary."""
-        summary = summarize(result, self.metrics)
-        text = json.dumps(json_ready(summary), indent=2, allow_nan=False) + "\n"
-        replace_atomically(self.out_dir / "metrics.json", lambda handle: handle.write(text))
-        if result.hil is not None:
-            report = hil_report_json({"status": result.status, **result.hil})
-            replace_atomically(self.out_dir / "hil_report.json", lambda handle: handle.write(report))
+        its Lyapunov function); returns the summary. With a plot worker the figures are
+        drawn there while this process writes the rest."""
+        jobs = []
         if plots and self.points is not None and result.steps_recorded > 1:
-            from .plots import plot_lyapunov, plot_run
-            plot_run(result, self.out_dir, self.points)
-            if lyapunov and "lyapunov_V" in self.points.lines:
-                plot_lyapunov(result, self.points, self.out_dir / "lyapunov.png")
+            figures = figures_of(self.points, result.disturbance_std is not None, lyapunov)
+            jobs = [(figure, self.out_dir / f"{figure}.png") for figure in figures]
+            if self.plotter is not None:
+                self.plotter.submit(result.scenario.name, self.points, jobs)
+        try:
+            summary = summarize(result, self.metrics)
+            text = json.dumps(json_ready(summary), indent=2, allow_nan=False) + "\n"
+            replace_atomically(self.out_dir / "metrics.json", lambda handle: handle.write(text))
+            if result.hil is not None:
+                report = hil_report_json({"status": result.status, **result.hil})
+                replace_atomically(self.out_dir / "hil_report.json",
+                                   lambda handle: handle.write(report))
+        finally:  # the worker's answer is this run's, whatever happened here
+            if jobs and self.plotter is not None:
+                self.plotter.wait()
+        if jobs and self.plotter is None:
+            draw_here(result.scenario.name, self.points, jobs)
         return summary
 
 

@@ -31,7 +31,6 @@ from .plan import (Target, check_names, check_runs, check_scenario_values, nomin
 from .results import ResultsTable, summarize_table, write_summary
 from .worker import FMUBlob, RunOutcome, RunTask
 
-DEFAULT_STUDY_OUT = Path("results") / "studies"
 
 
 @dataclass

@@ -42,7 +42,6 @@ from .study import Prepared, RunBar, execute, prepare
 from .worker import RunOutcome
 
 FAILED_OBJECTIVE = 1e12
-DEFAULT_TUNE_OUT = Path("results") / "tuning"
 
 
 @dataclass(frozen=True)

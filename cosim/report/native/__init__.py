@@ -1,0 +1,1 @@
+"""The metrics' C kernel (``sections.c``), compiled on first use like the step loop."""
