@@ -18,7 +18,7 @@ LAYERS = {
     "cosim.scenarios": set(),
     "cosim.hil": set(),
     "cosim.master": {"cosim.fmus", "cosim.scenarios", "cosim.hil"},
-    "cosim.report": {"cosim.master", "cosim.hil", "cosim.scenarios"},
+    "cosim.report": {"cosim.master", "cosim.hil", "cosim.scenarios", "cosim.fmus"},
     "cosim.studies": {"cosim.master", "cosim.fmus", "cosim.scenarios", "cosim.hil",
                       "cosim.report"},
     "cosim.compare": {"cosim.studies", "cosim.master", "cosim.scenarios", "cosim.stats"},

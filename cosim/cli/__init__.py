@@ -75,21 +75,29 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {problem}", file=sys.stderr)
         return 2
     args = parser.parse_args(argv)
-    # SIGTERM (a scheduler, `kill`) stops like Ctrl-C: devices zeroed, results written.
+    # SIGTERM (a scheduler, `kill`) stops like Ctrl-C: devices zeroed, results written, and
+    # exit 143. SIGINT too, even where it came ignored: a shell starts its background jobs
+    # so, to keep the terminal's Ctrl-C from them, and `kill -INT` must still stop a run.
+    global _terminated
+    _terminated = False
     try:
         previous = signal.signal(signal.SIGTERM, _terminate_as_interrupt)
+        if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
     except ValueError:  # not the main thread: leave signals to the caller
         previous = None
     try:
-        return args.handler(args)
+        status = args.handler(args)
+        return 143 if status == 130 and _terminated else status
     except USER_ERRORS as exc:
         if args.debug:
             traceback.print_exc()
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return 130
+        print("error: interrupted" if not _terminated else "error: terminated (SIGTERM)",
+              file=sys.stderr)
+        return 143 if _terminated else 130
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
@@ -115,5 +123,11 @@ def console_main() -> None:
         os._exit(status)
 
 
+_terminated = False
+"""Whether the interruption being handled came from SIGTERM (exit 143) or Ctrl-C (130)."""
+
+
 def _terminate_as_interrupt(signum, frame) -> None:
+    global _terminated
+    _terminated = True
     raise KeyboardInterrupt(f"signal {signum}")
