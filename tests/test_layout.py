@@ -113,7 +113,7 @@ def test_exceptions_and_tomlfile_import_nothing_of_the_package_but_exceptions():
 
 def test_only_a_handful_of_modules_at_the_top():
     top = sorted(p.name for p in ROOT.glob("*.py"))
-    assert top == ["__init__.py", "__main__.py", "exceptions.py", "tomlfile.py"]
+    assert top == ["__init__.py", "__main__.py", "defaults.py", "exceptions.py", "tomlfile.py"]
     assert set(LAYERS) | {"cosim.cli"} == {f"cosim.{p.name}" for p in ROOT.iterdir()
                                            if (p / "__init__.py").is_file()}
 
