@@ -82,10 +82,11 @@ def main(argv: list[str] | None = None) -> int:
     _terminated = False
     try:
         previous = signal.signal(signal.SIGTERM, _terminate_as_interrupt)
-        if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        previous_int = signal.getsignal(signal.SIGINT)
+        if previous_int is signal.SIG_IGN:
             signal.signal(signal.SIGINT, signal.default_int_handler)
     except ValueError:  # not the main thread: leave signals to the caller
-        previous = None
+        previous = previous_int = None
     try:
         status = args.handler(args)
         return 143 if status == 130 and _terminated else status
@@ -99,8 +100,9 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 143 if _terminated else 130
     finally:
-        if previous is not None:
+        if previous is not None:  # a caller in the same process gets its handlers back
             signal.signal(signal.SIGTERM, previous)
+            signal.signal(signal.SIGINT, previous_int)
 
 
 def console_main() -> None:

@@ -20,8 +20,6 @@ from pathlib import Path
 import numpy as np
 
 SOURCE = Path(__file__).parent / "native" / "sections.c"
-FLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off")
-"""No fused multiply-add: the kernel rounds as scipy's does."""
 
 _kernel: ctypes.CDLL | None = None
 _kernel_tried = False
@@ -57,19 +55,20 @@ def butterworth(order: int, band: float | tuple[float, float], fs: float) -> np.
     warped = fs2 * np.tan(np.pi * edges / fs)  # rad/s, so that the digital edges fall on band
     k = np.arange(order)
     prototype = np.exp(1j * np.pi * (2 * k + order + 1) / (2 * order))  # unit cutoff, |p| = 1
-    if len(warped) == 1:  # s -> wc / s: zeros at s = 0, the gain stays 1
+    # Either transformation leaves `order` zeros at s = 0.
+    if len(warped) == 1:  # s -> wc / s: the gain stays 1
         poles = warped[0] / prototype
-        zeros_at_one, gain = order, 1.0
+        gain = 1.0
     else:  # s -> (s^2 + w0^2) / (s bw)
         bw, w0_squared = warped[1] - warped[0], warped[0] * warped[1]
         half = prototype * bw / 2
         root = np.sqrt(half ** 2 - w0_squared)
         poles = np.concatenate((half + root, half - root))
-        zeros_at_one, gain = order, bw ** order
+        gain = bw ** order
     # bilinear transform: s = 0 maps to z = 1, the zeros at infinity to z = -1
-    gain *= float(np.real(fs2 ** zeros_at_one / np.prod(fs2 - poles)))
+    gain *= float(np.real(fs2 ** order / np.prod(fs2 - poles)))
     digital = (fs2 + poles) / (fs2 - poles)
-    zeros = [1.0] * zeros_at_one + [-1.0] * (len(poles) - zeros_at_one)
+    zeros = [1.0] * order + [-1.0] * (len(poles) - order)
     upper = digital[digital.imag > 0]  # one of each conjugate pair
     upper = upper[np.argsort(np.abs(upper))]  # the poles nearest the unit circle last
     sections = np.zeros((len(upper), 6))
@@ -144,6 +143,7 @@ def _load_kernel() -> ctypes.CDLL | None:
     if not _kernel_tried:
         _kernel_tried = True
         from cosim.fmus.compiler import cached_library
+        from cosim.master.native.build import FLAGS  # -ffp-contract=off: scipy's rounding
 
         try:
             _kernel = ctypes.CDLL(str(cached_library(SOURCE, FLAGS)))
