@@ -2,6 +2,7 @@
 name the file and the field."""
 from __future__ import annotations
 
+import difflib
 import math
 import re
 import tomllib
@@ -36,6 +37,13 @@ def read_toml(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: not valid TOML: nested too deeply") from None
 
 
+def shown(value: Any, limit: int = 40) -> str:
+    """``repr(value)`` cut to about ``limit`` characters, for an error line (a 401-digit
+    integer is not echoed whole)."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit - 12]}... ({len(text)} chars)"
+
+
 class Fields:
     """Typed access to one table of a TOML file; :meth:`done` rejects keys nobody read."""
 
@@ -55,12 +63,18 @@ class Fields:
         self._read.add(key)
         if key not in self.data:
             if default is ...:
-                raise ConfigError(f"{self.source}: missing field {self._name(key)!r}")
+                typo = difflib.get_close_matches(key, [k for k in self.data if k not in self._read], 1)
+                hint = f" (the file has {self._name(typo[0])!r}: a typo?)" if typo else ""
+                raise ConfigError(f"{self.source}: missing field {self._name(key)!r}{hint}")
             return default
         value = self.data[key]
         kinds = kind if isinstance(kind, tuple) else (kind,)
         if float in kinds and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
+            try:
+                value = float(value)
+            except OverflowError:  # a 400-digit integer
+                raise ConfigError(f"{self.source}: field {self._name(key)!r} is an integer of "
+                                  f"{len(str(abs(value)))} digits, beyond any float") from None
         if isinstance(value, bool) and bool not in kinds:
             ok = False
         else:
@@ -68,7 +82,7 @@ class Fields:
         if not ok:
             names = " or ".join(k.__name__ for k in kinds)
             raise ConfigError(f"{self.source}: field {self._name(key)!r} must be {names}, "
-                              f"got {value!r}")
+                              f"got {shown(value)}")
         return value
 
     def positive(self, key: str, default: Any = ...) -> float:
@@ -76,7 +90,7 @@ class Fields:
         value = self.get(key, float, default)
         if not 0 < value < math.inf:
             raise ConfigError(f"{self.source}: field {self._name(key)!r} must be finite and > 0, "
-                              f"got {value!r}")
+                              f"got {shown(value)}")
         return value
 
     def name(self, key: str, default: str) -> str:
@@ -86,7 +100,7 @@ class Fields:
         if not NAME.fullmatch(value):
             raise ConfigError(f"{self.source}: field {self._name(key)!r} must be a plain name "
                               f"(letters, digits, '_', '-', '.', not starting with '.'), "
-                              f"got {value!r}")
+                              f"got {shown(value)}")
         return value
 
     def seed(self, key: str, default: int) -> int:
@@ -94,7 +108,7 @@ class Fields:
         value = self.get(key, int, default)
         if not 0 <= value < 2**63:
             raise ConfigError(f"{self.source}: field {self._name(key)!r} must be an integer "
-                              f"from 0 to 2**63 - 1, got {value!r}")
+                              f"from 0 to 2**63 - 1, got {shown(value)}")
         return value
 
     def table(self, key: str, required: bool = False) -> "Fields":
@@ -106,7 +120,9 @@ class Fields:
         """Raise for the first key that was never read: it is unknown."""
         for key in self.data:
             if key not in self._read:
-                raise ConfigError(f"{self.source}: unknown field {self._name(key)!r}")
+                nearest = difflib.get_close_matches(key, sorted(self._read), 1)
+                hint = f" (did you mean {self._name(nearest[0])!r}?)" if nearest else ""
+                raise ConfigError(f"{self.source}: unknown field {self._name(key)!r}{hint}")
 
 
 def resolve_shipped(name_or_path: str | Path, folder: Path, what: str,

@@ -51,6 +51,16 @@ def _refused(capsys, argv: list[str], *needles: str) -> str:
     ("verify_undisturbed", "lambda_theta = 3.0", "use_sign = -1\nlambda_theta = 3.0", "is Boolean"),
     # a controller's name mistyped would drop the [controller] gains from the run unsaid
     ("undisturbed", 'gains_for = "IPBSMC"', 'gains_for = "IPBSMc"', "nearest is 'IPBSMC'"),
+    # a scenario's own numbers: a 401-digit integer was an OverflowError traceback
+    ("verify_undisturbed", "duration = 30.0", "duration = 1" + "0" * 400, "401 digits"),
+    ("verify_disturbed", "sample_time = 0.1 ", "sample_time = 1" + "0" * 400 + " ", "sample_time"),
+    ("verify_disturbed", "[disturbance]", "[disturbance]\nstd = [1" + "0" * 400 + ", 0.1]",
+     "disturbance.std"),
+    ("verify_disturbed", "[disturbance]", "[disturbance]\nstd = [true, false]", "disturbance.std"),
+    # a typo names the key it meant: a missing field, an unknown one
+    ("verify_undisturbed", "duration = 30.0", "duraton = 30.0", "'duraton': a typo?"),
+    ("verify_undisturbed", "duration = 30.0", "duration = 30.0\nsteps = 3",
+     "did you mean 'step'?"),
 ])
 def test_bad_scenario_values_are_refused(fmu_dir, tmp_path, capsys, name, old, new, needle):
     scenario = _copy(tmp_path, name, old, new)
@@ -88,6 +98,8 @@ def test_toml_nested_too_deep_is_one_line(tmp_path, capsys):
     ("{ start = nan, stop = 2.0, step = 1.0 }", ".start"),
     ("{ start = 1.0, stop = 2.0, step = 1e-300 }", "more than the 1,000,000 runs"),
     ("{ start = 1.0, stop = 2.0, num = 1000000000000 }", ".num"),
+    ("{ start = 1" + "0" * 400 + ", stop = 2.0, num = 3 }", "start' is an integer of 401 digits"),
+    ("{ start = 1.0, stop = 2.0, num = 1" + "0" * 400 + " }", "401 chars"),  # not echoed whole
 ])
 def test_bad_grid_is_refused_before_anything_is_allocated(tmp_path, grid, needle):
     path = tmp_path / "study.toml"
@@ -101,6 +113,14 @@ def test_bad_grid_is_refused_before_anything_is_allocated(tmp_path, grid, needle
      '"IPBSMC.phi" = { distribution = "uniform", low = 0.1, high = 0.2 }\n', "monte_carlo.seed"),
     ('[monte_carlo]\ncount = 2\n[monte_carlo.parameters]\n'
      '"IPBSMC.phi" = { distribution = "uniform", low = 0.1, high = inf }\n', ".high"),
+    # these were OverflowError tracebacks in the draw
+    ('[monte_carlo]\ncount = 2\n[monte_carlo.parameters]\n'
+     '"IPBSMC.phi" = { distribution = "uniform", relative = 1e308 }\n', ".relative': at most 1"),
+    ('[monte_carlo]\ncount = 2\n[monte_carlo.parameters]\n'
+     '"IPBSMC.phi" = { distribution = "normal", relative = 1e308 }\n', ".relative': at most 10"),
+    ('[monte_carlo]\ncount = 2\n[monte_carlo.parameters]\n'
+     '"IPBSMC.phi" = { distribution = "uniform", low = -1e308, high = 1e308 }\n',
+     "'high' - 'low' must be a finite number"),
 ])
 def test_bad_monte_carlo_is_refused(tmp_path, body, needle):
     path = tmp_path / "study.toml"
@@ -116,6 +136,8 @@ def test_bad_monte_carlo_is_refused(tmp_path, body, needle):
      'order = ["Aero2Estimator", "IPBSMC", "Aero2Plant", "Extra"]', "connected to nothing"),
     ('[components.IPBSMC]', '[components."/some/absolute/path"]\nfmu = "PID"\n\n[components.IPBSMC]',
      "plain name"),
+    # these started, then failed with a KeyError
+    ('"IPBSMC.Vp -> Aero2Plant.Vp",', '"IPBSMC.Vp -> scenario.dVp",', "is a source only"),
 ])
 def test_bad_system_file_is_refused(tmp_path, old, new, needle):
     text = DEFAULT_SYSTEM.read_text()
@@ -124,6 +146,17 @@ def test_bad_system_file_is_refused(tmp_path, old, new, needle):
     extra = '\n[components.Extra]\nfmu = "PID"\n' if '"Extra"' in new else ""
     path.write_text(text.replace(old, new, 1) + extra)
     with pytest.raises(ConfigError, match=needle):
+        load_system(path)
+
+
+def test_a_system_with_two_plants_is_refused(tmp_path):
+    """Two components of the plant's FMU: it started, then failed with KeyError 'theta'."""
+    path = tmp_path / "system.toml"
+    path.write_text('plant = "P"\ncontroller = "C"\nconnections = ["C.Vp -> P.Vp", '
+                    '"C.Vy -> Q.Vy", "P.theta -> C.theta"]\n[components.P]\n'
+                    'fmu = "Aero2Plant"\n[components.Q]\nfmu = "Aero2Plant"\n'
+                    '[components.C]\nfmu = "IPBSMC"\n')
+    with pytest.raises(ConfigError, match="'P', 'Q' are all the plant's FMU"):
         load_system(path)
 
 
@@ -223,3 +256,20 @@ def test_a_401_digit_number_in_a_parameter_set_is_one_line(tmp_path, capsys):
     preset = tmp_path / "unit.toml"
     preset.write_text("Jp = 1" + "0" * 400 + "\n")
     _refused(capsys, ["emulator", "--port", "0", "--preset", str(preset)], "Jp", "beyond the range")
+
+
+@pytest.mark.parametrize("gains, needle", [
+    ("[controller]\nlambda_theta = true\n", "the variable is Real"),  # refused by its type
+    ("[controller]\nlambda_theta = -3.0\n", "must be >= 0"),  # refused by the FMU at its start
+])
+def test_a_refused_gains_file_is_named_and_leaves_no_folder(fmu_dir, tmp_path, capsys, gains,
+                                                          needle):
+    """The error names the gains file, not the scenario it was laid over, and the run's
+    folder (and the --out folder it would have made) is not left behind empty."""
+    path = tmp_path / "gains.toml"
+    path.write_text(gains)
+    out = tmp_path / "out" / "deeper"
+    _refused(capsys, ["run", "--scenario", "undisturbed", "--gains", str(path), "--fmu-dir",
+                      str(fmu_dir), "--out", str(out), "--no-progress", "--no-plots"],
+             needle, f"{path}: field 'controller.lambda_theta'")
+    assert not (tmp_path / "out").exists()

@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from cosim.cli import main
 from cosim.report.run_folder import LOCK_FILE, RunFolder
 from cosim.scenarios.scenario import SCENARIO_DIR
@@ -76,3 +78,23 @@ def test_a_killed_holder_leaves_no_claim(tmp_path):
         holder.stdout.close()
     with RunFolder(folder):
         assert f"pid {os.getpid()}" in (folder / LOCK_FILE).read_text()
+
+
+def test_a_run_refused_before_it_wrote_leaves_no_folder_it_made(tmp_path):
+    made = tmp_path / "out" / "case"
+    with pytest.raises(ValueError):
+        with RunFolder(made).claim():
+            raise ValueError("refused at the start")
+    assert list(tmp_path.iterdir()) == []
+    kept = tmp_path / "kept" / "case"  # a run that wrote keeps its folder
+    with pytest.raises(ValueError):
+        with RunFolder(kept).claim():
+            (kept / "results.csv").write_text("# status: incomplete\n")
+            raise ValueError("failed later")
+    assert (kept / "results.csv").is_file()
+    there = tmp_path / "there"  # a folder that was there before stays, with its lock file
+    there.mkdir()
+    with pytest.raises(ValueError):
+        with RunFolder(there).claim():
+            raise ValueError("refused")
+    assert [p.name for p in there.iterdir()] == [LOCK_FILE]

@@ -12,7 +12,7 @@ from pathlib import Path
 from cosim.defaults import RESULTS as DEFAULT_OUT
 from cosim.exceptions import ConfigError, RunInterrupted
 from cosim.fmus.build import DEFAULT_FMU_DIR, FMUS
-from cosim.fmus.lookup import model_identifier
+from cosim.fmus.lookup import model_identifier, resolve_fmu
 from cosim.hil.options import HILOptions
 from cosim.hil.report import format_hil_report, hil_warnings
 from cosim.logs.sink import LogSink, device_description, log_path
@@ -26,6 +26,7 @@ from cosim.report.run_folder import RunFolder
 from cosim.report.summary import RunFiles, comparison_table
 from cosim.scenarios.presets import PRESETS, preset_variants
 from cosim.scenarios.scenario import apply_gains, load_scenario, shipped_scenarios
+from cosim.studies.plan import check_scenario_values
 from cosim.studies.study import calibrate_noise
 
 PAPER_CASES = ("undisturbed", "disturbed")
@@ -150,6 +151,7 @@ def _run_names(names, args, spec, hil, several, plotter, ran) -> int:
             scenario = apply_gains(scenario, args.gains)
         if args.controller:
             scenario = _noise_of_the_own_controller(scenario, own, args)
+        _check_values(scenario, spec, args.fmu_dir)
         variants = preset_variants(scenario, args.preset)
         for label, variant, warning in variants:
             if warning:
@@ -183,6 +185,15 @@ def _run_names(names, args, spec, hil, several, plotter, ran) -> int:
     print()
     print(comparison_table(summaries))
     return 1 if failed else 0
+
+
+def _check_values(scenario, spec, fmu_dir) -> None:
+    """The scenario's and the gains file's values against the FMUs' model descriptions,
+    before a folder is made for the run (an FMU file that is missing or broken is reported
+    by the run itself, as before)."""
+    paths = {name: resolve_fmu(ref, fmu_dir) for name, ref in spec.components.items()}
+    if all(path.is_file() for path in paths.values()):
+        check_scenario_values(scenario, spec, paths)
 
 
 def _run_in(out_dir, label, variant, warning, spec, controller, hil, args, several, plotter):

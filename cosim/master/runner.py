@@ -84,15 +84,16 @@ def _apply_values(slave: Slave, defaults: dict[str, Any], overrides: dict[str, A
     for name in overrides:
         var = slave.variables.get(name)
         if var is None or var.causality not in ("parameter", "input"):
-            raise ConfigError(f"{scenario.source}: field '{table}.{name}': {slave.name} has no "
-                              f"parameter {name!r}")
+            raise ConfigError(f"{scenario.source_of(table, name)}: field '{table}.{name}': "
+                              f"{slave.name} has no parameter {name!r}")
     slave.set_start_values({k: v for k, v in defaults.items()
                             if k in slave.variables and k not in overrides})
     for name, value in overrides.items():  # one by one: a value the FMU rejects is named
         try:
             slave.set_start_values({name: value})
         except FMUError as exc:
-            raise ConfigError(f"{scenario.source}: field '{table}.{name}': {exc}") from None
+            raise ConfigError(f"{scenario.source_of(table, name)}: field '{table}.{name}': "
+                              f"{exc}") from None
 
 
 def disturbance_std(scenario: Scenario, spec: SystemSpec, fmu_dir: Path) -> tuple[float, float] | None:

@@ -148,6 +148,31 @@ _SIZES = tuple(ctypes.c_size_t(n) for n in range(256))
 """size_t arguments for the bare entry points (a Python int would go as a C int)."""
 
 
+def typed_value(variable: str, kind: str, value: Any) -> Any:
+    """``value`` as an FMI variable of type ``kind`` takes it, or FMUError naming
+    ``variable``: the model description's types are the files' (``lambda_theta = true`` used
+    to run with 1.0, ``use_sign = -1`` as on, ``counts_pitch = 1.5`` as 1, a 401-digit number
+    as a traceback)."""
+    where = f"{variable} = {str(value)[:40]!r}"
+    if kind == "Real" and isinstance(value, int | float) and not isinstance(value, bool):
+        try:
+            return float(value)
+        except OverflowError:
+            raise FMUError(f"{where}: beyond the range of a Real") from None
+    if kind in ("Integer", "Enumeration") and isinstance(value, int) \
+            and not isinstance(value, bool):
+        if -2 ** 31 <= value < 2 ** 31:
+            return value
+        raise FMUError(f"{where}: beyond the range of an FMI Integer (32 bits)")
+    if kind == "Boolean" and isinstance(value, bool):
+        return value
+    if kind == "String" and isinstance(value, str):
+        return value
+    wanted = {"Real": "a number", "Integer": "a whole number", "Enumeration": "a whole number",
+              "Boolean": "true or false", "String": "a string"}[kind]
+    raise FMUError(f"{where}: the variable is {kind}: give {wanted}")
+
+
 def _bare(dll, name: str):
     """``name`` of ``dll`` as a function pointer with no argtypes and an int result."""
     function = type(getattr(dll, name))((name, dll))
@@ -270,7 +295,7 @@ class FMUSlave(Slave):
             if var.type not in setters:
                 raise FMUError(f"{self.name}.{name}: cannot set a {var.type} variable")
             setter, ctype = setters[var.type]
-            value = self._typed(name, var.type, value)
+            value = typed_value(f"{self.name}.{name}", var.type, value)
             raw = value.encode("utf-8") if var.type == "String" else value
             try:
                 setter(self._component, vr_array([var.value_reference]), 1, (ctype * 1)(raw))
@@ -282,30 +307,6 @@ class FMUSlave(Slave):
                 # The FMU's own message names the instance, the value and the rule: say it once.
                 explained = self._last_message().removeprefix(": ")
                 raise FMUError(explained or f"{self.name}: {name} = {value!r} was rejected")
-
-    def _typed(self, name: str, kind: str, value: Any) -> Any:
-        """``value`` as the variable's type, or FMUError naming the variable: the model
-        description's types are the files' (``lambda_theta = true`` used to run with 1.0,
-        ``use_sign = -1`` as on, ``counts_pitch = 1.5`` as 1, a 401-digit number as a
-        traceback)."""
-        where = f"{self.name}.{name} = {str(value)[:40]!r}"
-        if kind == "Real" and isinstance(value, int | float) and not isinstance(value, bool):
-            try:
-                return float(value)
-            except OverflowError:
-                raise FMUError(f"{where}: beyond the range of a Real") from None
-        if kind in ("Integer", "Enumeration") and isinstance(value, int) \
-                and not isinstance(value, bool):
-            if -2 ** 31 <= value < 2 ** 31:
-                return value
-            raise FMUError(f"{where}: beyond the range of an FMI Integer (32 bits)")
-        if kind == "Boolean" and isinstance(value, bool):
-            return value
-        if kind == "String" and isinstance(value, str):
-            return value
-        wanted = {"Real": "a number", "Integer": "a whole number", "Enumeration": "a whole number",
-                  "Boolean": "true or false", "String": "a string"}[kind]
-        raise FMUError(f"{where}: the variable is {kind}: give {wanted}")
 
     def _error_logged(self) -> bool:
         return any(status in ("error", "fatal") for status, _, _ in self.messages)

@@ -118,6 +118,14 @@ def load_system(path: Path | str = DEFAULT_SYSTEM) -> SystemSpec:
         for comp in (conn.source, conn.target):
             if comp not in components and comp != SIGNAL_SOURCE:
                 raise ConfigError(f"{path}: connection '{conn}' names unknown component {comp!r}")
+        if conn.target == SIGNAL_SOURCE:
+            raise ConfigError(f"{path}: connection '{conn}' writes into a scenario signal: "
+                              f"'{SIGNAL_SOURCE}.x' is a source only (A.x -> B.y reads A.x)")
+    for role, name in (("plant", plant), ("controller", controller)):
+        twins = [other for other, fmu in components.items() if fmu == components[name]]
+        if len(twins) > 1:  # the recorded columns and the metrics are of one plant and one law
+            raise ConfigError(f"{path}: components {', '.join(map(repr, twins))} are all the "
+                              f"{role}'s FMU {components[name]!r}: a system has one {role}")
     connected = {c for conn in connections for c in (conn.source, conn.target)}
     loose = [name for name in components if name not in connected]
     if loose:

@@ -32,6 +32,7 @@ class RunFolder:
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
         self._fd: int | None = None
+        self._made: list[Path] = []  # the folders claim() made, deepest first
 
     def claim(self) -> "RunFolder":
         """Make the folder, lock it for this run and clear an earlier run's files.
@@ -46,6 +47,7 @@ class RunFolder:
         if self.path.is_symlink():
             raise ConfigError(f"{self.path}: a symbolic link; a run never writes or deletes "
                               f"through one: remove the link or use another --out")
+        self._made = [p for p in (self.path, *self.path.parents) if not p.exists()]
         ensure_writable_dir(self.path)
         fd = os.open(self.path / LOCK_FILE, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
         try:
@@ -64,10 +66,23 @@ class RunFolder:
     def __enter__(self) -> "RunFolder":
         return self if self._fd is not None else self.claim()
 
-    def __exit__(self, *exc_info) -> None:
-        if self._fd is not None:
-            os.close(self._fd)  # releases the lock
-            self._fd = None
+    def __exit__(self, exc_type, *exc_info) -> None:
+        if self._fd is None:
+            return
+        # A run refused before it wrote anything (a value the FMU rejects at its start)
+        # leaves no folder it made behind: only the lock file is in it (a folder that was
+        # there before keeps its lock file).
+        unused = exc_type is not None and self.path in self._made and \
+            not any((self.path / n).exists() for n in RUN_FILES)
+        if unused:
+            (self.path / LOCK_FILE).unlink(missing_ok=True)
+        os.close(self._fd)  # releases the lock
+        self._fd = None
+        for folder in self._made if unused else ():
+            try:
+                folder.rmdir()  # only if empty
+            except OSError:
+                break
 
     def _clear(self) -> None:
         """Remove an earlier run's files (a link among them is removed, not followed)."""

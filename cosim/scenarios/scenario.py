@@ -81,6 +81,13 @@ class Scenario:
     """The controller (FMU model identifier) that the ``[controller]`` gains are for."""
     estimator_values: dict[str, Any] = field(default_factory=dict)
     """``[estimator]``: parameters of the system's estimator component (its method...)."""
+    value_sources: dict[str, Path] = field(default_factory=dict, repr=False, compare=False)
+    """``"table.key"`` -> the file that set that value, where it is not :attr:`source` (a
+    gains file): errors about the value name that file."""
+
+    def source_of(self, table: str, key: str) -> Path | None:
+        """The file that set ``[table] key``."""
+        return self.value_sources.get(f"{table}.{key}", self.source)
 
     @property
     def steps(self) -> int:
@@ -319,8 +326,11 @@ def apply_gains(scenario: Scenario, path: Path) -> Scenario:
     f = Fields(read_toml(Path(path)), Path(path))
     controller, plant = _values(f.table("controller")), _values(f.table("plant"))
     f.done()
+    sources = {f"{table}.{key}": Path(path) for table, values in
+               (("controller", controller), ("plant", plant)) for key in values}
     return scenario.with_changes(controller_values={**scenario.controller_values, **controller},
-                                 plant_values={**scenario.plant_values, **plant})
+                                 plant_values={**scenario.plant_values, **plant},
+                                 value_sources={**scenario.value_sources, **sources})
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
@@ -369,7 +379,9 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
 
 def _disturbance(f: Fields) -> Disturbance:
     std = f.get("std", list, None)
-    if std is not None and (len(std) != 2 or not all(isinstance(v, int | float) and v >= 0 for v in std)):
+    if std is not None and (len(std) != 2 or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) and 0 <= v <= 1e300
+            for v in std)):  # <= 1e300: finite, and an integer that a float holds
         raise ConfigError(f"{f.source}: field 'disturbance.std' must be two numbers >= 0 "
                           f"(V, front and rear motor), got {std!r}")
     result = Disturbance(

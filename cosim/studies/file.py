@@ -29,7 +29,7 @@ import numpy as np
 from cosim.scenarios.controllers import CONTROLLERS, GAINS, VARIANTS
 from cosim.exceptions import ConfigError
 from cosim.scenarios.scenario import Scenario, load_scenario
-from cosim.tomlfile import Fields, read_toml, resolve_shipped
+from cosim.tomlfile import Fields, read_toml, resolve_shipped, shown
 
 from .margins import MarginCriteria, read_criteria
 
@@ -37,6 +37,9 @@ STUDY_DIR = Path(__file__).parent
 """Shipped study and tune files (``python -m cosim study robustness_mc``)."""
 MAX_RUNS = 1_000_000
 """Largest study accepted (a typo in a range should not plan a billion runs)."""
+MAX_NORMAL_RELATIVE = 10.0
+"""Largest ``relative`` of a normal draw: a factor N(1, 10) already flips the parameter's
+sign in 46 % of the draws; beyond, the drawn values only overflow."""
 
 
 @dataclass(frozen=True)
@@ -200,7 +203,7 @@ def _grid_values(f: Fields, key: str) -> tuple[tuple[Any, ...], tuple[str, ...] 
             raise ConfigError(f"{where('.' + name)}: must be finite, got {value}")
     if num is not None:
         if not 1 <= num <= MAX_RUNS:
-            raise ConfigError(f"{where('.num')}: must be from 1 to {MAX_RUNS:,}, got {num}")
+            raise ConfigError(f"{where('.num')}: must be from 1 to {MAX_RUNS:,}, got {shown(num)}")
         values = np.linspace(start, stop, num) if num > 1 else np.array([start])
     else:
         if not step > 0:
@@ -245,10 +248,19 @@ def _distribution(f: Fields, key: str) -> Distribution:
     if relative is not None:
         if not (relative >= 0 and math.isfinite(relative)):
             raise ConfigError(f"{where('.relative')}: must be >= 0, got {relative}")
+        if kind == "uniform" and relative > 1:  # 1e308 was an OverflowError in the draw
+            raise ConfigError(f"{where('.relative')}: at most 1 (the factor 1 +- relative "
+                              f"must not change the parameter's sign), got {relative}")
+        if kind == "normal" and relative > MAX_NORMAL_RELATIVE:
+            raise ConfigError(f"{where('.relative')}: at most {MAX_NORMAL_RELATIVE:g}, "
+                              f"got {relative}")
         if any(v is not None for v in (low, high, mean, std)):
             raise ConfigError(f"{where()}: 'relative' excludes low/high/mean/std")
     elif kind == "uniform" and (low is None or high is None or not high >= low):
         raise ConfigError(f"{where()}: uniform needs 'relative', or 'low' <= 'high'")
+    elif kind == "uniform" and not math.isfinite(high - low):
+        raise ConfigError(f"{where()}: 'high' - 'low' must be a finite number, got "
+                          f"{high} - {low}")
     elif kind == "normal" and (std is None or not std >= 0):
         raise ConfigError(f"{where()}: normal needs 'relative', or 'std' >= 0")
     return Distribution(key, kind, relative, low, high, mean, std, tuple(scales))
@@ -312,7 +324,7 @@ def load_study(path: Path | str) -> Study:
         mc.done()
         if not 1 <= count <= MAX_RUNS:
             raise ConfigError(f"{path}: field 'monte_carlo.count' must be from 1 to "
-                              f"{MAX_RUNS:,}, got {count}")
+                              f"{MAX_RUNS:,}, got {shown(count)}")
         if not distributions:
             raise ConfigError(f"{path}: field 'monte_carlo.parameters' is empty")
     study = Study(name=f.name("name", path.stem), description=f.get("description", str, ""),

@@ -12,7 +12,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from cosim.exceptions import ConfigError
+from cosim.exceptions import ConfigError, FMUError
+from cosim.master.slave import typed_value
 from cosim.master.system import SystemSpec
 from cosim.report.metrics import METRIC_NAMES
 from cosim.report.oscillation import BAND
@@ -91,19 +92,26 @@ def check_names(names: list[str], plot_metrics: tuple[str, ...], spec: SystemSpe
 
 
 def check_scenario_values(scenario: Scenario, spec: SystemSpec, fmu_paths: dict[str, Path]) -> None:
-    """The scenario's ``[plant]`` and ``[controller]`` keys must be parameters of the FMUs:
-    checked once before a study, not found wrong by every run."""
+    """The scenario's ``[plant]``, ``[controller]`` and ``[estimator]`` keys must be
+    parameters of the FMUs, each value of its variable's type: checked once before a study
+    or a run (nothing is written before), not found wrong by every run. An error names the
+    file that set the value (a gains file, for its values)."""
     from fmpy import read_model_description
 
     for role in _roles(spec):
         values = _table(scenario, role)
         component = getattr(spec, role)
         md = read_model_description(str(fmu_paths[component]), validate=False)
-        known = {v.name for v in md.modelVariables if v.causality in ("parameter", "input")}
-        for name in values:
+        known = {v.name: v for v in md.modelVariables if v.causality in ("parameter", "input")}
+        for name, value in values.items():
+            where = f"{scenario.source_of(role, name)}: field '{role}.{name}'"
             if name not in known:
-                raise ConfigError(f"{scenario.source}: field '{role}.{name}': {component} "
-                                  f"({fmu_paths[component].name}) has no parameter {name!r}")
+                raise ConfigError(f"{where}: {component} ({fmu_paths[component].name}) has no "
+                                  f"parameter {name!r}")
+            try:
+                typed_value(f"{component}.{name}", known[name].type, value)
+            except FMUError as exc:
+                raise ConfigError(f"{where}: {exc}") from None
 
 
 def _roles(spec: SystemSpec) -> tuple[str, ...]:
