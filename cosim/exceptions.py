@@ -20,6 +20,12 @@ class FMUError(RuntimeError):
     """An FMU could not be loaded, or returned an error status; the message names the FMU."""
 
 
+class NonFiniteValue(FMUError):
+    """A recorded value is inf or NaN (the run diverged, or a value overflowed): the run
+    ends there, incomplete, with the time and the variable; the rows up to that step are
+    kept."""
+
+
 class BuildError(RuntimeError):
     """Building an FMU failed."""
 

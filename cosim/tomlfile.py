@@ -131,9 +131,12 @@ def resolve_shipped(name_or_path: str | Path, folder: Path, what: str,
     one of ``names`` (default: every ``.toml`` there); an unknown name is a
     :class:`ConfigError` that lists the shipped ones."""
     candidate = Path(name_or_path)
-    if candidate.suffix == ".toml" or candidate.exists():
-        return candidate
     names = sorted(p.stem for p in folder.glob("*.toml")) if names is None else names
+    # A shipped name is the shipped file, even where a folder of that name is here (a run's
+    # output, ./undisturbed after `run --out .`): a name and a path are not confused.
+    if candidate.suffix == ".toml" or candidate.is_file() or \
+            (candidate.exists() and str(name_or_path) not in names):
+        return candidate
     shipped = folder / f"{name_or_path}.toml"
     if str(name_or_path) not in names or not shipped.is_file():
         raise ConfigError(f"unknown {what} {str(name_or_path)!r}: use one of "

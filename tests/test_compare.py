@@ -166,3 +166,42 @@ def test_bad_compare_options_are_one_line(tmp_path, capsys, options, named):
     assert main(["compare", *options, "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and named in err, err
+
+
+def test_an_interrupted_compare_keeps_what_finished_and_resumes(fmu_dir, tmp_path, capsys):
+    """Ctrl-C mid-way used to keep nothing: now every finished run is in runs.csv, and
+    --resume runs only the rest, to the same tables as a comparison never interrupted."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    options = ["compare", "--scenarios", "disturbed", "--controllers", "IPBSMC", "PID",
+               "--seeds", "4", "--duration", "1.0", "--tunings", "1", "--fmu-dir",
+               str(fmu_dir), "--no-progress", "--no-plots", "--workers", "1"]
+    out = tmp_path / "interrupted"
+    master = subprocess.Popen([sys.executable, "-m", "cosim", *options, "--out", str(out)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        end = time.monotonic() + 300  # a bound on a hung command; the wait is on the file
+        while not ((out / "runs.csv").is_file()
+                   and (out / "runs.csv").read_text().count("\n") >= 3):  # header + 2 runs
+            assert master.poll() is None, master.communicate()
+            assert time.monotonic() < end
+            time.sleep(0.02)
+        master.send_signal(signal.SIGINT)
+        _, err = master.communicate(timeout=300)
+    finally:
+        if master.poll() is None:
+            master.kill()
+            master.communicate()
+    assert master.returncode == 130 and "--resume" in err and "Traceback" not in err, err
+    kept = (out / "runs.csv").read_text().count("\n") - 1
+    assert 2 <= kept < 8 and not (out / "compare.csv").exists()
+    assert main([*options, "--out", str(out)]) == 2  # refused: a table is there
+    assert "--resume" in capsys.readouterr().err
+    assert main([*options, "--out", str(out), "--resume"]) == 0
+    assert (out / "runs.csv").read_text().count("\n") - 1 == 8  # the rest, once each
+    fresh = tmp_path / "fresh"
+    assert main([*options, "--out", str(fresh)]) == 0
+    assert (out / "compare.csv").read_text() == (fresh / "compare.csv").read_text()

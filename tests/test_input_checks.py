@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from cosim.cli import main
@@ -273,3 +274,38 @@ def test_a_refused_gains_file_is_named_and_leaves_no_folder(fmu_dir, tmp_path, c
                       str(fmu_dir), "--out", str(out), "--no-progress", "--no-plots"],
              needle, f"{path}: field 'controller.lambda_theta'")
     assert not (tmp_path / "out").exists()
+
+
+def test_a_non_finite_recorded_value_ends_the_run_incomplete(fmu_dir, tmp_path, capsys):
+    """lambda_theta = 1e308 overflowed the Lyapunov function to inf from the first step, and
+    the run was marked complete: it now ends there, with the variable and the time, and
+    keeps the rows to that step."""
+    import json
+
+    from cosim.master.results_file import read_result_csv
+
+    scenario = _copy(tmp_path, "undisturbed", "lambda_theta = 2.951", "lambda_theta = 1e308")
+    out = tmp_path / "out"
+    assert main(["run", "--scenario", str(scenario), "--fmu-dir", str(fmu_dir), "--out",
+                 str(out), "--no-progress", "--no-plots"]) == 1
+    err = capsys.readouterr().err
+    assert "lyapunov_V = inf at t = 0.002 s" in err and "Traceback" not in err
+    columns, status = read_result_csv(out / "undisturbed" / "results.csv")
+    assert status.startswith("incomplete: lyapunov_V = inf")
+    assert len(columns["time"]) == 2 and np.isinf(columns["lyapunov_V"][-1])
+    metrics = json.loads((out / "undisturbed" / "metrics.json").read_text())
+    assert metrics["complete"] is False and metrics["steps_recorded"] == 2
+
+
+def test_a_folder_named_like_a_shipped_scenario_does_not_shadow_it(tmp_path, monkeypatch):
+    """`run --scenario undisturbed --out .` makes ./undisturbed; the second such run said
+    'undisturbed: file not found'. A name is the shipped file; a path to a folder that is
+    no shipped name is still reported as not found."""
+    from cosim.scenarios.scenario import load_scenario, resolve_scenario_path
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "undisturbed").mkdir()
+    assert resolve_scenario_path("undisturbed") == SCENARIO_DIR / "undisturbed.toml"
+    (tmp_path / "mine").mkdir()
+    with pytest.raises(ConfigError, match="mine"):
+        load_scenario("mine")

@@ -3,6 +3,7 @@ it was started with SIGINT ignored, as a shell starts its background jobs (``cmd
 script: ``kill -INT`` was then ignored by every command)."""
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -76,6 +77,10 @@ def test_a_study_started_with_sigint_ignored_stops_on_it(fmu_dir, tmp_path):
     code, err = _stop(master, signal.SIGINT)
     assert code == 130, err
     assert "Traceback" not in err and "--resume" in err
+    # its summary is of the runs done, and says it is not the study's (4 of 50 once looked whole)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["planned"] == 20 and summary["unfinished"] is True
+    assert summary["interrupted"] == "interrupted" and 1 <= summary["runs"] < 20
 
 
 def test_ctrl_c_to_a_studys_process_group_prints_no_traceback(fmu_dir, tmp_path):

@@ -4,14 +4,12 @@ what the table lacks after checking that the plan on disk is this one."""
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 from cosim.exceptions import ConfigError
-from cosim.report.metrics import METRIC_NAMES
 from cosim.studies.engine import make_engine
-from cosim.studies.results import ResultsTable, check_same_plan, check_table_free
+from cosim.studies.results import ResultsTable, check_same_plan, check_table_free, row_metrics
 from cosim.studies.study import RunBar, execute
 from cosim.studies.worker import RunOutcome
 
@@ -86,8 +84,4 @@ def _outcome_record(outcome: RunOutcome) -> RunRecord:
 
 
 def _record(row: dict[str, str]) -> RunRecord:
-    metrics = {}
-    for name in METRIC_NAMES:
-        text = row.get(name, "")
-        metrics[name] = float(text) if text not in ("", "nan") else math.nan
-    return RunRecord(row["status"], metrics)
+    return RunRecord(row["status"], row_metrics(row))

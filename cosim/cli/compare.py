@@ -39,6 +39,8 @@ def register(subparsers) -> None:
     parser.add_argument("--duration", type=float, help="shorten every scenario to this many s")
     parser.add_argument("--out", type=Path, default=COMPARE_OUT,
                         help=f"output folder (default ./{COMPARE_OUT})")
+    parser.add_argument("--resume", action="store_true",
+                        help="run only the runs not yet in runs.csv (after an interruption)")
     add_engine_options(parser)
     parser.set_defaults(handler=compare_command)
 

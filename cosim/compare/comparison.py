@@ -19,6 +19,7 @@ Fairness, as implemented:
 from __future__ import annotations
 
 import argparse
+import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -30,10 +31,12 @@ from cosim.scenarios.controllers import controller_scenario, tunings
 from cosim.scenarios.scenario import Scenario, load_scenario
 from cosim.studies.engine import make_engine
 from cosim.studies.file import load_study
-from cosim.studies.study import Prepared, calibrate_noise, execute, prepare
+from cosim.exceptions import StudyInterrupted
+from cosim.studies.study import Prepared, RunBar, calibrate_noise, execute, prepare
 from cosim.studies.worker import RunOutcome, RunTask
 
 from .paired import REAL, encoder_counts, paired_cells, write_paired
+from .runs import Label, extra_columns, open_runs, plan_fingerprint
 from .tables import Row, format_brief, summarize, write_tables
 
 
@@ -122,27 +125,53 @@ def case_noise(case: str, args: argparse.Namespace) -> tuple[float, float] | Non
                            args.fmu_dir)
 
 
-def run_controller(controller: str, arms: dict[str, list[Arm]],
-                   args: argparse.Namespace) -> dict[str, dict[str, list[RunOutcome]]]:
-    """Every run of every tuning of one controller on every case (``arms`` by case) through
-    one engine, which its tunings and cases share (the same FMUs); the outcomes by case and
-    tuning label, run k at index k."""
-    tasks, where = [], []
-    for case, case_arms in arms.items():
-        for arm in case_arms:
-            for k, task in enumerate(arm.tasks):
-                tasks.append(replace(task, run_id=len(tasks)))  # unique within the engine
-                where.append((case, tuning_label(arm.tuning, args.gains), k))
-    payload = next(iter(arms.values()))[0].prepared.payload
-    with make_engine(payload, args.workers, args.dask) as engine:
-        outcomes = execute(engine, tasks, None, controller, len(tasks), progress=not args.no_progress)
-    runs: dict[str, dict[str, list[RunOutcome]]] = {
-        case: {tuning_label(arm.tuning, args.gains): [None] * len(arm.tasks) for arm in case_arms}
-        for case, case_arms in arms.items()}
-    for outcome in outcomes:
-        case, label, k = where[outcome.run_id]
-        runs[case][label][k] = outcome
-    return runs
+def run_all(plans: dict[str, dict[str, list[Arm]]], args: argparse.Namespace
+            ) -> tuple[dict[str, dict[str, dict[str, list[RunOutcome]]]] | None, int]:
+    """Every run of the plan, each controller's through one engine (its tunings and cases
+    share its FMUs), each appended to runs.csv as it finishes (:mod:`.runs`); with
+    ``--resume`` only those the table lacks. The outcomes by case, controller and tuning
+    label, run k at index k, and 0; or None and the exit status (130 after Ctrl-C, 1 when
+    the engine failed), with what finished on disk."""
+    labels: dict[int, Label] = {}
+    tasks: dict[str, list[RunTask]] = {c: [] for c in args.controllers}
+    runs: dict[str, dict[str, dict[str, list[RunOutcome]]]] = {
+        case: {c: {} for c in args.controllers} for case in args.scenarios}
+    fingerprint_parts: list = [args.scenarios, args.controllers, args.seeds, args.gains,
+                               args.tunings, args.duration]
+    for controller in args.controllers:
+        for case in args.scenarios:
+            for arm in plans[case][controller]:
+                tuning = tuning_label(arm.tuning, args.gains)
+                runs[case][controller][tuning] = [None] * len(arm.tasks)
+                fingerprint_parts.append((case, controller, tuning, arm.prepared.fingerprint(),
+                                          arm.prepared.calm_rms, [t.values for t in arm.tasks]))
+                for k, task in enumerate(arm.tasks):
+                    labels[len(labels)] = (case, controller, tuning, k)
+                    tasks[controller].append(replace(task, run_id=len(labels) - 1))
+    table, outcomes = open_runs(args.out, labels, plan_fingerprint(fingerprint_parts), args.resume)
+    done = set(outcomes)
+    bar = RunBar("compare", len(labels), len(done), not args.no_progress)
+    try:
+        for controller in args.controllers:
+            todo = [t for t in tasks[controller] if t.run_id not in done]
+            if not todo:
+                continue
+            payload = plans[args.scenarios[0]][controller][0].prepared.payload
+            with make_engine(payload, args.workers, args.dask) as engine:
+                for outcome in execute(engine, todo, table, controller, len(labels), bar=bar,
+                                       extra_of=lambda o: extra_columns(labels[o.run_id])):
+                    outcomes[outcome.run_id] = outcome
+    except (KeyboardInterrupt, StudyInterrupted) as exc:
+        print(f"error: {'interrupted' if isinstance(exc, KeyboardInterrupt) else exc}; "
+              f"{len(table.done_ids())} of {len(labels)} runs are in {table.path}: run again "
+              f"with --resume for the rest", file=sys.stderr)
+        return None, 130 if isinstance(exc, KeyboardInterrupt) else 1
+    finally:
+        bar.close()
+        table.close()
+    for run_id, (case, controller, tuning, k) in labels.items():
+        runs[case][controller][tuning][k] = outcomes[run_id]
+    return runs, 0
 
 
 def overlay_columns(arms: list[Arm], controller: str, args: argparse.Namespace,
@@ -169,11 +198,9 @@ def compare(args: argparse.Namespace) -> int:
     for case in args.scenarios:
         calm_rms = case_noise(case, args)
         plans[case] = {c: plan_case(case, c, args, calm_rms) for c in args.controllers}
-    runs: dict[str, dict[str, dict[str, list[RunOutcome]]]] = {case: {} for case in args.scenarios}
-    for controller in args.controllers:
-        done = run_controller(controller, {case: plans[case][controller] for case in plans}, args)
-        for case, by_tuning in done.items():
-            runs[case][controller] = by_tuning
+    runs, status = run_all(plans, args)
+    if runs is None:
+        return status
     rows: list[Row] = []
     cells = []
     reference = args.controllers[0]

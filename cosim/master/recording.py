@@ -25,6 +25,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from cosim.exceptions import NonFiniteValue
 from fmu_src.noise import scale_from_statistics
 
 from .native.loop import CHUNK
@@ -189,6 +190,12 @@ class Recorder:
             else:
                 chunk[label] = rows[:, index].copy()
         self._carry = rows[-1].copy()
+        diverged = _first_non_finite(chunk)
+        if diverged is not None:  # hand the sinks the rows to that step, then end the run
+            index, label = diverged
+            value = chunk[label][index]
+            chunk = {name: values[:index + 1] for name, values in chunk.items()}
+            end = begin + index + 1
         start = time.perf_counter()
         try:
             # The queued sinks first: what an inline sink hands to the thread (the HIL
@@ -203,6 +210,9 @@ class Recorder:
         finally:
             self.sink_seconds += time.perf_counter() - start
         self.steps_done = end  # only once every sink has it (or has it queued)
+        if diverged is not None:
+            raise NonFiniteValue(f"{label} = {value} at t = {chunk['time'][-1]:.6g} s (step "
+                                 f"{end - 1}): the run diverged or a value overflowed")
 
     def close(self, status: str) -> None:
         """Tell every sink the run is over, and how it ended; each is told even if one
@@ -248,6 +258,18 @@ class Recorder:
             self.close(status)
         except Exception:  # noqa: BLE001 - the run's own error is the one reported
             pass
+
+
+def _first_non_finite(chunk: dict[str, np.ndarray]) -> tuple[int, str] | None:
+    """(row, column) of the earliest inf or NaN in ``chunk``, or None: one vectorised check
+    per column and chunk."""
+    found = None
+    for label, values in chunk.items():
+        if not np.isfinite(values).all():
+            index = int(np.argmin(np.isfinite(values)))
+            if found is None or index < found[0]:
+                found = (index, label)
+    return found
 
 
 class ColumnStore:

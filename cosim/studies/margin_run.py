@@ -83,11 +83,11 @@ def run_studies(studies: list[Study], out: Path, args: argparse.Namespace, neste
     missing = sum(len(o.missing) for o in opened)
     print(f"{', '.join(s.name for s in studies)}: {len(parts)} parts (study x controller), "
           f"{planned} runs, {planned - missing} already done, {missing} to run -> {out}")
-    status, ran, elapsed, workers = _run_all(opened, args, planned - missing)
+    status, reason, ran, elapsed, workers = _run_all(opened, args, planned - missing)
     if ran:
         print(f"{ran} runs in {elapsed:.1f} s: {ran / elapsed:.2f} runs/s on {workers} workers")
     for o in opened:
-        finish_study(o, plots=not args.no_plots)
+        finish_study(o, plots=not args.no_plots, interrupted=reason)
     margin_studies = [s for s in studies if s.margins is not None]
     if margin_studies:
         margins = {s.name: study_margins(s, [p for p in parts if p.study is s])
@@ -98,14 +98,15 @@ def run_studies(studies: list[Study], out: Path, args: argparse.Namespace, neste
 
 
 def _run_all(opened: list[OpenStudy], args: argparse.Namespace,
-             already: int) -> tuple[int, int, float, int]:
-    """Run the missing runs, one engine per set of FMUs: (status, runs, s, workers)."""
+             already: int) -> tuple[int, str | None, int, float, int]:
+    """Run the missing runs, one engine per set of FMUs: (status, why it stopped early or
+    None, runs, s, workers)."""
     groups: dict[tuple, list[OpenStudy]] = {}
     for o in opened:
         spec, blobs = o.prepared.payload
         groups.setdefault((str(spec.source), tuple(b.digest for b in blobs)), []).append(o)
     bar = RunBar("runs", sum(len(o.planned) for o in opened), already, not args.no_progress)
-    ran, workers, status = 0, 0, 0
+    ran, workers, status, reason = 0, 0, 0, None
     start = time.perf_counter()
     try:
         for members in groups.values():
@@ -139,7 +140,7 @@ def _run_all(opened: list[OpenStudy], args: argparse.Namespace,
     if status:
         print(f"error: {reason}; what finished is in each part's runs.csv: run again with "
               f"--resume for the rest", file=sys.stderr)
-    return status, ran, time.perf_counter() - start, workers
+    return status, reason, ran, time.perf_counter() - start, workers
 
 
 def study_margins(study: Study, parts: list[Part]) -> dict[str, list[Margin]]:

@@ -24,9 +24,11 @@ def _complete(table) -> np.ndarray:
 
 
 def plot_study(study: Study, table_path: Path, out_dir: Path,
-               nominal: dict[str, float]) -> list[Path]:
+               nominal: dict[str, float], note: str = "") -> list[Path]:
     """The plots that fit the study's shape; returns the files written. ``nominal``: the
-    parameters' nominal values (the base of the grid's factor axes)."""
+    parameters' nominal values (the base of the grid's factor axes); ``note`` goes into
+    every title (an unfinished study says so)."""
+    title = f"{study.name} ({note})" if note else study.name
     table = read_table(table_path)
     if not table:
         return []
@@ -36,11 +38,11 @@ def plot_study(study: Study, table_path: Path, out_dir: Path,
     for metric in study.plot_metrics:
         values = np.where(ok, table[metric], np.nan)
         if len(axes) == 2:
-            written.append(_heat_map(study, axes, table, values, metric, out_dir))
+            written.append(_heat_map(study, axes, table, values, metric, title, out_dir))
         elif len(axes) == 1:
-            written.append(_line(study, axes, table, values, metric, out_dir))
+            written.append(_line(study, axes, table, values, metric, title, out_dir))
         else:
-            written.append(_distribution(values, metric, study.name, out_dir))
+            written.append(_distribution(values, metric, title, out_dir))
     return written
 
 
@@ -58,7 +60,8 @@ def _grid_statistic(table, values, names, points) -> np.ndarray:
     return out
 
 
-def _heat_map(study: Study, axes, table, values, metric: str, out_dir: Path) -> Path:
+def _heat_map(study: Study, axes, table, values, metric: str, title: str,
+              out_dir: Path) -> Path:
     (x_name, x_values), (y_name, y_values) = axes
     grid = _grid_statistic(table, values, [x_name, y_name], [x_values, y_values])
     fig, ax = plt.subplots(figsize=(6.5, 5), constrained_layout=True)
@@ -71,14 +74,14 @@ def _heat_map(study: Study, axes, table, values, metric: str, out_dir: Path) -> 
         if np.isfinite(v):
             ax.text(i, j, f"{v:.3g}", ha="center", va="center", color="w", fontsize=7)
     fig.colorbar(image, label=metric + (" (median over samples)" if study.distributions else ""))
-    ax.set_title(f"{study.name}: {metric}")
+    ax.set_title(f"{title}: {metric}")
     path = out_dir / f"heatmap_{_safe(metric)}.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
-def _line(study: Study, axes, table, values, metric: str, out_dir: Path) -> Path:
+def _line(study: Study, axes, table, values, metric: str, title: str, out_dir: Path) -> Path:
     (name, points), = axes
     fig, ax = plt.subplots(figsize=(6.5, 4), constrained_layout=True)
     x = np.array([float(p) for p in points])
@@ -95,7 +98,7 @@ def _line(study: Study, axes, table, values, metric: str, out_dir: Path) -> Path
         ax.legend()
     ax.set_xlabel(name)
     ax.set_ylabel(metric)
-    ax.set_title(f"{study.name}: {metric}")
+    ax.set_title(f"{title}: {metric}")
     ax.grid(True, alpha=0.3)
     path = out_dir / f"line_{_safe(metric)}.png"
     fig.savefig(path, dpi=110)

@@ -37,6 +37,11 @@ def _number(text: str) -> float:
     return float(text)
 
 
+def row_metrics(row: dict[str, str]) -> dict[str, float]:
+    """The flat metrics of a row of a table read back (NaN where a cell is empty)."""
+    return {name: _number(row.get(name, "")) for name in METRIC_NAMES}
+
+
 def _cell(value: Any) -> str:
     if isinstance(value, float):
         return repr(value) if math.isfinite(value) else str(value)

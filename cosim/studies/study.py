@@ -191,16 +191,25 @@ def open_study(study: Study, prepared: Prepared, out_dir: Path, resume: bool) ->
     return OpenStudy(study, prepared, out_dir, planned, table, missing)
 
 
-def finish_study(opened: OpenStudy, plots: bool) -> dict[str, Any]:
-    """Close the table, write the summary and the plots, print the counts; the summary."""
+def finish_study(opened: OpenStudy, plots: bool, interrupted: str | None = None) -> dict[str, Any]:
+    """Close the table, write the summary and the plots, print the counts; the summary.
+
+    The summary says how many runs were planned and whether the study is unfinished (and,
+    when ``interrupted`` gives it, why): a summary of 4 runs is not taken for a study of 50,
+    and neither are its plots, whose titles say so."""
     opened.table.close()
     summary = summarize_table(opened.table.path)
+    unfinished = summary["runs"] < len(opened.planned)
+    summary = {"planned": len(opened.planned), "unfinished": unfinished,
+               "interrupted": interrupted if unfinished else None, **summary}
     write_summary(summary, opened.out_dir)
+    note = f"unfinished: {summary['runs']} of {len(opened.planned)} runs" if unfinished else ""
     if plots and summary["complete"]:
         from .plots import plot_study
-        plot_study(opened.study, opened.table.path, opened.out_dir, opened.prepared.nominal)
+        plot_study(opened.study, opened.table.path, opened.out_dir, opened.prepared.nominal,
+                   note)
     print(f"{summary['complete']} complete, {summary['failed']} failed of {summary['runs']} "
-          f"on disk")
+          f"on disk" + (f" ({note}; --resume runs the rest)" if note else ""))
     return summary
 
 
@@ -213,7 +222,7 @@ def run_study(study: Study, out_dir: Path, args: argparse.Namespace) -> int:
     check_runs(study.scenario, prepared.targets, study.runs(prepared.nominal), study.source,
                models=not study.distributions)
     opened = open_study(study, prepared, out_dir, args.resume)
-    status = 0
+    status, interrupted = 0, None
     print(f"{study.name}: {len(opened.planned)} runs, {len(opened.planned) - len(opened.missing)} "
           f"already done, {len(opened.missing)} to run -> {out_dir}")
     try:
@@ -221,15 +230,17 @@ def run_study(study: Study, out_dir: Path, args: argparse.Namespace) -> int:
             execute(engine, opened.tasks(), opened.table, study.name, len(opened.planned),
                     len(opened.planned) - len(opened.missing), progress=not args.no_progress)
     except StudyInterrupted as exc:
-        opened.report_interruption(str(exc))
+        interrupted = str(exc)
+        opened.report_interruption(interrupted)
         status = 1
     except KeyboardInterrupt:
-        opened.report_interruption("interrupted")
+        interrupted = "interrupted"
+        opened.report_interruption(interrupted)
         status = 130
     except BaseException:
         opened.table.close()
         raise
-    summary = finish_study(opened, plots=not args.no_plots)
+    summary = finish_study(opened, plots=not args.no_plots, interrupted=interrupted)
     for metric in study.plot_metrics:
         stats = summary["metrics"].get(metric)
         if stats:
