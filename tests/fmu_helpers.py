@@ -397,3 +397,37 @@ def trust(monkeypatch, emulator) -> bytes:
 def emulator_token() -> bytes:
     """The session secret :func:`trust` gave this process."""
     return bytes.fromhex(os.environ[TOKEN_ENV])
+
+
+def session_nonce(sock) -> bytes:
+    """Ask the emulator ``sock`` is connected to for a session (hello) and return the nonce
+    of its challenge, as the HIL slave does when it opens."""
+    from fmu_src.device import protocol
+
+    for attempt in range(50):
+        sock.send(protocol.encode_hello(attempt + 1))
+        try:
+            while True:
+                kind, _, payload = protocol.decode(sock.recv(protocol.MAX_PACKET))
+                if kind == protocol.CHALLENGE:
+                    return payload[0]
+        except TimeoutError:
+            continue
+    raise AssertionError("the emulator sent no challenge")
+
+
+_NONCES: dict = {}
+
+
+def signed(sock, seq: int, vp: float, vy: float, enable: bool = True,
+           new_session: bool = False, **flags) -> bytes:
+    """A command of ``sock``'s session (its nonce asked for once, or again with
+    ``new_session``), signed with the secret :func:`trust` gave this process."""
+    from fmu_src.device import protocol
+
+    key = (id(sock), sock.getsockname())
+    if key not in _NONCES or new_session:
+        _NONCES[key] = session_nonce(sock)
+    nonces = _NONCES
+    return protocol.encode_command(seq, vp, vy, enable, token=emulator_token(),
+                                   nonce=nonces[key], **flags)

@@ -14,13 +14,28 @@ from fmu_src.device.pacing import Schedule
 from fmu_src.device.udp import DeviceError, parse_address
 
 
-def test_command_round_trip():
-    token = bytes(range(16))
-    packet = protocol.encode_command(7, 1.5, -2.25, enable=True, zero_encoders=True, token=token)
-    assert len(packet) == 10 + 33 + 4
-    kind, seq, (sent, vp, vy, flags) = protocol.decode(packet)
-    assert (kind, seq, sent, vp, vy) == (protocol.COMMAND, 7, token, 1.5, -2.25)
+def test_command_round_trip_and_its_mac():
+    """A command carries its session's nonce and a MAC keyed by the secret, never the secret:
+    the MAC holds for that secret only, and for these bytes only (a voltage changed and the
+    checksum redone, as a forger on the wire would, breaks it)."""
+    token, nonce = bytes(range(16)), b"n" * 16
+    packet = protocol.encode_command(7, 1.5, -2.25, enable=True, zero_encoders=True, token=token,
+                                     nonce=nonce)
+    assert len(packet) == 10 + 49 + 4
+    kind, seq, (sent_nonce, vp, vy, flags, mac) = protocol.decode(packet)
+    assert (kind, seq, sent_nonce, vp, vy) == (protocol.COMMAND, 7, nonce, 1.5, -2.25)
     assert flags == protocol.FLAG_ENABLE | protocol.FLAG_ZERO_ENCODERS
+    assert token not in packet and len(mac) == protocol.MAC_SIZE
+    assert protocol.command_is_signed_by(packet, token)
+    assert not protocol.command_is_signed_by(packet, b"\xff" * 16)
+    forged = _resealed(packet[:26] + struct.pack("<d", 24.0) + packet[34:-4])
+    assert protocol.decode(forged)[2][1] == 24.0 and not protocol.command_is_signed_by(forged, token)
+    replayed_in_another_session = protocol.encode_command(7, 1.5, -2.25, True, True, token=token,
+                                                          nonce=b"m" * 16)
+    assert replayed_in_another_session[-20:-4] != mac  # the MAC covers the nonce
+    hello = protocol.decode(protocol.encode_hello(3))
+    assert hello == (protocol.HELLO, 3, None)
+    assert protocol.decode(protocol.encode_challenge(4, nonce)) == (protocol.CHALLENGE, 4, (nonce,))
 
 
 def test_sensor_and_status_round_trip():

@@ -13,7 +13,7 @@ from cosim.hil.process import EmulatorProcess
 from fmu_src.device import protocol
 from fmu_src.device.udp import EmulatorBackend, parse_address, query_status
 
-from fmu_helpers import SCHEDULING_SLACK, WATCHDOG, emulator_token, trust
+from fmu_helpers import SCHEDULING_SLACK, WATCHDOG, emulator_token, signed, trust
 
 
 @pytest.fixture
@@ -35,9 +35,10 @@ def client(emulator):
     sock.close()
 
 
-def command(sock, seq, vp, vy, enable=True):
-    """Send a command (with the session secret) and return the sensor payload answering it."""
-    sock.send(protocol.encode_command(seq, vp, vy, enable, token=emulator_token()))
+def command(sock, seq, vp, vy, enable=True, new_session=False):
+    """Send a command (of the socket's session, signed with the secret) and return the sensor
+    payload answering it."""
+    sock.send(signed(sock, seq, vp, vy, enable, new_session=new_session))
     while True:
         kind, _, payload = protocol.decode(sock.recv(protocol.MAX_PACKET))
         if kind == protocol.SENSORS and payload[0] == seq:
@@ -68,26 +69,28 @@ def test_emulator_plant_moves_under_voltage(emulator, client):
 
 
 def test_malformed_packets_are_dropped_and_counted(emulator, client):
-    """Oversized, short, foreign, bad checksum, unknown type, stale, NaN voltages and a
-    second client: each dropped and counted; no voltage applied; the emulator still answers."""
+    """Oversized, short, foreign, bad checksum, unknown type, stale, NaN voltages, a second
+    client's hello, a command of no session the emulator gave and one not signed with the
+    secret: each dropped and counted; no voltage applied; the emulator still answers."""
     command(client, 10, 1.0, 1.0)
-    good = protocol.encode_command(11, 20.0, 20.0, True, token=emulator_token())
+    good = signed(client, 11, 20.0, 20.0)
     bad = [b"\x00" * (protocol.MAX_PACKET + 100), b"A2", b"XX" + good[2:],
-           good[:-1] + bytes([good[-1] ^ 1]), protocol.encode_command(5, 20.0, 20.0, True, token=emulator_token()),
-           protocol.encode_command(12, math.nan, 20.0, True, token=emulator_token()),
+           good[:-1] + bytes([good[-1] ^ 1]), signed(client, 5, 20.0, 20.0),
+           signed(client, 12, math.nan, 20.0),
            protocol.encode_sensors(13, 1, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, True, False)]
     for packet in bad:
         client.send(packet)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as intruder:
+        address = parse_address(emulator.address)
+        intruder.sendto(protocol.encode_hello(1), address)  # while the session is held
         intruder.sendto(protocol.encode_command(100, 20.0, 20.0, True, token=emulator_token()),
-                        parse_address(emulator.address))
-        intruder.sendto(protocol.encode_command(101, 20.0, 20.0, True),  # no secret
-                        parse_address(emulator.address))
+                        address)  # signed, but in no session it was given
+        intruder.sendto(protocol.encode_command(101, 20.0, 20.0, True), address)  # no secret
     time.sleep(0.05)
     status = query_status(emulator.address)
     dropped = status["dropped"]
     for reason in ("oversized", "short", "foreign", "checksum", "stale", "not_finite", "type",
-                   "other_client", "unauthorized"):
+                   "other_client", "old_session", "unauthorized"):
         assert dropped[reason] == 1, (reason, dropped)
     assert status["applied_V"] == [1.0, 1.0]  # still the last valid command
     assert status["accepted"] == 1
@@ -97,7 +100,8 @@ def test_malformed_packets_are_dropped_and_counted(emulator, client):
 def test_watchdog_zeroes_motors_within_its_timeout(monkeypatch):
     """One command at 10 V, then silence: the motors go to 0 V between the watchdog timeout
     and the timeout plus one tick and scheduling jitter (measured by the emulator itself);
-    the next command says the watchdog expired; a command delayed past the trip is stale."""
+    the session is over: a command delayed past the trip is stale, the next one of that
+    session is told the watchdog expired and moves nothing; a new session drives again."""
     watchdog = 0.3  # long enough to see the 10 V before it trips, on a busy machine
     with EmulatorProcess("aero2_hifi", watchdog) as emulator, \
             socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as client:
@@ -121,13 +125,18 @@ def _watchdog_trip(emulator, client, watchdog):
     trip_after = status["last_trip_after_s"]
     print(f"watchdog zeroed the motors {trip_after * 1e3:.1f} ms after the last command")
     assert watchdog <= trip_after <= watchdog + SCHEDULING_SLACK
-    client.send(protocol.encode_command(1, 9.0, 9.0, True, token=emulator_token()))  # older than the last command
+    client.send(signed(client, 1, 9.0, 9.0))  # older than the last command
     time.sleep(0.05)
     assert query_status(emulator.address)["dropped"]["stale"] == 1
-    payload = command(client, 3, 3.0, 3.0)  # commands resume, told of the trip once
-    assert payload[6:8] == (3.0, 3.0) and payload[8] & protocol.FLAG_WATCHDOG_EXPIRED
-    assert not command(client, 4, 3.0, 3.0)[8] & protocol.FLAG_WATCHDOG_EXPIRED
-    command(client, 5, 0.0, 0.0, enable=False)
+    payload = command(client, 3, 3.0, 3.0)  # the ended session: told of the trip, once
+    assert payload[6:8] == (0.0, 0.0) and payload[8] & protocol.FLAG_WATCHDOG_EXPIRED
+    assert query_status(emulator.address)["applied_V"] == [0.0, 0.0]
+    client.send(signed(client, 4, 3.0, 3.0))  # and then nothing: its session is dead
+    time.sleep(0.05)
+    assert query_status(emulator.address)["dropped"]["old_session"] == 1
+    payload = command(client, 5, 3.0, 3.0, new_session=True)
+    assert payload[6:8] == (3.0, 3.0) and not payload[8] & protocol.FLAG_WATCHDOG_EXPIRED
+    command(client, 6, 0.0, 0.0, enable=False)
 
 
 def test_a_pause_of_the_emulator_itself_is_no_watchdog_trip(emulator, client):
@@ -142,7 +151,7 @@ def test_a_pause_of_the_emulator_itself_is_no_watchdog_trip(emulator, client):
     os.kill(emulator.process.pid, signal.SIGSTOP)
     try:
         time.sleep(3 * WATCHDOG)  # the pause: longer than the watchdog, whatever the load
-        client.send(protocol.encode_command(2, 6.0, 6.0, True, token=emulator_token()))
+        client.send(signed(client, 2, 6.0, 6.0))
     finally:
         os.kill(emulator.process.pid, signal.SIGCONT)
     while True:  # the reply to the command that waited: the emulator has read it
@@ -161,10 +170,10 @@ def test_release_lets_another_client_in(emulator, client):
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other:
         other.connect(parse_address(emulator.address))
         other.settimeout(0.2)
-        other.send(protocol.encode_command(1, 5.0, 5.0, True, token=emulator_token()))
+        other.send(protocol.encode_hello(1))  # no session while another holds it
         with pytest.raises(TimeoutError):
             other.recv(protocol.MAX_PACKET)
-        client.send(protocol.encode_command(2, 0.0, 0.0, False, release=True, token=emulator_token()))
+        client.send(signed(client, 2, 0.0, 0.0, False, release=True))
         time.sleep(0.02)
         assert query_status(emulator.address)["session_active"] is False
         assert command(other, 2, 5.0, 5.0)[6:8] == (5.0, 5.0)
@@ -180,7 +189,7 @@ def test_fault_injection_drop_everything_answers_nothing(monkeypatch):
             sock.settimeout(0.02)
             answered = 0
             for seq in range(1, 51):
-                sock.send(protocol.encode_command(seq, 5.0, 5.0, True, token=emulator_token()))
+                sock.send(signed(sock, seq, 5.0, 5.0))
                 try:
                     sock.recv(protocol.MAX_PACKET)
                     answered += 1
@@ -233,8 +242,10 @@ def test_status_tells_no_one_the_clients_address_and_state_per_address_is_bounde
     local = Emulator(EmulatorConfig(port=0))
     try:
         for port in range(MAX_REMEMBERED + 500):
-            local._handle(protocol.encode_command(1, 0.0, 0.0, False, release=True, token=local.token),
-                          ("127.0.0.1", 20000 + port), 0.0)
+            address = ("127.0.0.1", 20000 + port)
+            local._handle(protocol.encode_command(1, 0.0, 0.0, False, release=True,
+                                                  token=local.token, nonce=local.nonce(address)),
+                          address, 0.0)
         assert len(local._last_seq) == MAX_REMEMBERED
         assert ("127.0.0.1", 20000) not in local._last_seq  # the oldest went first
     finally:
@@ -253,7 +264,7 @@ def test_no_command_without_the_session_secret_moves_a_motor(emulator, client):
         time.sleep(0.05)
         assert query_status(emulator.address)["applied_V"] == [2.0, 2.0]
         command(client, 2, 0.0, 0.0, enable=False)
-        client.send(protocol.encode_command(3, 0.0, 0.0, False, release=True, token=emulator_token()))
+        client.send(signed(client, 3, 0.0, 0.0, False, release=True))
         time.sleep(0.05)
         for seq in range(10, 60):  # the session is free now: still not the hostile's
             hostile.sendto(protocol.encode_command(seq, 24.0, 24.0, True), address)
@@ -275,7 +286,8 @@ def test_stale_sequence_numbers_from_many_ports_lock_no_one_out():
             local._handle(protocol.encode_command(0xFFFFFFFF, 24.0, 24.0, True),
                           ("127.0.0.1", port), 0.0)
         assert local.stats.dropped["unauthorized"] == 2000 and not local._last_seq
-        local._handle(protocol.encode_command(1, 1.0, 1.0, True, token=local.token),
+        local._handle(protocol.encode_command(1, 1.0, 1.0, True, token=local.token,
+                                              nonce=local.nonce(("127.0.0.1", 20500))),
                       ("127.0.0.1", 20500), 0.0)
         assert local.stats.accepted == 1 and local.session.address == ("127.0.0.1", 20500)
     finally:
@@ -404,3 +416,69 @@ def test_a_started_emulators_secret_is_not_in_its_environment(emulator, client):
     environ = Path(f"/proc/{emulator.process.pid}/environ").read_bytes()
     assert emulator.token.hex().encode() not in environ and b"COSIM_EMULATOR_TOKEN" not in environ
     assert command(client, 1, 2.0, 2.0)[6:8] == (2.0, 2.0)
+
+
+def test_captured_packets_neither_replay_nor_forge(emulator):
+    """Everything a client sent in a session, captured on the way (a UDP proxy the client was
+    pointed at, as an attacker on the path would run): the secret is in none of it; after
+    the session, the packets replayed from the proxy's own port or from a new one move
+    nothing, and a captured command re-voltaged to 24 V (checksum redone) is unauthorized.
+    With the secret on the wire (protocol 2), 1,500 of 1,500 replays were accepted."""
+    import struct
+    import threading
+    import zlib
+
+    target = parse_address(emulator.address)
+    captured: list[bytes] = []
+    proxy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    proxy.bind(("127.0.0.1", 0))
+    proxy.settimeout(0.05)
+    stop = threading.Event()
+
+    def relay():  # client -> emulator recorded; the emulator's answers back to the client
+        client_address = None
+        while not stop.is_set():
+            try:
+                packet, source = proxy.recvfrom(protocol.MAX_PACKET + 1)
+            except TimeoutError:
+                continue
+            if source == target:
+                if client_address is not None:
+                    proxy.sendto(packet, client_address)
+            else:
+                client_address = source
+                captured.append(packet)
+                proxy.sendto(packet, target)
+
+    thread = threading.Thread(target=relay)
+    thread.start()
+    try:
+        backend = EmulatorBackend("127.0.0.1:%d" % proxy.getsockname()[1], WATCHDOG, 24.0,
+                                  token=emulator_token(), reply_timeout=0.2)
+        backend.open()
+        for _ in range(20):
+            backend.exchange(5.0, 5.0)
+        backend.safe_stop()  # the session ends: released
+    finally:
+        stop.set()
+        thread.join()
+    accepted = query_status(emulator.address)["accepted"]
+    commands = [p for p in captured if protocol.decode(p)[0] == protocol.COMMAND]
+    assert len(commands) >= 21 and not any(emulator_token() in p for p in captured)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as fresh:
+        for packet in commands:
+            proxy.sendto(packet, target)  # the session's own address
+            fresh.sendto(packet, target)  # another port
+        nonce = protocol.decode(commands[-1])[2][0]
+        late = protocol.encode_command(10_000, 24.0, 24.0, True, token=b"\x00" * 16, nonce=nonce)
+        fresh.sendto(late, target)
+        body = commands[-1][:26] + struct.pack("<d", 24.0) + commands[-1][34:-4]
+        proxy.sendto(body + struct.pack("<I", zlib.crc32(body)), target)
+    proxy.close()
+    time.sleep(0.05)
+    status = query_status(emulator.address)
+    assert status["accepted"] == accepted and status["applied_V"] == [0.0, 0.0]
+    assert not status["session_active"]
+    dropped = status["dropped"]
+    assert dropped["stale"] + dropped["old_session"] >= 2 * len(commands), dropped
+    assert dropped["unauthorized"] >= 2, dropped

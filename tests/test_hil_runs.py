@@ -178,7 +178,8 @@ def test_malformed_packets_during_a_run(fmu_dir, tmp_path, monkeypatch):
         def spam():
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
                 while not stop.is_set():
-                    for packet in (b"\xff" * 40, b"A2\x02\x01" + b"\x00" * 30, b"x" * 2000):
+                    for packet in (b"\xff" * 40, b"A2" + bytes([protocol.VERSION]) + b"\x01"
+                                   + b"\x00" * 30, b"x" * 2000):
                         sock.sendto(packet, parse_address(emulator.address))
                     time.sleep(0.005)
 
@@ -189,9 +190,11 @@ def test_malformed_packets_during_a_run(fmu_dir, tmp_path, monkeypatch):
 
 
 def test_a_hostile_local_process_cannot_take_or_starve_a_run(fmu_dir, tmp_path, monkeypatch):
-    """During a run a local process without the session secret floods valid-format 24 V
-    commands from many ports and status requests: the commands are dropped and counted,
-    the status replies are limited, and the run completes and tracks."""
+    """From before the run's start to its end, a local process without the session secret
+    floods valid-format 24 V commands, hellos and status requests from 20 ports: the run
+    still opens its session (hellos are answered without keeping anything, and dropped once
+    a session is held), the commands are dropped and counted, the status replies are
+    limited, and the run completes and tracks."""
     out = tmp_path / "out"
     with EmulatorProcess("aero2_hifi", WATCHDOG) as emulator:
         trust(monkeypatch, emulator)
@@ -206,6 +209,7 @@ def test_a_hostile_local_process_cannot_take_or_starve_a_run(fmu_dir, tmp_path, 
                     for sock in sockets:  # many source ports, increasing sequence numbers
                         seq += 1
                         sock.sendto(protocol.encode_command(seq, 24.0, 24.0, True), address)
+                        sock.sendto(protocol.encode_hello(seq), address)
                         sock.sendto(protocol.encode_status_request(seq), address)
                     time.sleep(0.002)
             finally:
@@ -215,6 +219,7 @@ def test_a_hostile_local_process_cannot_take_or_starve_a_run(fmu_dir, tmp_path, 
         _run_beside(flood, stop, fmu_dir, out, tmp_path, emulator.address)
         status = query_status(emulator.address)
     assert status["dropped"]["unauthorized"] > 100, status["dropped"]
+    assert status["dropped"]["other_client"] > 100, status["dropped"]  # hellos in the session
     assert status["dropped"]["status_rate"] > 0, status["dropped"]
     assert_tracks(out)
 

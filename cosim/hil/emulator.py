@@ -11,10 +11,13 @@ hardware it has
 - encoders (pitch 2880, yaw 4096 counts/rev) and rate channels in counts/s derived from
   them over the preset's ``rate_window`` (:mod:`fmu_src.sensing`), optional rate noise, and one sample of I/O delay (a command is answered with the sample of the last
   tick, and applied from the next tick on);
-- a session secret: only commands that carry the emulator's own 16-byte token are acted on
-  (a master that starts the emulator passes it in ``$COSIM_EMULATOR_TOKEN``; one started by
-  hand writes it to a file only its user can read, ``fmu_src.device.udp.token_path``), so
-  another local process cannot drive the motors, during a session or after it;
+- a session secret that never goes on the wire: a client asks for a session (hello), the
+  emulator answers with the session's nonce (challenge), and acts only on commands whose
+  MAC, keyed by its 16-byte secret, is right for that nonce, sequence number and payload
+  (a master that starts the emulator hands it the secret over a pipe; one started by hand
+  writes it to a file only its user can read, ``fmu_src.device.udp.token_path``), so another
+  local process cannot drive the motors, during a session or after it, not even with
+  packets captured from one (docs/hil.md says what an attacker can and cannot do);
 - one client at a time: while a client is active (until it releases the device or the
   watchdog trips), commands from any other address are dropped; so are stale (not
   increasing, per address) sequence numbers, NaN voltages and every malformed datagram.
@@ -26,6 +29,7 @@ answering after some time.
 """
 from __future__ import annotations
 
+import hashlib
 import hmac
 import math
 import os
@@ -46,8 +50,8 @@ from fmu_src.parameters import load_parameter_set
 from fmu_src.plant import initial_state
 from fmu_src.unit import Aero2Unit
 
-DROP_REASONS = (*protocol.REASONS, "unauthorized", "stale", "other_client", "not_finite",
-                "injected", "status_rate", "error")
+DROP_REASONS = (*protocol.REASONS, "unauthorized", "old_session", "stale", "other_client",
+                "not_finite", "injected", "status_rate", "error")
 LOOPBACK = ("127.0.0.1", "::1", "localhost")
 MAX_WATCHDOG = 2.0
 """s: the longest a lost client may keep the motors driven."""
@@ -144,6 +148,8 @@ class EmulatorStats:
     """s between the last valid command and the watchdog zeroing the motors."""
     max_tick_lateness: float = 0.0
     status_requests: int = 0
+    hellos: int = 0
+    """Hellos answered with a challenge."""
 
 
 class TickRecorder(Protocol):
@@ -172,6 +178,12 @@ class Emulator:
         self.token = config.token or os.urandom(protocol.TOKEN_SIZE)
         """Only commands that carry it are acted on: another process that can send to the
         port, even while no session is held, cannot drive the motors."""
+        self._cookie_key = os.urandom(32)
+        self._epoch = 0
+        """Counts the sessions ended (released or tripped): a session's nonce is a MAC of
+        the client's address and the epoch under :attr:`_cookie_key`, so a hello costs no
+        memory and every ended session's nonces are dead."""
+        self._tripped_epochs: dict[tuple[str, int], int] = {}
         self._status_budget = STATUS_PER_SECOND
         self._status_time = time.perf_counter()
         # The protocol carries counts: the encoders are the hardware's, whatever the preset.
@@ -223,12 +235,26 @@ class Emulator:
                 self.stats.watchdog_trips += 1
                 self.stats.last_trip_after = now - s.last_command
                 self._tripped.add(s.address)
-            self.session = _Session()
+                self._tripped_epochs[s.address] = self._epoch
+                if len(self._tripped_epochs) > MAX_REMEMBERED:
+                    self._tripped_epochs.pop(next(iter(self._tripped_epochs)))
+                self._end_session()
+            else:  # an idle session (motors off) lapses; its client may go on in it
+                self.session = _Session()
         vp, vy = self.session.applied
         if self.recorder is not None and self.stats.accepted:
             self.recorder.add(self.model_time, vp, vy, self._sample[0], self._sample[1])
         self.state = self.unit.step(self.state, self.model_time, dt, vp, vy, 0.0, 0.0)
         self._sample = self._measure(self.model_time + dt)
+
+    def _end_session(self) -> None:
+        self.session = _Session()
+        self._epoch += 1  # every nonce given so far is dead
+
+    def nonce(self, address, epoch: int | None = None) -> bytes:
+        """The session nonce of ``address`` in ``epoch`` (default: the current one)."""
+        text = f"{address[0]}|{address[1]}|{self._epoch if epoch is None else epoch}"
+        return hmac.new(self._cookie_key, text.encode(), hashlib.sha256).digest()[:protocol.NONCE_SIZE]
 
     # --- packets ----------------------------------------------------------------------
     def _drop(self, reason: str) -> None:
@@ -238,7 +264,7 @@ class Emulator:
         """The counters and the state, as sent in a status packet."""
         s, st = self.session, self.stats
         return {"model_time": self.model_time, "accepted": st.accepted, "dropped": st.dropped,
-                "status_requests": st.status_requests,
+                "status_requests": st.status_requests, "hellos": st.hellos,
                 "watchdog_trips": st.watchdog_trips, "last_trip_after_s": st.last_trip_after,
                 "max_tick_lateness_s": st.max_tick_lateness, "enabled": s.enabled,
                 # whether a client holds the session, never who: the reply goes to anyone
@@ -275,21 +301,41 @@ class Emulator:
             self._status_budget -= 1.0
             self._reply(protocol.encode_status(self._seq, self.status()), address, now)
             return
+        s = self.session
+        if kind == protocol.HELLO:
+            if s.address is not None and address != s.address:
+                self._drop("other_client")  # no nonce while another client drives
+                return
+            self.stats.hellos += 1
+            self._reply(protocol.encode_challenge(self._seq, self.nonce(address)), address, now)
+            return
         if kind != protocol.COMMAND:
             self._drop("type")
             return
-        token, vp, vy, flags = payload
-        if not hmac.compare_digest(token, self.token):
+        nonce, vp, vy, flags, _ = payload
+        if not protocol.command_is_signed_by(packet, self.token):
             self._drop("unauthorized")
-            return
-        s = self.session
-        if s.address is not None and address != s.address:
-            self._drop("other_client")
             return
         # Sequence numbers are remembered per address beyond the session: a command delayed
         # past a watchdog trip must not drive the motors again.
         if seq <= self._last_seq.get(address, 0):
             self._drop("stale")
+            return
+        if not hmac.compare_digest(nonce, self.nonce(address)):
+            tripped = self._tripped_epochs.get(address)
+            if tripped is not None and hmac.compare_digest(nonce, self.nonce(address, tripped)):
+                # its session ended under it (the watchdog): say so, act on nothing
+                self._tripped_epochs.pop(address)
+                self._tripped.discard(address)
+                pitch, yaw, rate_p, rate_y = self._sample
+                self._reply(protocol.encode_sensors(self._seq, seq, pitch, yaw, rate_p, rate_y,
+                                                    self.model_time, 0.0, 0.0, False, True),
+                            address, now)
+                return
+            self._drop("old_session")
+            return
+        if s.address is not None and address != s.address:
+            self._drop("other_client")
             return
         if not (math.isfinite(vp) and math.isfinite(vy)):
             self._drop("not_finite")
@@ -307,7 +353,10 @@ class Emulator:
             self.offsets = counts_of(*self.state[:2])
         applied = ((clamp_voltage(vp, HARDWARE_V_MAX), clamp_voltage(vy, HARDWARE_V_MAX))
                    if enabled else (0.0, 0.0))
-        self.session = _Session() if release else _Session(address, seq, now, enabled, applied)
+        if release:
+            self._end_session()
+        else:
+            self.session = _Session(address, seq, now, enabled, applied)
         self.stats.accepted += 1
         tripped = address in self._tripped
         self._tripped.discard(address)

@@ -4,8 +4,8 @@ Every packet is one datagram, little-endian::
 
     offset size field
     0      2    magic b"A2"
-    2      1    version (2)
-    3      1    type: 1 command, 2 sensors, 3 status request, 4 status
+    2      1    version (3)
+    3      1    type: 1 command, 2 sensors, 3 status request, 4 status, 5 hello, 6 challenge
     4      4    sequence number, uint32 (the sender's; starts at 1, increases by 1)
     8      2    payload length, bytes
     10     n    payload
@@ -13,10 +13,15 @@ Every packet is one datagram, little-endian::
 
 Payloads:
 
-- command (33 bytes) ``<16sddB``: the session secret (16 bytes: the emulator acts only on
-  commands that carry its own, see ``cosim/hil/emulator.py``), front and rear motor voltage
-  (V, float64), flags (bit 0: motors enabled, bit 1: set the encoders to zero before this
-  command, bit 2: release, the client is done: 0 V, and another client may connect at once).
+- hello (empty): a client asks for a session; the emulator answers with a challenge.
+- challenge (16 bytes): the session nonce, fresh for each session the emulator opens.
+- command (49 bytes) ``<16sddB16s>``: the session nonce, front and rear motor voltage (V,
+  float64), flags (bit 0: motors enabled, bit 1: set the encoders to zero before this
+  command, bit 2: release, the client is done: 0 V, and another client may connect at
+  once), and the MAC: HMAC-SHA256 keyed by the session secret over the header and the
+  payload before it, its first 16 bytes (:func:`command_mac`). The secret itself is never
+  on the wire: a command proves that its sender knows it, for this session (the nonce), at
+  this sequence number and with these voltages.
 - sensors (57 bytes) ``<IiidddddB``: sequence number of the command answered, pitch and yaw
   encoder counts (int32; 2880 and 4096 per revolution), pitch and yaw rate (counts/s,
   float64), device time of the sample (s), voltages applied to the front and rear motors
@@ -26,11 +31,12 @@ Payloads:
   at most 200 times a second (the rest are dropped and counted).
 - status: UTF-8 JSON object of the device's counters (see ``cosim/hil/emulator.py``).
 
-The emulator acts on a command only if its secret matches (else "unauthorized"), it comes
-from the session's address while a session is held (else "other_client"), and its sequence
-number is above the last one accepted from that address (else "stale"); per-address state
-is kept for the last 1,024 addresses only. A status reply says whether a session is held,
-never by which address.
+The emulator acts on a command only if its MAC is right (else "unauthorized"), its nonce
+is the one the emulator gave that address for the current session (else "old_session": a
+command of an ended session, replayed), it comes from the session's address while a
+session is held (else "other_client"), and its sequence number is above the last one
+accepted from that address (else "stale"); per-address state is kept for the last 1,024
+addresses only. A status reply says whether a session is held, never by which address.
 
 A datagram longer than :data:`MAX_PACKET`, with another magic, version, length or checksum,
 or of an unknown type is rejected by :func:`decode` with a :class:`ProtocolError` whose
@@ -38,17 +44,24 @@ or of an unknown type is rejected by :func:`decode` with a :class:`ProtocolError
 """
 from __future__ import annotations
 
+import hashlib
+import hmac
 import json
 import struct
 import zlib
 from typing import Any
 
 MAGIC = b"A2"
-VERSION = 2
-"""2: commands carry the session secret."""
+VERSION = 3
+"""3: commands carry a MAC keyed by the session secret, bound to a session's nonce (2
+carried the secret itself)."""
 TOKEN_SIZE = 16
 """Bytes of the session secret."""
-COMMAND, SENSORS, STATUS_REQUEST, STATUS = 1, 2, 3, 4
+NONCE_SIZE = 16
+"""Bytes of a session nonce."""
+MAC_SIZE = 16
+"""Bytes of a command's MAC (HMAC-SHA256, truncated: 128 bits)."""
+COMMAND, SENSORS, STATUS_REQUEST, STATUS, HELLO, CHALLENGE = 1, 2, 3, 4, 5, 6
 MAX_PACKET = 1024
 """Longest datagram either side accepts, bytes."""
 FLAG_ENABLE = 0x01
@@ -58,9 +71,10 @@ FLAG_WATCHDOG_EXPIRED = 0x02
 
 _HEADER = struct.Struct("<2sBBIH")
 _CRC = struct.Struct("<I")
-_COMMAND = struct.Struct("<16sddB")
+_COMMAND = struct.Struct("<16sddB16s")
 _SENSORS = struct.Struct("<IiidddddB")
-_PAYLOADS = {COMMAND: _COMMAND, SENSORS: _SENSORS}
+_CHALLENGE = struct.Struct("<16s")
+_PAYLOADS = {COMMAND: _COMMAND, SENSORS: _SENSORS, CHALLENGE: _CHALLENGE}
 REASONS = ("oversized", "short", "foreign", "version", "length", "checksum", "type")
 """Why a datagram is rejected (each is a drop counter of the emulator)."""
 
@@ -74,18 +88,48 @@ class ProtocolError(ValueError):
 
 
 def _pack(kind: int, seq: int, payload: bytes) -> bytes:
-    head = _HEADER.pack(MAGIC, VERSION, kind, seq & 0xFFFFFFFF, len(payload)) + payload
+    return _seal(_HEADER.pack(MAGIC, VERSION, kind, seq & 0xFFFFFFFF, len(payload)) + payload)
+
+
+def _seal(head: bytes) -> bytes:
     return head + _CRC.pack(zlib.crc32(head))
+
+
+def command_mac(token: bytes, signed: bytes) -> bytes:
+    """The MAC of a command: HMAC-SHA256 keyed by the session secret ``token`` over
+    ``signed`` (the packet's header and payload up to the MAC), its first MAC_SIZE bytes."""
+    return hmac.new(token, signed, hashlib.sha256).digest()[:MAC_SIZE]
 
 
 def encode_command(seq: int, Vp: float, Vy: float, enable: bool,
                    zero_encoders: bool = False, release: bool = False,
-                   token: bytes = bytes(TOKEN_SIZE)) -> bytes:
-    """A command packet: apply (Vp, Vy) V, motors enabled or not, under the session secret
-    ``token`` (TOKEN_SIZE bytes; the default, all zeros, is no emulator's)."""
+                   token: bytes = bytes(TOKEN_SIZE), nonce: bytes = bytes(NONCE_SIZE)) -> bytes:
+    """A command packet: apply (Vp, Vy) V, motors enabled or not, in the session ``nonce``
+    (from the emulator's challenge), signed with the session secret ``token`` (TOKEN_SIZE
+    bytes; the default, all zeros, is no emulator's)."""
     flags = ((FLAG_ENABLE if enable else 0) | (FLAG_ZERO_ENCODERS if zero_encoders else 0)
              | (FLAG_RELEASE if release else 0))
-    return _pack(COMMAND, seq, _COMMAND.pack(token, Vp, Vy, flags))
+    unsigned = _pack(COMMAND, seq, _COMMAND.pack(nonce, Vp, Vy, flags, bytes(MAC_SIZE)))
+    signed = unsigned[:_HEADER.size + _COMMAND.size - MAC_SIZE]
+    return _seal(signed + command_mac(token, signed))
+
+
+def command_is_signed_by(packet: bytes, token: bytes) -> bool:
+    """Whether a command packet (already :func:`decode`-d) carries the MAC of ``token``
+    (compared in constant time)."""
+    end = _HEADER.size + _COMMAND.size
+    return hmac.compare_digest(packet[end - MAC_SIZE:end],
+                               command_mac(token, packet[:end - MAC_SIZE]))
+
+
+def encode_hello(seq: int) -> bytes:
+    """A hello: ask for a session's nonce."""
+    return _pack(HELLO, seq, b"")
+
+
+def encode_challenge(seq: int, nonce: bytes) -> bytes:
+    """A challenge: the session ``nonce`` the commands of this session carry."""
+    return _pack(CHALLENGE, seq, _CHALLENGE.pack(nonce))
 
 
 def encode_sensors(seq: int, answered: int, pitch_counts: int, yaw_counts: int,
@@ -141,7 +185,9 @@ def decode(packet: bytes) -> tuple[int, int, Any]:
         if length != layout.size:
             raise ProtocolError("length", f"type {kind} needs a {layout.size}-byte payload, got {length}")
         return kind, seq, layout.unpack(payload)
-    if kind == STATUS_REQUEST:
+    if kind in (STATUS_REQUEST, HELLO):
+        if length:
+            raise ProtocolError("length", f"type {kind} has no payload, got {length} bytes")
         return kind, seq, None
     if kind == STATUS:
         try:

@@ -135,7 +135,8 @@ class EmulatorBackend(Backend):
     reply_timeout : float
         s to wait for the reply to one command before counting it lost.
     token : bytes
-        The emulator's session secret, sent with every command (:func:`find_token`).
+        The emulator's session secret, the key of every command's MAC; never sent
+        (:func:`find_token`).
     """
 
     name = "emulator"
@@ -156,6 +157,7 @@ class EmulatorBackend(Backend):
         silence: a process the machine did not schedule for a while has not lost its
         device (the emulator's own watchdog has stopped the motors meanwhile)."""
         self._round_trip = float("nan")
+        self._nonce = bytes(protocol.NONCE_SIZE)
 
     def open(self) -> None:
         try:
@@ -168,8 +170,9 @@ class EmulatorBackend(Backend):
         self.stats = type(self.stats)()
         self._last_reply = time.perf_counter()
         self._unanswered_since = None
-        # The first command carries the encoder reset; repeat it until the emulator answers.
         deadline = self._last_reply + self.watchdog_timeout
+        self._nonce = self._ask_for_session(deadline)
+        # The first command carries the encoder reset; repeat it until the emulator answers.
         while True:
             reading = self._send_and_wait(0.0, 0.0, False, self.zero_encoders,
                                           min(self.watchdog_timeout, 0.05))
@@ -180,6 +183,29 @@ class EmulatorBackend(Backend):
                 raise DeviceError(f"no answer from the emulator at {self.host}:{self.port} "
                                   f"within {self.watchdog_timeout:g} s ({self._why_silent()})")
 
+    def _ask_for_session(self, deadline: float) -> bytes:
+        """The session's nonce: hello, repeated until the emulator's challenge comes."""
+        sock = self._sock
+        while time.perf_counter() <= deadline:
+            self._seq += 1
+            try:
+                sock.send(protocol.encode_hello(self._seq))
+            except OSError:
+                pass  # refused (no emulator): asked again until the deadline
+            end = min(deadline, time.perf_counter() + min(self.watchdog_timeout, 0.05))
+            while (remaining := end - time.perf_counter()) > 0:
+                sock.settimeout(remaining)
+                try:
+                    packet = sock.recv(protocol.MAX_PACKET + 1)
+                    kind, _, payload = protocol.decode(packet)
+                except (TimeoutError, OSError, protocol.ProtocolError):
+                    continue
+                if kind == protocol.CHALLENGE:
+                    return payload[0]
+        self.safe_stop()
+        raise DeviceError(f"no answer from the emulator at {self.host}:{self.port} "
+                          f"within {self.watchdog_timeout:g} s ({self._why_silent()})")
+
     def _why_silent(self) -> str:
         try:
             status = query_status(f"{self.host}:{self.port}", timeout=0.2)
@@ -188,7 +214,7 @@ class EmulatorBackend(Backend):
         if status.get("session_active"):
             return "it is driven by another client"
         if status.get("dropped", {}).get("unauthorized"):
-            return "it drops commands without its session secret: is the token the right one?"
+            return "it drops commands not signed with its session secret: is the token the right one?"
         return "it answers status requests but not commands"
 
     def exchange(self, Vp: float, Vy: float, enable: bool = True) -> SensorReading | None:
@@ -221,7 +247,8 @@ class EmulatorBackend(Backend):
         seq = self._seq
         sent = time.perf_counter()
         try:
-            sock.send(protocol.encode_command(seq, Vp, Vy, enable, zero, token=self.token))
+            sock.send(protocol.encode_command(seq, Vp, Vy, enable, zero, token=self.token,
+                                              nonce=self._nonce))
         except OSError:
             return None  # refused (no emulator) or no buffer: silence, judged by the watchdog
         end = sent + timeout
@@ -265,7 +292,7 @@ class EmulatorBackend(Backend):
             self._seq += 1
             try:
                 sock.send(protocol.encode_command(self._seq, 0.0, 0.0, False, release=True,
-                                                  token=self.token))
+                                                  token=self.token, nonce=self._nonce))
             except OSError:
                 break
         try:
