@@ -305,6 +305,8 @@ def test_status_requests_are_rate_limited(emulator):
         start = time.monotonic()
         for seq in range(3000):
             flooder.sendto(protocol.encode_status_request(seq + 1), address)
+            if seq % 10 == 9:  # paced, so that the kernel's buffer does not drop most of it
+                time.sleep(0.001)
         elapsed = time.monotonic() - start
         time.sleep(0.2)
         answered = 0

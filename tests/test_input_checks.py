@@ -309,3 +309,25 @@ def test_a_folder_named_like_a_shipped_scenario_does_not_shadow_it(tmp_path, mon
     (tmp_path / "mine").mkdir()
     with pytest.raises(ConfigError, match="mine"):
         load_scenario("mine")
+
+
+def test_a_plant_option_that_does_not_fit_is_blamed_not_the_system_file(fmu_dir, tmp_path,
+                                                                         capsys):
+    """--plant with the controller's FMU said the shipped system file was wrong."""
+    plant = str(fmu_dir / "IPBSMC.fmu")
+    _refused(capsys, ["run", "--scenario", "undisturbed", "--plant", plant, "--fmu-dir",
+                      str(fmu_dir), "--out", str(tmp_path / "out"), "--no-progress",
+                      "--no-plots"], f"error: --plant {plant}: the FMU does not fit the system")
+
+
+@pytest.mark.parametrize("dask, needle", [
+    (None, "no scheduler configured"),  # --dask alone, and none in the Dask configuration
+    ("tcp://127.0.0.1:9", "cannot connect"),  # the discard port: nothing listens there
+])
+def test_a_dask_refusal_writes_nothing(tmp_path, capsys, monkeypatch, dask, needle):
+    """Both refusals used to leave runs.csv and study.json in --out."""
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    out = tmp_path / "out"
+    _refused(capsys, ["study", "noise_seeds", "--out", str(out), "--no-progress", "--dask",
+                      *([dask] if dask else [])], needle)
+    assert not out.exists()

@@ -65,6 +65,10 @@ def test_every_shipped_tune_file_has_the_same_objective_with_a_steady_window():
     (("steady = 10.0", "stedy = 10.0"), "unknown field 'objective.stedy'"),
     (("steady = 10.0", "steady = -1.0"), "'objective.steady' must be >= 0"),
     (("duration = 20.0", "duration = 10.0"), "'objective.steady': the steady window is empty"),
+    # these were taken: a J of inf or nan for every run; a MemoryError after 4.9 GB
+    (("iae = 1.0", "iae = inf"), "'objective.iae' must be >= 0 and finite"),
+    (("effort = 1e-5", "effort = 1e-5\n[optimizer]\npopulation = 100000000"),
+     "more than the 1,000,000 a study may have"),
 ])
 def test_a_bad_objective_is_one_line_naming_the_file_and_key(tmp_path, capsys, edit, named):
     path = tmp_path / "steady_tune.toml"
@@ -72,3 +76,13 @@ def test_a_bad_objective_is_one_line_naming_the_file_and_key(tmp_path, capsys, e
     assert main(["tune", str(path), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and named in err and str(path) in err, err
+
+
+@pytest.mark.parametrize("seeds", ["0", "101", "1" + "0" * 400])
+def test_optimizer_seeds_beyond_the_limit_are_one_line(tmp_path, capsys, seeds):
+    """401 digits ran until killed."""
+    path = tmp_path / "steady_tune.toml"
+    path.write_text(TUNE)
+    assert main(["tune", str(path), "--optimizer-seeds", seeds, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--optimizer-seeds" in err and len(err) < 200, err

@@ -97,12 +97,12 @@ def _system(args):
     for role in ("plant", "controller"):
         fmu = getattr(args, role)
         if role == "plant" and fmu == "hil":
-            spec.replace_fmu(role, "Aero2HIL")
+            spec.replace_fmu(role, "Aero2HIL", "--plant hil")
         elif fmu:
             if not fmu.endswith(".fmu") and fmu not in FMUS:
                 raise ConfigError(f"--{role} {fmu!r}: expected a project FMU "
                                   f"({', '.join(FMUS)}) or a path to a .fmu file")
-            spec.replace_fmu(role, fmu)
+            spec.replace_fmu(role, fmu, f"--{role} {fmu}")
     return spec
 
 

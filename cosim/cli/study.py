@@ -39,9 +39,14 @@ def register(subparsers) -> None:
 
 
 def check_workers(args: argparse.Namespace) -> None:
-    """A bad --workers is a user error."""
+    """A bad --workers, or a --dask that cannot work, is a user error, found before the
+    command writes anything."""
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f"--workers {args.workers}: must be >= 1")
+    if args.dask is not None:
+        from cosim.studies.engine import scheduler_address
+
+        scheduler_address(None if args.dask is True else args.dask)
 
 
 def check_out_dir(path: Path) -> Path:

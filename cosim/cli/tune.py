@@ -7,8 +7,13 @@ from pathlib import Path
 from cosim.defaults import TUNE_OUT
 from cosim.exceptions import ConfigError
 from cosim.studies.file import shipped_names
+from cosim.tomlfile import shown
 
 from .study import add_engine_options, check_out_dir, check_workers
+
+
+MAX_OPTIMIZER_SEEDS = 100
+"""Most tunings ``--optimizer-seeds`` repeats (the shipped tunings are three)."""
 
 
 def register(subparsers) -> None:
@@ -32,8 +37,9 @@ def register(subparsers) -> None:
 def tune_command(args: argparse.Namespace) -> int:
     """``python -m cosim tune FILE``."""
     check_workers(args)
-    if args.optimizer_seeds < 1:
-        raise ConfigError(f"--optimizer-seeds {args.optimizer_seeds}: must be >= 1")
+    if not 1 <= args.optimizer_seeds <= MAX_OPTIMIZER_SEEDS:  # 401 digits ran until killed
+        raise ConfigError(f"--optimizer-seeds {shown(args.optimizer_seeds)}: must be from 1 to "
+                          f"{MAX_OPTIMIZER_SEEDS} (each is a whole tuning)")
     from cosim.studies.tune import load_tune, tune
     from cosim.studies.tune_seeds import tune_over_seeds
 

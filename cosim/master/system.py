@@ -63,10 +63,22 @@ class SystemSpec:
     source: Path
     description: str = ""
     estimator: str | None = None
+    replaced_by: dict[str, str] = field(default_factory=dict)
+    """Component -> what put another FMU in it (``--plant X``), for errors to name."""
 
-    def replace_fmu(self, role: str, fmu: str) -> None:
-        """Point the ``plant`` or ``controller`` component at another FMU."""
+    def replace_fmu(self, role: str, fmu: str, origin: str | None = None) -> None:
+        """Point the ``plant`` or ``controller`` component at another FMU; ``origin`` (an
+        option, ``--plant X``) is what an error about that component then names."""
         self.components[getattr(self, role)] = fmu
+        if origin is not None:
+            self.replaced_by[getattr(self, role)] = origin
+
+    def blame(self, *components: str) -> str:
+        """What an error about ``components`` names: the system file, or the option that
+        put a component's FMU there."""
+        origins = [self.replaced_by[c] for c in components if c in self.replaced_by]
+        return f"{origins[0]}: the FMU does not fit the system {self.source}" if origins \
+            else str(self.source)
 
 
 def _parse_connection(text: str, source: Path) -> Connection:
@@ -203,10 +215,10 @@ class System:
     def _var(self, comp: str, name: str, conn: Connection):
         var = self.slaves[comp].variables.get(name)
         if var is None:
-            raise ConfigError(f"{self.spec.source}: connection '{conn}': {comp} has no variable "
-                              f"{name!r}")
+            raise ConfigError(f"{self.spec.blame(comp)}: connection '{conn}': {comp} has no "
+                              f"variable {name!r}")
         if var.type != "Real":
-            raise ConfigError(f"{self.spec.source}: connection '{conn}': {comp}.{name} is "
+            raise ConfigError(f"{self.spec.blame(comp)}: connection '{conn}': {comp}.{name} is "
                               f"{var.type}; only Real variables can be connected")
         return var
 
@@ -218,7 +230,7 @@ class System:
             if conn.source == name:
                 var = self._var(name, conn.source_var, conn)
                 if var.causality != "output":
-                    raise ConfigError(f"{self.spec.source}: connection '{conn}': "
+                    raise ConfigError(f"{self.spec.blame(name)}: connection '{conn}': "
                                       f"{name}.{conn.source_var} is a {var.causality}, not an output")
         return Port(name, slave, inputs, outputs)
 
@@ -227,7 +239,7 @@ class System:
         for conn in self.spec.connections:
             target = self._var(conn.target, conn.target_var, conn)
             if target.causality != "input":
-                raise ConfigError(f"{self.spec.source}: connection '{conn}': "
+                raise ConfigError(f"{self.spec.blame(conn.target)}: connection '{conn}': "
                                   f"{conn.target}.{conn.target_var} is a {target.causality}, not an input")
             if (conn.target, conn.target_var) in seen_targets:
                 raise ConfigError(f"{self.spec.source}: connection '{conn}': input already connected")

@@ -9,6 +9,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import shutil
+import socket
 import sys
 import tempfile
 from abc import ABC, abstractmethod
@@ -137,6 +138,35 @@ class LocalPool(Engine):
         shutil.rmtree(self.scratch, ignore_errors=True)
 
 
+def scheduler_address(address: str | None) -> str:
+    """The scheduler ``--dask`` names (None: the configured one, ``"local"``: a LocalCluster),
+    checked before a study writes anything: dask[distributed] installed, an address
+    configured, and, for a TCP address, something listening there.
+
+    Raises
+    ------
+    ConfigError
+        In one line, for each of those.
+    """
+    try:
+        import dask
+        import dask.distributed  # noqa: F401 - what the engine needs
+    except ImportError:
+        raise ConfigError("--dask needs dask[distributed]: pip install 'ipbsmc-aero2[dask]'") from None
+    if address is None:
+        address = dask.config.get("scheduler-address", None)
+        if not address:
+            raise ConfigError("--dask: no scheduler configured (set DASK_SCHEDULER_ADDRESS "
+                              "or scheduler-address, give an address, or use --dask local)")
+    if address != "local":
+        host, _, port = address.removeprefix("tcp://").rpartition(":")
+        try:
+            socket.create_connection((host.strip("[]") or "127.0.0.1", int(port)), 5.0).close()
+        except (OSError, ValueError) as exc:
+            raise ConfigError(f"--dask {address}: cannot connect: {exc}") from None
+    return address
+
+
 class DaskEngine(Engine):
     """A Dask distributed cluster: ``address`` of a scheduler, ``"local"`` for a
     ``LocalCluster`` of ``workers`` single-threaded processes, or None for the standard Dask
@@ -146,18 +176,10 @@ class DaskEngine(Engine):
     """
 
     def __init__(self, payload: Payload, address: str | None, workers: int | None = None) -> None:
-        try:
-            from dask.distributed import Client, LocalCluster
-        except ImportError:
-            raise ConfigError("--dask needs dask[distributed]: pip install 'ipbsmc-aero2[dask]'") from None
-        self.cluster = None
-        if address is None:
-            import dask
+        address = scheduler_address(address)
+        from dask.distributed import Client, LocalCluster
 
-            address = dask.config.get("scheduler-address", None)
-            if not address:
-                raise ConfigError("--dask: no scheduler configured (set DASK_SCHEDULER_ADDRESS "
-                                  "or scheduler-address, give an address, or use --dask local)")
+        self.cluster = None
         try:
             if address == "local":
                 self.cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1,

@@ -33,10 +33,10 @@ from pathlib import Path
 import numpy as np
 
 from cosim.exceptions import ConfigError, StudyInterrupted
-from cosim.tomlfile import Fields, read_toml
+from cosim.tomlfile import Fields, read_toml, shown
 
 from .engine import Engine, make_engine
-from .file import STUDY_DIR, resolve_study_path, scenario_field
+from .file import MAX_RUNS, STUDY_DIR, resolve_study_path, scenario_field
 from .results import ResultsTable
 from .study import Prepared, RunBar, execute, prepare
 from .worker import RunOutcome
@@ -123,8 +123,8 @@ def load_tune(path: Path | str) -> TuneSpec:
                              for name in Objective.WEIGHTS})
     o.done()
     for name in Objective.WEIGHTS:
-        if not getattr(objective, name) >= 0:
-            raise ConfigError(f"{path}: field 'objective.{name}' must be >= 0")
+        if not 0 <= getattr(objective, name) < math.inf:  # inf was taken: every J inf or nan
+            raise ConfigError(f"{path}: field 'objective.{name}' must be >= 0 and finite")
     window = scenario.metrics.steady_state_from
     if objective.steady and not window < scenario.duration:
         raise ConfigError(f"{path}: field 'objective.steady': the steady window is empty (the "
@@ -138,6 +138,10 @@ def load_tune(path: Path | str) -> TuneSpec:
         raise ConfigError(f"{path}: field 'optimizer.maxiter' must be >= 1, got {maxiter}")
     if population < 5:
         raise ConfigError(f"{path}: field 'optimizer.population' must be >= 5, got {population}")
+    if (maxiter + 1) * population > MAX_RUNS:  # 10**8 reached 4.9 GB before a MemoryError
+        raise ConfigError(f"{path}: fields 'optimizer.maxiter' and 'optimizer.population' plan "
+                          f"(maxiter + 1) x population = {shown((maxiter + 1) * population)} "
+                          f"runs, more than the {MAX_RUNS:,} a study may have")
     spec = TuneSpec(f.name("name", path.stem), scenario, bounds, objective, maxiter,
                     population, seed, path, controller)
     f.done()
