@@ -460,7 +460,11 @@ def test_captured_packets_neither_replay_nor_forge(emulator):
         backend.open()
         for _ in range(20):
             backend.exchange(5.0, 5.0)
-        backend.safe_stop()  # the session ends: released
+        backend.safe_stop()  # the session ends: released, through the proxy
+        end = time.monotonic() + 10  # a bound only: the wait is on the emulator's word
+        while query_status(emulator.address)["session_active"]:
+            assert time.monotonic() < end, "the release never reached the emulator"
+            time.sleep(0.01)
     finally:
         stop.set()
         thread.join()
