@@ -176,7 +176,7 @@ class Emulator:
         except ValueError as exc:
             raise ConfigError(f"--preset {config.preset!r}: {exc}") from None
         self.token = config.token or os.urandom(protocol.TOKEN_SIZE)
-        """Only commands that carry it are acted on: another process that can send to the
+        """Only commands signed with it are acted on: another process that can send to the
         port, even while no session is held, cannot drive the motors."""
         self._cookie_key = os.urandom(32)
         self._epoch = 0
@@ -184,6 +184,7 @@ class Emulator:
         the client's address and the epoch under :attr:`_cookie_key`, so a hello costs no
         memory and every ended session's nonces are dead."""
         self._tripped_epochs: dict[tuple[str, int], int] = {}
+        """Address -> the epoch of its session the watchdog ended, until it is told."""
         self._status_budget = STATUS_PER_SECOND
         self._status_time = time.perf_counter()
         # The protocol carries counts: the encoders are the hardware's, whatever the preset.
@@ -209,7 +210,6 @@ class Emulator:
         (a SIGTERM right after the listening line) is kept, not overwritten."""
         self._ticks = 0
         self._last_seq: OrderedDict[tuple[str, int], int] = OrderedDict()
-        self._tripped: set[tuple[str, int]] = set()
         self._started = time.perf_counter()
         self._sample = self._measure(0.0)
 
@@ -234,7 +234,6 @@ class Emulator:
             if s.enabled or s.applied != (0.0, 0.0):
                 self.stats.watchdog_trips += 1
                 self.stats.last_trip_after = now - s.last_command
-                self._tripped.add(s.address)
                 self._tripped_epochs[s.address] = self._epoch
                 if len(self._tripped_epochs) > MAX_REMEMBERED:
                     self._tripped_epochs.pop(next(iter(self._tripped_epochs)))
@@ -326,7 +325,6 @@ class Emulator:
             if tripped is not None and hmac.compare_digest(nonce, self.nonce(address, tripped)):
                 # its session ended under it (the watchdog): say so, act on nothing
                 self._tripped_epochs.pop(address)
-                self._tripped.discard(address)
                 pitch, yaw, rate_p, rate_y = self._sample
                 self._reply(protocol.encode_sensors(self._seq, seq, pitch, yaw, rate_p, rate_y,
                                                     self.model_time, 0.0, 0.0, False, True),
@@ -358,8 +356,7 @@ class Emulator:
         else:
             self.session = _Session(address, seq, now, enabled, applied)
         self.stats.accepted += 1
-        tripped = address in self._tripped
-        self._tripped.discard(address)
+        tripped = self._tripped_epochs.pop(address, None) is not None  # told once
         pitch, yaw, rate_p, rate_y = self._sample
         self._reply(protocol.encode_sensors(self._seq, seq, pitch, yaw, rate_p, rate_y,
                                             self.model_time, applied[0], applied[1], enabled,
