@@ -189,6 +189,23 @@ def test_malformed_packets_during_a_run(fmu_dir, tmp_path, monkeypatch):
     assert_tracks(out)
 
 
+FLOOD = """
+import socket, sys, time
+from fmu_src.device import protocol
+address = (sys.argv[1], int(sys.argv[2]))
+sockets = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(20)]
+seq = 0
+while True:  # until killed
+    for sock in sockets:  # many source ports, increasing sequence numbers
+        seq += 1
+        sock.sendto(protocol.encode_command(seq, 24.0, 24.0, True), address)
+        sock.sendto(protocol.encode_hello(seq), address)
+        sock.sendto(protocol.encode_status_request(seq), address)
+    time.sleep(0.002)
+"""
+"""A local process without the secret: 24 V commands, hellos and status requests."""
+
+
 def test_a_hostile_local_process_cannot_take_or_starve_a_run(fmu_dir, tmp_path, monkeypatch):
     """From before the run's start to its end, a local process without the session secret
     floods valid-format 24 V commands, hellos and status requests from 20 ports: the run
@@ -196,27 +213,20 @@ def test_a_hostile_local_process_cannot_take_or_starve_a_run(fmu_dir, tmp_path, 
     a session is held), the commands are dropped and counted, the status replies are
     limited, and the run completes and tracks."""
     out = tmp_path / "out"
-    with EmulatorProcess("aero2_hifi", WATCHDOG) as emulator:
+    # The attacker is a process of its own (in a thread of the master it would starve the
+    # master's own loop of the interpreter lock: that is no attack on the emulator); the
+    # watchdogs are relaxed, since on 2 cores the flood's CPU delays the master and the
+    # emulator alike, and neither watchdog is under test here.
+    with EmulatorProcess("aero2_hifi", RELAXED_WATCHDOG) as emulator:
         trust(monkeypatch, emulator)
-        address = parse_address(emulator.address)
-        stop = threading.Event()
-
-        def flood():
-            sockets = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(20)]
-            try:
-                seq = 0
-                while not stop.is_set():
-                    for sock in sockets:  # many source ports, increasing sequence numbers
-                        seq += 1
-                        sock.sendto(protocol.encode_command(seq, 24.0, 24.0, True), address)
-                        sock.sendto(protocol.encode_hello(seq), address)
-                        sock.sendto(protocol.encode_status_request(seq), address)
-                    time.sleep(0.002)
-            finally:
-                for sock in sockets:
-                    sock.close()
-
-        _run_beside(flood, stop, fmu_dir, out, tmp_path, emulator.address)
+        host, port = parse_address(emulator.address)
+        flooder = subprocess.Popen([sys.executable, "-c", FLOOD, host, str(port)])
+        try:
+            assert main(run_args(fmu_dir, out, short_scenario(tmp_path, 2.5), "--hil-address",
+                                 emulator.address, "--hil-watchdog", str(RELAXED_WATCHDOG))) == 0
+        finally:
+            flooder.kill()  # by its id: the process this test started
+            flooder.wait()
         status = query_status(emulator.address)
     assert status["dropped"]["unauthorized"] > 100, status["dropped"]
     assert status["dropped"]["other_client"] > 100, status["dropped"]  # hellos in the session
