@@ -30,6 +30,7 @@ SETTINGS_DOC = {
     "measurement_std_psi": ("rad", "kalman: std of the yaw encoder's error"),
 }
 DEFAULT_METHOD = "filtered_difference"
+METHOD = choice_parameter("method", DEFAULT_METHOD, METHODS, "Estimation method")
 
 
 def _settings_parameters():
@@ -62,7 +63,7 @@ class Aero2Estimator(GuardedSlave):
         real_output("psi", "rad", "Yaw angle for the controller"),
         real_output("theta_dot", "rad/s", "Estimated pitch rate"),
         real_output("psi_dot", "rad/s", "Estimated yaw rate"),
-        choice_parameter("method", DEFAULT_METHOD, METHODS, "Estimation method"),
+        METHOD,
         parameter("sample_time", 0.002, "s",
                   "The loop's communication step: a model-based method computes its gains "
                   "for it at initialisation, so that a configuration it cannot run is refused "
@@ -83,7 +84,7 @@ class Aero2Estimator(GuardedSlave):
     def _build(self) -> str | None:
         try:
             settings = EstimatorSettings(**{name: getattr(self, name) for name in SETTINGS_DOC})
-            self._estimator = make_estimator(self.method, plant_parameters_of(self), settings)
+            self._estimator = make_estimator(METHOD.name_of(self.method), plant_parameters_of(self), settings)
             if hasattr(self._estimator, "filters"):  # the Kalman filter's gains and stability
                 self._estimator.filters(self.sample_time)
         except ParameterError as exc:

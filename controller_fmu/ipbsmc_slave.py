@@ -8,6 +8,10 @@ from fmu_slave.controller_interface import (CONTROLLER_INPUTS, CONTROLLER_OUTPUT
 from fmu_slave.variables import choice_parameter, real_output
 from fmu_src.control import GAIN_NAMES, INTEGRAL_INITS, IPBSMCController, IPBSMCGains, IPBSMCLaw
 
+INTEGRAL_INIT = choice_parameter("integral_init", "surface", INTEGRAL_INITS,
+                                 "How the error integrals start: so that s(0) = 0 (no reaching "
+                                 "phase; 0 on an axis with lambda_i = 0), or at 0")
+
 GAIN_DOC = {
     "lambda_theta": ("1/s", "Sliding-surface proportional weight, pitch"),
     "lambda_psi": ("1/s", "Sliding-surface proportional weight, yaw"),
@@ -43,9 +47,7 @@ class IPBSMC(ControllerSlave):
         real_output("reaching_rate", "W", "-sum gamma_i s_i sigma(s_i): V' with a perfect "
                                           "model and no limit; V' above it breaks the identity"),
         *gain_parameters(IPBSMCGains(), GAIN_DOC, positive=("phi",)),
-        choice_parameter("integral_init", "surface", INTEGRAL_INITS,
-                         "How the error integrals start: so that s(0) = 0 (no reaching phase; "
-                         "0 on an axis with lambda_i = 0), or at 0"),
+        INTEGRAL_INIT,
         *common_parameters(),
         *state_locals((("e_int_theta", "rad.s", "Integral of the pitch error (controller state)"),
                        ("e_int_psi", "rad.s", "Integral of the yaw error (controller state)"),
@@ -53,7 +55,7 @@ class IPBSMC(ControllerSlave):
     )
 
     def make_controller(self, model, gains):
-        return IPBSMCController(IPBSMCLaw(model, IPBSMCGains(**gains)), self.integral_init)
+        return IPBSMCController(IPBSMCLaw(model, IPBSMCGains(**gains)), INTEGRAL_INIT.name_of(self.integral_init))
 
     def _evaluate(self, t, h=0.0):
         super()._evaluate(t, h)

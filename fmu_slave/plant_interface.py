@@ -69,6 +69,9 @@ PARAMETER_DOC = {
     "delay_command": ("s", "Transport delay of the motor voltages (0: none)"),
     "delay_measurement": ("s", "Transport delay of the encoder readings (0: none)"),
     "theta_rest": ("rad", "Pitch at rest without thrust: stiffness K_sp*sin(theta - theta_rest)"),
+    "theta_stop": ("rad", "Pitch end-stops at +-theta_stop, met without rebound (default pi/2, "
+                          "vertical; Quanser documents no range: set the unit's own; inf: "
+                          "none)"),
     "theta_enc_offset": ("rad", "What the pitch encoder reads at the true zero (0: none)"),
     "psi_enc_offset": ("rad", "What the yaw encoder reads at the true zero (0: none)"),
 }

@@ -68,6 +68,9 @@ class Var:
         Test a value must pass to be accepted, and its wording for error messages.
     minimum, maximum : float or None
         Written to the model description (inclusive bounds, for the tools' information).
+    choices : tuple of str
+        For an Integer that picks one of named options (:func:`choice_parameter`): the
+        names of codes 1, 2, ... Empty for any other variable.
     """
 
     name: str
@@ -80,6 +83,15 @@ class Var:
     check: Check = FINITE
     minimum: float | None = None
     maximum: float | None = None
+    choices: tuple[str, ...] = ()
+
+    def name_of(self, code: int) -> str:
+        """The option a choice parameter's ``code`` stands for (codes count from 1)."""
+        return self.choices[code - 1]
+
+    def code_of(self, choice: str) -> int:
+        """A choice parameter's code for the option ``choice``."""
+        return self.choices.index(choice) + 1
 
     def to_pythonfmu(self) -> ScalarVariable:
         """The pythonfmu variable that registers this one."""
@@ -114,10 +126,20 @@ def local(name: str, kind: str, unit: str | None, description: str) -> Var:
 
 
 def choice_parameter(name: str, start: str, choices: tuple[str, ...], description: str) -> Var:
-    """A fixed String parameter that takes one of ``choices``."""
-    return Var(name, "String", "parameter", "fixed", start, None,
-               f"{description} ({' or '.join(choices)})",
-               (lambda v: v in choices, "one of " + ", ".join(repr(c) for c in choices)))
+    """A fixed parameter that picks one of ``choices``: an Integer, code 1 for the first.
+
+    An Integer, not a String, because SSP tools set Integers and not all of them set
+    Strings (``fmpy.ssp`` sets none; OMSimulator dropped a String start value) nor
+    Enumerations (libcosim has no such type). The names are in the description, for a user
+    of any tool, and in the model description's vendor annotation (``CHOICES_TOOL``), where
+    the project's master finds them to take a name in a scenario file.
+    """
+    codes = ", ".join(f"{code} = {choice}" for code, choice in enumerate(choices, start=1))
+    return Var(name, "Integer", "parameter", "fixed", choices.index(start) + 1, None,
+               f"{description} ({codes})",
+               (lambda v: isinstance(v, int) and 1 <= v <= len(choices),
+                f"a code from 1 to {len(choices)} ({codes})"),
+               minimum=1, maximum=len(choices), choices=choices)
 
 
 def string_parameter(name: str, start: str, description: str) -> Var:

@@ -27,6 +27,11 @@ MAX_DELAY = 1.0
 """s. A transport delay longer than this is no Aero 2's (and its history grows)."""
 MAX_REST_PITCH = 0.5
 """rad: a rest pitch beyond this is a bent beam, not an offset."""
+PITCH_STOP = math.pi / 2
+"""rad: the pitch end-stops' default (+- this): the beam cannot pitch past vertical on its
+stand. Quanser documents no pitch range for the Aero 2 (labs keep within about 0.45 rad):
+``theta_stop`` is for a unit's measured one (or inf: none, for a study of the equations
+alone)."""
 
 
 @dataclass(frozen=True)
@@ -94,6 +99,9 @@ class PlantParameters:
     theta_enc_offset, psi_enc_offset : float
         What the pitch / yaw encoder reads at the true zero angle, rad (a zero set away from
         level or from the yaw origin; 0: none).
+    theta_stop : float
+        The pitch end-stops, at +- this, rad (default :data:`PITCH_STOP`; at most pi, or inf
+        for none): the beam meets one without rebound (:class:`fmu_src.plant.Aero2Plant`).
     """
 
     Jp: float = 0.0232
@@ -130,6 +138,7 @@ class PlantParameters:
     theta_rest: float = 0.0
     theta_enc_offset: float = 0.0
     psi_enc_offset: float = 0.0
+    theta_stop: float = PITCH_STOP
 
     def __post_init__(self) -> None:
         problem = first_problem(self)
@@ -168,6 +177,7 @@ _RULES = (
      f"in [0, {MAX_DELAY:g}] s"),
     (("theta_rest",), lambda v: abs(v) <= MAX_REST_PITCH, f"within +-{MAX_REST_PITCH:g} rad"),
     (("theta_enc_offset", "psi_enc_offset"), lambda v: abs(v) <= math.pi, "within +-pi rad"),
+    (("theta_stop",), lambda v: 0 < v <= math.pi or v == math.inf, "in (0, pi] rad (inf for none)"),
     (("Kpp", "Kpy", "Kyp", "Kyy"), math.isfinite, "finite"),
     (("V_max",), lambda v: v > 0 and not math.isnan(v), "> 0 (inf for no limit)"),
     (INTEGER_PARAMETERS, lambda v: 0 <= v <= MAX_COUNTS, f"in [0, {MAX_COUNTS}]"),

@@ -31,6 +31,10 @@ class Aero2Plant:
         The physical parameters.
     max_substep : float, optional
         Longest RK4 step inside one communication step, s.
+
+    The beam meets its end-stops (``params.theta_stop``) without rebound: at the end of a
+    substep that took it past one, the pitch is the stop's and a rate into it is 0; it
+    leaves when the torques pull it back.
     """
 
     def __init__(self, params: PlantParameters, max_substep: float = MAX_SUBSTEP) -> None:
@@ -46,13 +50,14 @@ class Aero2Plant:
     def step(self, state: State, Vp: float, Vy: float, dVp: float, dVy: float, h: float) -> State:
         """The state after ``h`` seconds with the inputs held (classical RK4 substeps; with
         static friction, an axis that slowed to rest sticks at the end of a substep,
-        :meth:`fmu_src.dynamics.Aero2Dynamics.sticks`)."""
+        :meth:`fmu_src.dynamics.Aero2Dynamics.sticks`; the pitch stays within its stops)."""
         u_p, u_y = self.rotor_inputs(Vp, Vy, dVp, dVy)
         substeps = max(1, math.ceil(h / self.max_substep - 1e-9))
         dt = h / substeps
         f = self.dynamics.rates
         sticks = self.dynamics.sticks if self.dynamics.stiction else None
         lagged = self.params.tau_rotor > 0.0
+        stop = self.params.theta_stop
         x0, x1, x2, x3, x4, x5 = state
         a, b = 0.5 * dt, dt / 6.0
         # The stages' rates unpacked into locals: a subscript per use costs more than the
@@ -74,6 +79,16 @@ class Aero2Plant:
             if sticks is not None:  # an axis that slowed to rest under static friction stops
                 x2, x3 = sticks((x0, x1, x2, x3, x4, x5) if lagged else (x0, x1, x2, x3, u_p, u_y),
                                 (k10, k11))
+            # The end-stops: a plastic contact, resolved once per substep (2 ms at most). A
+            # run that never reaches one is unchanged to the bit.
+            if x0 > stop:
+                x0 = stop
+                if x2 > 0.0:
+                    x2 = 0.0
+            elif x0 < -stop:
+                x0 = -stop
+                if x2 < 0.0:
+                    x2 = 0.0
         if not lagged:
             # Without lag the rotors follow the input at once; keep that in the state for logs.
             x4, x5 = u_p, u_y

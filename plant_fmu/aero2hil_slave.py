@@ -24,6 +24,9 @@ from fmu_src.device.pacing import Schedule
 
 BACKENDS = ("emulator", "quanser")
 DEADLINE_POLICIES = ("soft", "hard")
+BACKEND = choice_parameter("backend", "emulator", BACKENDS, "Device to drive")
+DEADLINE_POLICY = choice_parameter("deadline_policy", "soft", DEADLINE_POLICIES,
+                                   "A missed deadline stops the run (hard) or is counted (soft)")
 REPLY_FRACTION = 0.5
 """Share of the period an exchange may wait for its reply before the packet counts lost."""
 MISS_FRACTION = 0.25
@@ -83,7 +86,7 @@ class Aero2HIL(GuardedSlave):
         *PLANT_INPUTS,
         *PLANT_OUTPUTS,
         *true_outputs("on a device, its measurements (its true state cannot be observed)"),
-        choice_parameter("backend", "emulator", BACKENDS, "Device to drive"),
+        BACKEND,
         string_parameter("token", "",
                          "Emulator's session secret, hex (empty: $COSIM_EMULATOR_TOKEN, else "
                          "the token file the emulator wrote for its port)"),
@@ -93,8 +96,7 @@ class Aero2HIL(GuardedSlave):
         parameter("watchdog_timeout", 0.1, "s",
                   "Without a reply for this long the device is lost (and its watchdog zeroes "
                   "the motors)", check=POSITIVE),
-        choice_parameter("deadline_policy", "soft", DEADLINE_POLICIES,
-                         "A missed deadline stops the run (hard) or is counted (soft)"),
+        DEADLINE_POLICY,
         parameter("real_time_factor", 1.0, "1", "Simulated seconds per wall-clock second",
                   check=POSITIVE),
         parameter("V_max", HARDWARE_V_MAX, "V", "Motor voltage limit (at most 24 V)",
@@ -113,6 +115,7 @@ class Aero2HIL(GuardedSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self._device: Backend | None = None
+        self._backend = BACKEND.name_of(self.backend)  # the name, for messages
         self._schedule: Schedule | None = None
         self._step: float | None = None
         self._steps_done = 0
@@ -141,18 +144,19 @@ class Aero2HIL(GuardedSlave):
         try:
             # The real period is known at the first doStep; until then a 2 ms guess bounds the
             # reply wait of the first sample.
-            device = make_backend(self.backend, self.address, self.watchdog_timeout,
+            self._backend = BACKEND.name_of(self.backend)
+            device = make_backend(self._backend, self.address, self.watchdog_timeout,
                                   self.V_max, self.zero_encoders, 0.002, self.token)
             device.open()
         except DeviceError as exc:
-            return f"{self.backend} device: {exc}"
+            return f"{self._backend} device: {exc}"
         self._device = device
         _OPEN_DEVICES.append(device)
         try:
             reading = device.exchange(0.0, 0.0, enable=False)
         except DeviceError as exc:
             self._stop_device()
-            return f"{self.backend} device: {exc}"
+            return f"{self._backend} device: {exc}"
         if reading is not None:
             self._take(reading)
         return None
@@ -179,7 +183,7 @@ class Aero2HIL(GuardedSlave):
         _, self.lateness = self._schedule.wait(self._steps_done + 1)
         if self.lateness > MISS_FRACTION * self._schedule.period:
             self.missed_deadlines += 1
-            if self.deadline_policy == "hard":
+            if DEADLINE_POLICY.name_of(self.deadline_policy) == "hard":
                 self._stop_device()
                 return (f"deadline missed by {self.lateness * 1e3:.3f} ms (more than "
                         f"{MISS_FRACTION:g} of the period; deadline_policy = hard): motors stopped")
@@ -190,7 +194,7 @@ class Aero2HIL(GuardedSlave):
             reading = device.exchange(Vp, Vy)
         except DeviceError as exc:
             self._stop_device()
-            return f"{self.backend} device: {exc}; motors stopped"
+            return f"{self._backend} device: {exc}; motors stopped"
         if reading is not None:
             self._take(reading)
         self.round_trip = device.round_trip()

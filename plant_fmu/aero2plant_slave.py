@@ -12,6 +12,7 @@ from fmu_slave.plant_interface import (PLANT_INPUTS, PLANT_OUTPUTS, model_parame
                                        plant_parameters_of, true_outputs)
 from fmu_slave.variables import parameter, real_local
 from fmu_src.exceptions import ParameterError
+from fmu_src.parameters import PITCH_STOP
 from fmu_src.plant import MAX_SUBSTEP, initial_state
 from fmu_src.unit import Aero2Unit
 
@@ -19,8 +20,6 @@ from fmu_src.unit import Aero2Unit
 MIN_SUBSTEP = 1e-6
 """s. A shorter RK4 substep buys no accuracy (tests/test_plant_accuracy.py: 1e-9 rad at
 2 ms) and a 1e-300 one never finishes its first doStep."""
-INITIAL_PITCH_LIMIT = 1.5707963267948966
-"""rad: the beam cannot pitch past vertical on its stand (pi/2; labs keep within 0.45)."""
 INITIAL_YAW_LIMIT = 100.0
 """rad: yaw turns freely, but a start beyond some turns is a typo, not an experiment."""
 INITIAL_RATE_LIMIT = 20.0
@@ -45,8 +44,8 @@ class Aero2Plant(GuardedSlave):
         *PLANT_OUTPUTS,
         *true_outputs("the plant's state"),
         *model_parameters(),
-        parameter("theta_0", 0.0, "rad", "Initial pitch angle",
-                  check=_within(INITIAL_PITCH_LIMIT, "rad")),
+        parameter("theta_0", 0.0, "rad", "Initial pitch angle (within +-theta_stop)",
+                  check=_within(PITCH_STOP, "rad")),
         parameter("psi_0", 0.0, "rad", "Initial yaw angle", check=_within(INITIAL_YAW_LIMIT, "rad")),
         parameter("theta_dot_0", 0.0, "rad/s", "Initial pitch rate",
                   check=_within(INITIAL_RATE_LIMIT, "rad/s")),
@@ -82,6 +81,9 @@ class Aero2Plant(GuardedSlave):
             params = plant_parameters_of(self)
         except ParameterError as exc:
             return str(exc)
+        if abs(self.theta_0) > params.theta_stop:
+            return (f"theta_0 = {self.theta_0!r} rad is beyond the pitch end-stops "
+                    f"(theta_stop = {params.theta_stop!r} rad)")
         self._unit = Aero2Unit(params, self.max_substep)
         self._store(self._initial_state(), self._time)
         return None

@@ -12,8 +12,9 @@ its own logger (every message the FMU sends is kept in ``messages``), and
   (at k = 0 those of the controller's initialisation).
 
 Instances are freed with ``fmi2FreeInstance`` only: the shared library stays loaded, since
-unloading one pythonfmu library while other pythonfmu instances live is unsafe
-(shared/notes/fmi-toolchain.md).
+unloading one pythonfmu library while other pythonfmu instances live is unsafe (all
+pythonfmu FMUs of a process share its one interpreter, and pythonfmu 0.7 makes no promise
+for the others' instances when one library goes).
 """
 from __future__ import annotations
 
@@ -431,3 +432,23 @@ def signed(sock, seq: int, vp: float, vy: float, enable: bool = True,
     nonces = _NONCES
     return protocol.encode_command(seq, vp, vy, enable, token=emulator_token(),
                                    nonce=nonces[key], **flags)
+
+
+def libcosim_execution(ssp_file, names: tuple[str, ...], keep_alive: list):
+    """libcosim's execution of the SSP package ``ssp_file`` with a last-value observer, and
+    the slave index and the value references by name of each component of ``names``. The
+    execution and its observer go to ``keep_alive``: freed while other pythonfmu instances
+    live, its libraries would be unloaded (see above)."""
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+
+    log_output_level(CosimLogLevel.ERROR)
+    execution = CosimExecution.from_ssp_file(str(ssp_file))
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer)
+    keep_alive.append((execution, observer))
+    index = {name: execution.slave_index_from_instance_name(name) for name in names}
+    refs = {name: {v.name.decode(): v.reference for v in execution.slave_variables(i)}
+            for name, i in index.items()}
+    return execution, observer, index, refs

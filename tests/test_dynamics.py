@@ -222,18 +222,21 @@ def test_paper_set_needs_about_2000_volts(paper):
 
 
 def test_paper_set_falls_with_24_volt_limit(paper):
-    """With the Aero 2's +-24 V, Table 1's helicopter cannot hold itself: it falls from
-    theta = 0 through -pi/2 towards -pi (0.11 N*m of thrust against 7.7 N*m of gravity)."""
+    """With the Aero 2's +-24 V, Table 1's helicopter cannot hold itself (0.11 N*m of thrust
+    against 7.7 N*m of gravity): it falls from theta = 0 onto its end-stop at -pi/2 (within
+    0.3 s; seen: 0.266 s) and stays by it, nose down, its thrust against a gravity torque
+    that vanishes there (without the stops it fell past -pi/2 towards -pi, through the
+    table)."""
     limited = paper.with_values(V_max=24.0)
     case = ClosedLoopCase(plant=limited, gains=IPBSMCGains(), duration=2.0, step=0.002,
                           reference_theta=Sinusoid(), reference_psi=Sinusoid())
     run = simulate_closed_loop(case)
     theta = run["theta"]
     assert np.all(np.abs(run["Vp"]) <= 24.0) and run["Vp"][0] == 24.0  # pushes up, saturated
-    assert theta.min() < -math.pi / 2 - 1.0        # fell well past horizontal-down
-    assert theta.min() > -math.pi - 0.1            # swinging about -pi/2, not looping
+    assert theta.min() == -math.pi / 2             # on the stop, not past it
     assert np.all(theta <= 1e-12)                  # never rose above the start
-    assert theta[int(0.5 / 0.002)] < -2.5          # after 0.5 s it is near -pi
+    landed = int(np.argmax(theta == -math.pi / 2))
+    assert landed * 0.002 < 0.3 and np.all(theta[landed:] < -math.pi / 2 + 0.05)
 
 
 @pytest.mark.parametrize("set_name", ["aero2", "paper"])
@@ -241,8 +244,10 @@ def test_energy_and_yaw_momentum_are_conserved_without_damping_or_input(set_name
     """No damping, friction or input, fast pitch motion while yawing (M' large): the energy
     1/2 M_pp theta'^2 + 1/2 M_yy(theta) psi'^2 + U(theta) and the yaw momentum M_yy psi'
     (psi is cyclic) stay what they were, to RK4's accuracy at 1 ms, over 10 s. U is written
-    here: K_sp (1 - cos theta) + m_h g l_cm sin theta; M_yy = Jy + c cos^2 - Jy_pitch sin^2."""
-    p = request.getfixturevalue(set_name).with_values(Dp=0.0, Dy=0.0, Fc_yaw=0.0, tau_rotor=0.0)
+    here: K_sp (1 - cos theta) + m_h g l_cm sin theta; M_yy = Jy + c cos^2 - Jy_pitch sin^2.
+    Without end-stops (theta_stop = inf): Table 1's beam swings over the top here."""
+    p = request.getfixturevalue(set_name).with_values(Dp=0.0, Dy=0.0, Fc_yaw=0.0, tau_rotor=0.0,
+                                                       theta_stop=math.inf)
     if set_name == "aero2":
         assert p.Jy_pitch > 0  # the Aero 2's M' comes from Jy_pitch alone (m_h = 0)
     c = p.m_h * p.l_cm**2

@@ -92,13 +92,34 @@ def test_closed_loop_against_a_started_emulator(fmu_dir, tmp_path, capsys):
     assert json.loads((out / "undisturbed" / "metrics.json").read_text())["hil"]["steps"] == 1500
 
 
+H_HIL = 0.002
+"""s, the shipped scenarios' step: one command a step."""
+
+
+def _kill_after_commands(emulator: EmulatorProcess, commands: int) -> None:
+    """SIGKILL the emulator once it has accepted ``commands`` commands (polled: status
+    requests do not feed its watchdog, and 20 a second are within its rate limit)."""
+    while emulator.process.poll() is None:
+        try:
+            if query_status(emulator.address, timeout=0.5)["accepted"] >= commands:
+                break
+        except Exception:  # noqa: BLE001 - a status lost on a busy machine: ask again
+            pass
+        time.sleep(0.05)
+    if emulator.process.poll() is None:
+        os.kill(emulator.process.pid, signal.SIGKILL)
+
+
 def test_emulator_killed_mid_run(fmu_dir, tmp_path, capsys, monkeypatch):
-    """The device dies at about 1 s: the master stops with a clear message, the steps
-    before are on disk marked incomplete, and the HIL report is written."""
+    """The device dies at about 1 s of the run: the master stops with a clear message, the
+    steps before are on disk marked incomplete, and the HIL report is written."""
     out = tmp_path / "out"
     with EmulatorProcess("aero2_hifi", WATCHDOG) as emulator:
         trust(monkeypatch, emulator)
-        killer = threading.Timer(1.0, os.kill, (emulator.process.pid, signal.SIGKILL))
+        # Killed once the emulator has taken 1 s of commands, not 1 s after the timer's
+        # start: the run's own start (loading its FMUs) takes a while on a loaded machine.
+        killer = threading.Thread(target=_kill_after_commands,
+                                  args=(emulator, int(1.0 / H_HIL)), daemon=True)
         killer.start()
         code = main(run_args(fmu_dir, out, short_scenario(tmp_path, 5.0),
                              "--hil-address", emulator.address))

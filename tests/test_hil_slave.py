@@ -13,7 +13,7 @@ import zipfile
 
 import pytest
 from fmpy.validation import validate_fmu
-from plant_fmu.aero2hil_slave import Aero2HIL
+from plant_fmu.aero2hil_slave import BACKEND, DEADLINE_POLICY, Aero2HIL
 from test_slaves_inprocess import errors, vrs
 
 from cosim.hil.process import EmulatorProcess
@@ -50,10 +50,13 @@ def hil(address: str, backend: str = "emulator", **values) -> tuple[Aero2HIL, di
     slave = Aero2HIL(instance_name="hil")
     _CREATED.append(slave)
     vr = vrs(slave)
-    slave.set_string([vr["backend"], vr["address"]], [backend, address])
+    slave.set_integer([vr["backend"]], [BACKEND.code_of(backend)])
+    slave.set_string([vr["address"]], [address])
     for name, value in values.items():
-        setter = slave.set_string if isinstance(value, str) else slave.set_real
-        setter([vr[name]], [value])
+        if name == "deadline_policy":
+            slave.set_integer([vr[name]], [DEADLINE_POLICY.code_of(value)])
+        else:
+            slave.set_real([vr[name]], [value])
     slave.setup_experiment(0.0)
     slave.enter_initialization_mode()
     slave.exit_initialization_mode()
@@ -224,23 +227,30 @@ def test_no_session_secret_is_a_clear_initialisation_error(monkeypatch, tmp_path
     says where it looked, and no command is sent."""
     monkeypatch.delenv("COSIM_EMULATOR_TOKEN", raising=False)
     monkeypatch.setenv("COSIM_CACHE_DIR", str(tmp_path))
-    slave = Aero2HIL(instance_name="hil")
-    vr = vrs(slave)
-    slave.set_string([vr["address"]], ["127.0.0.1:9"])
-    slave.setup_experiment(0.0)
-    slave.enter_initialization_mode()
-    slave.exit_initialization_mode()
-    assert any("no session secret" in m and "emulator-9.token" in m for m in errors(slave))
-    assert not slave.do_step(0.0, H)
+    for address, where in (("127.0.0.1:9", "127.0.0.1:9"), ("", "127.0.0.1:18960")):
+        slave = Aero2HIL(instance_name="hil")
+        vr = vrs(slave)
+        slave.set_string([vr["address"]], [address])
+        slave.setup_experiment(0.0)
+        slave.enter_initialization_mode()
+        slave.exit_initialization_mode()
+        # An empty address is the default emulator's, and is named as such (it read "at :").
+        port = where.rpartition(":")[2]
+        assert any(f"no session secret for the emulator at {where}:" in m
+                   and f"emulator-{port}.token" in m for m in errors(slave)), errors(slave)
+        assert not slave.do_step(0.0, H)
+        slave.terminate()
 
 
 def test_bad_parameters_are_rejected():
     slave = Aero2HIL(instance_name="hil")
     vr = vrs(slave)
-    slave.set_string([vr["backend"], vr["deadline_policy"]], ["serial", "strict"])
+    slave.set_integer([vr["backend"], vr["deadline_policy"]], [3, 0])
+    slave.set_string([vr["backend"]], ["quanser"])  # a choice is an Integer, not a String
     slave.set_real([vr["V_max"], vr["watchdog_timeout"]], [30.0, 0.0])
     messages = " | ".join(errors(slave))
-    for name in ("backend = 'serial'", "deadline_policy = 'strict'", "V_max = 30.0",
+    for name in ("backend = 3", "deadline_policy = 0", "not a String",
+                 "V_max = 30.0",
                  "watchdog_timeout = 0.0"):
         assert name in messages
 

@@ -12,7 +12,7 @@ import math
 import pytest
 from pythonfmu.enums import Fmi2Status
 
-from controller_fmu.ipbsmc_slave import IPBSMC
+from controller_fmu.ipbsmc_slave import INTEGRAL_INIT, IPBSMC
 from controller_fmu.lqr_slave import LQR
 from controller_fmu.pid_slave import PID
 from controller_fmu.smc_slave import SMC
@@ -116,15 +116,17 @@ INPUTS = (*OUT, "theta_ref", "theta_ref_dot", "theta_ref_ddot", "psi_ref", "psi_
 
 
 def test_controller_slave_integral_init():
-    """integral_init (a fixed String parameter, default "surface"): the integrals start from
-    the inputs present at initialisation as IPBSMCController.initial_state has them, s = 0
-    on the outputs; "zero" starts them at 0; another value is refused naming the parameter,
-    and so is a change after initialisation."""
+    """integral_init (a fixed choice parameter, an Integer: 1 = "surface", the default, 2 =
+    "zero"): the integrals start from the inputs present at initialisation as
+    IPBSMCController.initial_state has them, s = 0 on the outputs; "zero" starts them at 0;
+    another code is refused naming the parameter and the codes, and so is a change after
+    initialisation."""
     meas, ref_t, ref_p = (0.1, -0.2, 0.3, 0.0), (0.0, 0.2, 0.0), (0.1, -0.4, 0.0)
     inputs = dict(zip(INPUTS, (*meas, *ref_t, *ref_p)))
     for choice in ("surface", "zero"):
         slave, vr = initialized(IPBSMC, "c", reals=inputs,
-                                strings=None if choice == "surface" else {"integral_init": choice})
+                                integers=None if choice == "surface"
+                                else {"integral_init": INTEGRAL_INIT.code_of(choice)})
         ctrl = IPBSMCController(IPBSMCLaw(PlantParameters(), IPBSMCGains()), choice)
         e_int = ctrl.initial_state(meas, ref_t, ref_p)
         assert slave.get_real([vr["e_int_theta"], vr["e_int_psi"]]) == list(e_int)
@@ -134,11 +136,12 @@ def test_controller_slave_integral_init():
         else:
             assert e_int == (0.0, 0.0) and s[0] == pytest.approx((0.3 - 0.2) + 3.0 * 0.1)
         assert errors(slave) == []
-        slave.set_string([vr["integral_init"]], ["zero"])
+        slave.set_integer([vr["integral_init"]], [INTEGRAL_INIT.code_of("zero")])
         assert any("integral_init is a fixed parameter" in m for m in errors(slave)), errors(slave)
     slave = IPBSMC(instance_name="c")
-    slave.set_string([vrs(slave)["integral_init"]], ["reaching"])
-    assert any("integral_init" in m and "reaching" in m for m in errors(slave)), errors(slave)
+    slave.set_integer([vrs(slave)["integral_init"]], [3])
+    assert any("integral_init = 3 rejected" in m and "1 = surface, 2 = zero" in m
+               for m in errors(slave)), errors(slave)
 
 
 @pytest.mark.parametrize("cls, controller, gains, options", [

@@ -53,7 +53,7 @@ from cosim.ssp.container import export_container
 from cosim.ssp.export import NS, export_ssp, fmpy_parameter_set, internal_reference_values
 from fmu_src.control import GAIN_NAMES, IPBSMCGains
 
-from fmu_helpers import jacobi_direct
+from fmu_helpers import jacobi_direct, libcosim_execution
 
 DURATION = 4.0
 ANGLE_ATOL = 1e-11   # rad, rad/s (see the module docstring)
@@ -73,8 +73,7 @@ _KEEP_ALIVE: list = []
 @pytest.fixture(scope="module")
 def scenario():
     """The verification scenario, 4 s at 2 ms, on the two FMUs of the direct system (the
-    estimator is not what these tools are tried on: its String method is more than fmpy.ssp
-    can set)."""
+    three-FMU system, with the estimator, is tests/test_ssp_estimator.py's)."""
     return load_scenario("verify_undisturbed").with_changes(duration=DURATION, estimator_values={})
 
 
@@ -334,19 +333,8 @@ def test_libcosim_runs_ssp(ssp_file, scenario, master):
     at t0): against the master's Jacobi run with the internal reference, round-off
     tolerances. Row k is read after step k, as for ``simulate_ssp``."""
     pytest.importorskip("libcosimpy")
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    from libcosimpy.CosimObserver import CosimObserver
-
-    log_output_level(CosimLogLevel.ERROR)
-    execution = CosimExecution.from_ssp_file(str(ssp_file))
-    observer = CosimObserver.create_last_value()
-    execution.add_observer(observer)
-    _KEEP_ALIVE.append((execution, observer))
-    index = {name: execution.slave_index_from_instance_name(name)
-             for name in ("Aero2Plant", "IPBSMC")}
-    refs = {name: {v.name.decode(): v.reference for v in execution.slave_variables(i)}
-            for name, i in index.items()}
+    execution, observer, index, refs = libcosim_execution(ssp_file, ("Aero2Plant", "IPBSMC"),
+                                                          _KEEP_ALIVE)
     plant, ctrl = index["Aero2Plant"], index["IPBSMC"]
     plant_vrs = [refs["Aero2Plant"][n] for n in PLANT_OUT]
     ctrl_names = (*VOLTAGES, *CONTROLLER_OUT)

@@ -108,7 +108,10 @@ def declare_requirements(xml: bytes, identifier: str, packages: tuple[str, ...],
     if description and not description.endswith("."):
         description += "."
     root.set("description", f"{description} {sentence}".lstrip())
-    annotations = Element("VendorAnnotations")
+    annotations = root.find("VendorAnnotations")  # the slave's own, if it wrote one
+    written = annotations is not None
+    if not written:
+        annotations = Element("VendorAnnotations")
     # One element: the schema's Tool holds at most one.
     needs = SubElement(SubElement(annotations, "Tool", name=TOOL), "Requirements",
                        python=f">={REQUIRED_PYTHON[0]}.{REQUIRED_PYTHON[1]}")
@@ -121,8 +124,9 @@ def declare_requirements(xml: bytes, identifier: str, packages: tuple[str, ...],
         needs.set("runtimeRecord", f"resources/{RUNTIME_RECORD}")
     ElementTree.indent(annotations, space="\t", level=1)
     annotations.tail = "\n\t"
-    # FMI 2.0's order: ... LogCategories, DefaultExperiment, VendorAnnotations, ModelVariables
-    root.insert(list(root).index(root.find("ModelVariables")), annotations)
+    if not written:
+        # FMI 2.0's order: ... LogCategories, DefaultExperiment, VendorAnnotations, ModelVariables
+        root.insert(list(root).index(root.find("ModelVariables")), annotations)
     return ElementTree.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 

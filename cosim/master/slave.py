@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from cosim.exceptions import FMUError
+from cosim.master.choices import choices_of, code_of
 
 STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
@@ -88,6 +89,8 @@ class VariableInfo:
     variability: str
     unit: str | None
     start: Any
+    choices: tuple[str, ...] = ()
+    """The names of codes 1, 2, ... of a choice parameter (:mod:`cosim.master.choices`)."""
 
 
 class Slave(ABC):
@@ -148,12 +151,18 @@ _SIZES = tuple(ctypes.c_size_t(n) for n in range(256))
 """size_t arguments for the bare entry points (a Python int would go as a C int)."""
 
 
-def typed_value(variable: str, kind: str, value: Any) -> Any:
+def typed_value(variable: str, kind: str, value: Any, choices: tuple[str, ...] = ()) -> Any:
     """``value`` as an FMI variable of type ``kind`` takes it, or FMUError naming
     ``variable``: the model description's types are the files' (``lambda_theta = true`` used
     to run with 1.0, ``use_sign = -1`` as on, ``counts_pitch = 1.5`` as 1, a 401-digit number
-    as a traceback)."""
+    as a traceback). An Integer with ``choices`` (:mod:`cosim.master.choices`) takes the name
+    of one, as its code."""
     where = f"{variable} = {str(value)[:40]!r}"
+    if kind == "Integer" and choices and isinstance(value, str):
+        try:
+            return code_of(variable, value, choices)
+        except ValueError as exc:
+            raise FMUError(str(exc)) from None
     if kind == "Real" and isinstance(value, int | float) and not isinstance(value, bool):
         try:
             return float(value)
@@ -168,6 +177,8 @@ def typed_value(variable: str, kind: str, value: Any) -> Any:
         return value
     if kind == "String" and isinstance(value, str):
         return value
+    if choices:
+        raise FMUError(f"{where}: give one of {', '.join(repr(c) for c in choices)}")
     wanted = {"Real": "a number", "Integer": "a whole number", "Enumeration": "a whole number",
               "Boolean": "true or false", "String": "a string"}[kind]
     raise FMUError(f"{where}: the variable is {kind}: give {wanted}")
@@ -226,9 +237,11 @@ class FMUSlave(Slave):
             raise FMUError(f"{self.path}: needs an FMI 2.0 co-simulation FMU "
                            f"(found FMI {md.fmiVersion}{'' if md.coSimulation else ', no CoSimulation'})")
         self.model_description = md
+        choices = choices_of(self.path)
         self.variables = {
             v.name: VariableInfo(v.name, v.valueReference, v.type, v.causality, v.variability,
-                                 v.unit or (v.declaredType.unit if v.declaredType else None), v.start)
+                                 v.unit or (v.declaredType.unit if v.declaredType else None),
+                                 v.start, choices.get(v.name, ()))
             for v in md.modelVariables}
         self._terminated = False
         self._owns_dir = unzip_dir is None
@@ -295,7 +308,7 @@ class FMUSlave(Slave):
             if var.type not in setters:
                 raise FMUError(f"{self.name}.{name}: cannot set a {var.type} variable")
             setter, ctype = setters[var.type]
-            value = typed_value(f"{self.name}.{name}", var.type, value)
+            value = typed_value(f"{self.name}.{name}", var.type, value, var.choices)
             raw = value.encode("utf-8") if var.type == "String" else value
             try:
                 setter(self._component, vr_array([var.value_reference]), 1, (ctype * 1)(raw))

@@ -1,8 +1,10 @@
 """What a scenario file may ask for: the steps a run may have, how exactly its step must
-divide its duration, and the controllers its ``gains_for`` may name."""
+divide its duration, how far its pitch reference may reach, and the controllers its
+``gains_for`` may name."""
 from __future__ import annotations
 
 import difflib
+import functools
 import os
 
 from cosim.exceptions import ConfigError
@@ -46,3 +48,14 @@ def gains_for(f: Fields) -> str:
                           f"the project ({', '.join(CONTROLLER_FMUS)}); the nearest is "
                           f"{nearest[0]!r}")
     return name
+
+
+@functools.lru_cache(maxsize=256)
+def reference_peak(reference, step: float, steps: int) -> tuple[float, float]:
+    """(max |r| rad, the first time s it is reached) of ``reference`` (a
+    :class:`fmu_src.reference.Reference`) at the run's samples k ``step``, k = 0..``steps``:
+    what the controller is asked to track. Cached: a study's runs share their references."""
+    times = [k * step for k in range(steps + 1)]
+    angles = [abs(r) for r in reference.evaluate_many(times)[0]]
+    peak = max(angles)
+    return peak, times[angles.index(peak)]

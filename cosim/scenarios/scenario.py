@@ -21,7 +21,7 @@ from fmu_src.parameters import PlantParameters, load_parameter_set
 from fmu_src.reference import Ramp, Reference, Sinusoid, Step
 from fmu_src.simulation import ClosedLoopCase
 
-from .limits import STEP_FIT, gains_for, max_steps
+from .limits import STEP_FIT, gains_for, max_steps, reference_peak
 
 SCENARIO_DIR = Path(__file__).parent
 SIGNALS = ("theta_ref", "psi_ref", "theta_ref_dot", "psi_ref_dot", "theta_ref_ddot",
@@ -116,10 +116,24 @@ class Scenario:
             raise ConfigError(f"{where}: 'step' ({self.step:g} s) does not divide 'duration' "
                               f"({self.duration:g} s) into whole steps ({steps:.6g}): the last "
                               f"step would end past the duration")
+        self._check_pitch_reach(where)
         d = self.disturbance
         if d.enabled and d.sample_time < self.step:
             raise ConfigError(f"{where}: field 'disturbance.sample_time' ({d.sample_time}) is "
                               f"shorter than the step ({self.step}): the noise is held per step")
+
+    def _check_pitch_reach(self, where: str) -> None:
+        # A pitch reference beyond the end-stops asks for what the unit cannot do: the
+        # plant would rest on its stop (a 5 rad one used to drive the beam through the table).
+        try:
+            stop = self.plant_parameters().theta_stop
+        except ConfigError:
+            return  # a plant parameter load_scenario reports itself
+        peak, t = reference_peak(self.reference_theta, self.step, self.steps)
+        if peak >= stop:
+            raise ConfigError(f"{where}: field 'reference.theta' reaches {peak:.4g} rad (at "
+                              f"t = {t:g} s), beyond the Aero 2's pitch end-stops at "
+                              f"+-{stop:.4g} rad (plant.theta_stop)")
 
     def with_changes(self, **changes: Any) -> "Scenario":
         """A copy with fields replaced."""

@@ -30,6 +30,8 @@ from typing import Any
 
 from cosim.exceptions import ConfigError
 from cosim.fmus.lookup import resolve_fmu
+from cosim.master.choices import choices_of
+from cosim.master.slave import typed_value
 from cosim.master.system import DIRECT_SYSTEM, SIGNAL_SOURCE, SystemSpec
 from cosim.scenarios.scenario import Scenario
 from cosim.studies.plan import check_scenario_values
@@ -154,6 +156,10 @@ def export_components(scenario: Scenario, spec: SystemSpec,
         variables = {v.name: v for v in md.modelVariables}
         defaults, overrides = settings.get(name, ({}, {}))
         values = {**{k: v for k, v in defaults.items() if k in variables}, **overrides}
+        # Each as its FMU takes it: a choice parameter's name as its Integer code.
+        choices = choices_of(path)
+        values = {k: typed_value(f"{name}.{k}", variables[k].type, v, choices.get(k, ()))
+                  for k, v in values.items()}
         if name == spec.controller:
             reference = internal_reference_values(scenario)
             absent = [n for n in reference if n not in variables]

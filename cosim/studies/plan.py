@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from cosim.exceptions import ConfigError, FMUError
+from cosim.master.choices import choices_of
 from cosim.master.slave import typed_value
 from cosim.master.system import SystemSpec
 from cosim.report.metrics import METRIC_NAMES
@@ -103,13 +104,15 @@ def check_scenario_values(scenario: Scenario, spec: SystemSpec, fmu_paths: dict[
         component = getattr(spec, role)
         md = read_model_description(str(fmu_paths[component]), validate=False)
         known = {v.name: v for v in md.modelVariables if v.causality in ("parameter", "input")}
+        choices = choices_of(fmu_paths[component])
         for name, value in values.items():
             where = f"{scenario.source_of(role, name)}: field '{role}.{name}'"
             if name not in known:
                 raise ConfigError(f"{where}: {component} ({fmu_paths[component].name}) has no "
                                   f"parameter {name!r}")
             try:
-                typed_value(f"{component}.{name}", known[name].type, value)
+                typed_value(f"{component}.{name}", known[name].type, value,
+                            choices.get(name, ()))
             except FMUError as exc:
                 raise ConfigError(f"{where}: {exc}") from None
 

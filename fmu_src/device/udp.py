@@ -86,12 +86,14 @@ def find_token(address: str, given: str = "") -> bytes:
     text = given or os.environ.get(TOKEN_ENV, "")
     source = "the token parameter" if given else f"${TOKEN_ENV}"
     if not text:
-        path = token_path(parse_address(address)[1])
+        host, port = parse_address(address)
+        path = token_path(port)
         try:
             lines = path.read_text(encoding="ascii").splitlines()
             text, source = (lines[0].strip() if lines else ""), str(path)
         except (OSError, RuntimeError, UnicodeDecodeError):
-            raise DeviceError(f"no session secret for the emulator at {address}: not in "
+            # The address as resolved: an empty one (the default emulator) read "at :".
+            raise DeviceError(f"no session secret for the emulator at {host}:{port}: not in "
                               f"${TOKEN_ENV} nor in {path} (the emulator writes it there when "
                               f"started by hand)") from None
     try:
