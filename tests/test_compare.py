@@ -75,14 +75,21 @@ def test_compare_gives_every_controller_and_tuning_the_same_runs(fmu_dir, two_tu
             assert len({t.scenario.plant_values["Jp"] for t in planned["PID"][1].tasks}) == 3
 
 
-def test_compare_end_to_end(fmu_dir, tmp_path, capsys):
+def test_compare_end_to_end(fmu_dir, tmp_path, capsys, monkeypatch):
     """Every controller, every case, two seeds, a short scenario, the best tuning alone: the
     table, the CSV with one row per case and controller, and the overlay plots; the same
-    noise for all."""
+    noise for all; one engine (one pool of workers) for the whole command."""
+    from cosim.compare import comparison
+
+    engines = []
+    real = comparison.make_engine
+    monkeypatch.setattr(comparison, "make_engine",
+                        lambda *a, **k: engines.append(real(*a, **k)) or engines[-1])
     out = tmp_path / "compare"
     assert main(["compare", "--seeds", "2", "--duration", "1.0", "--gains", "tuned",
                  "--tunings", "1", "--fmu-dir", str(fmu_dir), "--out", str(out),
                  "--no-progress", "--workers", "2"]) == 0
+    assert len(engines) == 1 and len(engines[0].payloads) == 4  # a system per controller
     printed = capsys.readouterr().out
     table = [line for line in printed.splitlines() if line.startswith(("case", "mismatch"))]
     assert table[0].split()[:3] == ["case", "controller", "runs"]

@@ -154,6 +154,33 @@ def test_workers_reuse_their_instances(fmu_dir):
     assert first.metrics == second.metrics == fresh.metrics
 
 
+def test_one_pool_runs_the_tasks_of_several_systems(fmu_dir):
+    """One local pool for two systems (IPBSMC, and PID in its place), their tasks
+    interleaved on two workers: every run gives exactly what its own system gives alone in
+    this process, and the two systems give different runs (the test can tell them apart)."""
+    from cosim.fmus.lookup import resolve_fmu
+    from cosim.scenarios.scenario import load_scenario
+    from cosim.studies.engine import make_engine
+
+    ipbsmc, pid = load_system(), load_system()
+    pid.replace_fmu("controller", "PID")
+    payloads = [(spec, tuple(FMUBlob.read(name, resolve_fmu(spec.components[name], fmu_dir))
+                             for name in spec.components)) for spec in (ipbsmc, pid)]
+    scenario = load_scenario("undisturbed").with_changes(duration=0.3, controller_values={})
+    tasks = [RunTask(k, {}, scenario, None, "gauss-seidel", system=k % 2) for k in range(6)]
+    with make_engine(payloads[0], 2, None, payloads[1:]) as engine:
+        outcomes = engine.map(tasks)
+    try:
+        alone = [run_task(payload, RunTask(0, {}, scenario, None, "gauss-seidel"))
+                 for payload in payloads]
+    finally:
+        study_worker._close_workspace()
+    assert [o.status for o in (*outcomes, *alone)] == ["complete"] * 8
+    assert alone[0].metrics["theta.rmse"] != alone[1].metrics["theta.rmse"]
+    for task, outcome in zip(tasks, outcomes):
+        np.testing.assert_equal(outcome.metrics, alone[task.system].metrics)  # nan == nan
+
+
 def _pool_workers(pid: int) -> list[int]:
     """The spawned pool workers among the children of ``pid`` (not its resource tracker)."""
     found = []

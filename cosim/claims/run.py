@@ -4,7 +4,7 @@ what the table lacks after checking that the plan on disk is this one."""
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from cosim.exceptions import ConfigError
@@ -54,8 +54,8 @@ def open_table(plan: Plan, out: Path, resume: bool) -> tuple[ResultsTable, set[i
 
 def run_plan(plan: Plan, table: ResultsTable, done: set[int], workers: int | None,
              dask: str | None, progress: bool) -> dict[int, RunRecord]:
-    """Every run of the plan not in ``done``, one engine per FMU; every run's record (those
-    read back from the table included) by run id."""
+    """Every run of the plan not in ``done``, through one engine for every FMU; every run's
+    record (those read back from the table included) by run id."""
     records = {run_id: _record(row) for run_id, row in table.rows.items()}
     where = {t.run_id: arm.key.label for arm in plan.arms.values() for t in arm.tasks}
     index = {t.run_id: k for arm in plan.arms.values() for k, t in enumerate(arm.tasks)}
@@ -64,13 +64,15 @@ def run_plan(plan: Plan, table: ResultsTable, done: set[int], workers: int | Non
         by_fmu.setdefault(arm.fmu, []).append(arm)
     total = sum(len(a.tasks) for a in plan.arms.values())
     bar = RunBar("claims", total, len(done), progress)
+    # The arms of one FMU share its system; the FMUs' runs one after the other, so that a
+    # worker rebuilds its instances about once per FMU.
+    tasks = [replace(t, system=system) for system, arms in enumerate(by_fmu.values())
+             for arm in arms for t in arm.tasks if t.run_id not in done]
     try:
-        for fmu, arms in by_fmu.items():
-            tasks = [t for arm in arms for t in arm.tasks if t.run_id not in done]
-            if not tasks:
-                continue
-            with make_engine(arms[0].prepared.payload, workers, dask) as engine:
-                outcomes = execute(engine, tasks, table, f"claims {fmu}", total, bar=bar,
+        if tasks:
+            first, *more = [arms[0].prepared.payload for arms in by_fmu.values()]
+            with make_engine(first, workers, dask, more) as engine:
+                outcomes = execute(engine, tasks, table, "claims", total, bar=bar,
                                    extra_of=lambda o: {"arm": where[o.run_id],
                                                        "run": index[o.run_id] + 1})
             records.update({o.run_id: _outcome_record(o) for o in outcomes})

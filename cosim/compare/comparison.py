@@ -127,18 +127,19 @@ def case_noise(case: str, args: argparse.Namespace) -> tuple[float, float] | Non
 
 def run_all(plans: dict[str, dict[str, list[Arm]]], args: argparse.Namespace
             ) -> tuple[dict[str, dict[str, dict[str, list[RunOutcome]]]] | None, int]:
-    """Every run of the plan, each controller's through one engine (its tunings and cases
-    share its FMUs), each appended to runs.csv as it finishes (:mod:`.runs`); with
+    """Every run of the plan through one engine for every controller (a worker rebuilds its
+    instances when it moves to the next controller's runs), each appended to runs.csv as it
+    finishes (:mod:`.runs`); with
     ``--resume`` only those the table lacks. The outcomes by case, controller and tuning
     label, run k at index k, and 0; or None and the exit status (130 after Ctrl-C, 1 when
     the engine failed), with what finished on disk."""
     labels: dict[int, Label] = {}
-    tasks: dict[str, list[RunTask]] = {c: [] for c in args.controllers}
+    tasks: list[RunTask] = []  # controller by controller: each worker changes system rarely
     runs: dict[str, dict[str, dict[str, list[RunOutcome]]]] = {
         case: {c: {} for c in args.controllers} for case in args.scenarios}
     fingerprint_parts: list = [args.scenarios, args.controllers, args.seeds, args.gains,
                                args.tunings, args.duration]
-    for controller in args.controllers:
+    for system, controller in enumerate(args.controllers):
         for case in args.scenarios:
             for arm in plans[case][controller]:
                 tuning = tuning_label(arm.tuning, args.gains)
@@ -147,18 +148,17 @@ def run_all(plans: dict[str, dict[str, list[Arm]]], args: argparse.Namespace
                                           arm.prepared.calm_rms, [t.values for t in arm.tasks]))
                 for k, task in enumerate(arm.tasks):
                     labels[len(labels)] = (case, controller, tuning, k)
-                    tasks[controller].append(replace(task, run_id=len(labels) - 1))
+                    tasks.append(replace(task, run_id=len(labels) - 1, system=system))
     table, outcomes = open_runs(args.out, labels, plan_fingerprint(fingerprint_parts), args.resume)
     done = set(outcomes)
     bar = RunBar("compare", len(labels), len(done), not args.no_progress)
     try:
-        for controller in args.controllers:
-            todo = [t for t in tasks[controller] if t.run_id not in done]
-            if not todo:
-                continue
-            payload = plans[args.scenarios[0]][controller][0].prepared.payload
-            with make_engine(payload, args.workers, args.dask) as engine:
-                for outcome in execute(engine, todo, table, controller, len(labels), bar=bar,
+        todo = [t for t in tasks if t.run_id not in done]
+        if todo:
+            first, *more = [plans[args.scenarios[0]][c][0].prepared.payload
+                            for c in args.controllers]
+            with make_engine(first, args.workers, args.dask, more) as engine:
+                for outcome in execute(engine, todo, table, "compare", len(labels), bar=bar,
                                        extra_of=lambda o: extra_columns(labels[o.run_id])):
                     outcomes[outcome.run_id] = outcome
     except (KeyboardInterrupt, StudyInterrupted) as exc:

@@ -13,14 +13,14 @@ import socket
 import sys
 import tempfile
 from abc import ABC, abstractmethod
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
 from cosim.exceptions import ConfigError, StudyInterrupted
 from cosim.master.system import SystemSpec
 
-from .worker import FMUBlob, RunOutcome, RunTask, init_pool_worker, run_pool_task, run_task
+from .worker import FMUBlob, RunOutcome, RunTask, init_pool_worker, run_pool_task, run_task_of
 
 Payload = tuple[SystemSpec, tuple[FMUBlob, ...]]
 
@@ -54,25 +54,27 @@ WORKER_DIED = ("the worker process died during this run (a crash in an FMU?); re
 
 
 class LocalPool(Engine):
-    """``workers`` spawned processes; the FMUs are sent to each once, at its start.
+    """``workers`` spawned processes; the FMUs of every system in ``payloads`` are sent to
+    each once, at its start (one pool for a whole command: a pool's start, spawning and
+    importing, costs more than a short run).
 
     A run that kills its worker (a segfault in an FMU) breaks the pool: the pool is
     rebuilt, the runs that were in flight are run again one at a time to find the one that
     kills, and that one is recorded as failed; the study goes on.
     """
 
-    def __init__(self, payload: Payload, workers: int | None = None) -> None:
+    def __init__(self, payloads: tuple[Payload, ...], workers: int | None = None) -> None:
         self.workers = workers or os.cpu_count() or 1
         if self.workers < 1:
             raise ConfigError(f"--workers {self.workers}: must be >= 1")
-        self.payload = payload
+        self.payloads = payloads
         self.scratch = tempfile.mkdtemp(prefix="cosim_pool_")
         self.pool = self._start()
 
     def _start(self) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
                                    initializer=init_pool_worker,
-                                   initargs=(self.payload, self.scratch, os.getpid()))
+                                   initargs=(self.payloads, self.scratch, os.getpid()))
 
     def _restart(self) -> None:
         self.pool.shutdown(wait=True, cancel_futures=True)
@@ -175,7 +177,8 @@ class DaskEngine(Engine):
     The FMUs are scattered to every worker once; the workers need this project installed.
     """
 
-    def __init__(self, payload: Payload, address: str | None, workers: int | None = None) -> None:
+    def __init__(self, payloads: tuple[Payload, ...], address: str | None,
+                 workers: int | None = None) -> None:
         address = scheduler_address(address)
         from dask.distributed import Client, LocalCluster
 
@@ -198,12 +201,12 @@ class DaskEngine(Engine):
             print(f"warning: Dask workers have {max(threads)} threads: runs in one worker "
                   f"process take turns (start workers with --nthreads 1 and more processes)",
                   file=sys.stderr)
-        self.payload = self.client.scatter(payload, broadcast=True)
+        self.payloads = self.client.scatter(payloads, broadcast=True)
 
     def run(self, tasks: Iterable[RunTask]) -> Iterator[RunOutcome]:
         by_key = {}
         for task in tasks:
-            future = self.client.submit(run_task, self.payload, task, pure=False)
+            future = self.client.submit(run_task_of, self.payloads, task, pure=False)
             by_key[future.key] = (future, task)
         try:
             yield from self._completed(by_key)
@@ -235,8 +238,12 @@ class DaskEngine(Engine):
             self.cluster.close()
 
 
-def make_engine(payload: Payload, workers: int | None, dask: str | None | bool) -> Engine:
-    """The local pool, or a Dask engine when ``dask`` is set (True: the configured one)."""
+def make_engine(payload: Payload, workers: int | None, dask: str | None | bool,
+                more: Sequence[Payload] = ()) -> Engine:
+    """The local pool, or a Dask engine when ``dask`` is set (True: the configured one), for
+    the system of ``payload`` and those of ``more``: a task's ``system`` is the index of its
+    own in (``payload``, *``more``)."""
+    payloads = (payload, *more)
     if dask is False or dask is None:
-        return LocalPool(payload, workers)
-    return DaskEngine(payload, None if dask is True else dask, workers)
+        return LocalPool(payloads, workers)
+    return DaskEngine(payloads, None if dask is True else dask, workers)

@@ -99,8 +99,8 @@ def run_studies(studies: list[Study], out: Path, args: argparse.Namespace, neste
 
 def _run_all(opened: list[OpenStudy], args: argparse.Namespace,
              already: int) -> tuple[int, str | None, int, float, int]:
-    """Run the missing runs, one engine per set of FMUs: (status, why it stopped early or
-    None, runs, s, workers)."""
+    """Run the missing runs, through one engine for every set of FMUs: (status, why it
+    stopped early or None, runs, s, workers)."""
     groups: dict[tuple, list[OpenStudy]] = {}
     for o in opened:
         spec, blobs = o.prepared.payload
@@ -108,16 +108,19 @@ def _run_all(opened: list[OpenStudy], args: argparse.Namespace,
     bar = RunBar("runs", sum(len(o.planned) for o in opened), already, not args.no_progress)
     ran, workers, status, reason = 0, 0, 0, None
     start = time.perf_counter()
+    # Ids shifted past the previous parts', to share one engine; each set of FMUs' runs
+    # together, so that a worker rebuilds its instances about once per set.
+    members = [o for group in groups.values() for o in group]
+    system_of = {id(o): k for k, group in enumerate(groups.values()) for o in group}
+    offsets, tasks, offset = [], [], 0
+    for o in members:
+        offsets.append(offset)
+        tasks += [replace(t, system=system_of[id(o)]) for t in o.tasks(offset)]
+        offset += len(o.planned)
     try:
-        for members in groups.values():
-            offsets, tasks, offset = [], [], 0
-            for o in members:  # ids shifted past the previous parts', to share one engine
-                offsets.append(offset)
-                tasks += o.tasks(offset)
-                offset += len(o.planned)
-            if not tasks:
-                continue
-            with make_engine(members[0].prepared.payload, args.workers, args.dask) as engine:
+        if tasks:
+            first, *more = [group[0].prepared.payload for group in groups.values()]
+            with make_engine(first, args.workers, args.dask, more) as engine:
                 workers = engine.workers
                 for outcome in engine.run(tasks):
                     index = max(i for i, off in enumerate(offsets) if off <= outcome.run_id)

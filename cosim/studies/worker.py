@@ -53,13 +53,15 @@ class FMUBlob:
 
 @dataclass(frozen=True)
 class RunTask:
-    """One run: its id, the scenario with the run's values applied, its noise level."""
+    """One run: its id, the scenario with the run's values applied, its noise level, and
+    the system it runs on: the index of its payload in the engine's (0 when it has one)."""
 
     run_id: int
     values: dict[str, Any]
     scenario: Scenario
     disturbance_std: tuple[float, float] | None
     algorithm: str
+    system: int = 0
 
 
 @dataclass
@@ -184,17 +186,24 @@ def run_task(payload: tuple[SystemSpec, tuple[FMUBlob, ...]], task: RunTask) -> 
     return outcome
 
 
-# --- the local pool's per-process payload (sent once, by the pool initializer) -------------
-_PAYLOAD: tuple[SystemSpec, tuple[FMUBlob, ...]] | None = None
+def run_task_of(payloads: tuple[tuple[SystemSpec, tuple[FMUBlob, ...]], ...],
+                task: RunTask) -> RunOutcome:
+    """:func:`run_task` on the system of ``task`` among ``payloads`` (one engine, several
+    systems: a worker rebuilds its instances only when its next run is on another one)."""
+    return run_task(payloads[task.system], task)
 
 
-def init_pool_worker(payload: tuple[SystemSpec, tuple[FMUBlob, ...]], scratch: str,
+# --- the local pool's per-process payloads (sent once, by the pool initializer) ------------
+_PAYLOADS: tuple[tuple[SystemSpec, tuple[FMUBlob, ...]], ...] = ()
+
+
+def init_pool_worker(payloads: tuple[tuple[SystemSpec, tuple[FMUBlob, ...]], ...], scratch: str,
                      parent: int) -> None:
-    """ProcessPoolExecutor initializer: keep the FMUs for this process's runs, extract them
-    under the pool's ``scratch`` folder, leave Ctrl-C to the main process, and exit when
-    the main process is gone."""
-    global _PAYLOAD, _SCRATCH
-    _PAYLOAD = payload
+    """ProcessPoolExecutor initializer: keep the FMUs of every system for this process's
+    runs, extract them under the pool's ``scratch`` folder, leave Ctrl-C to the main
+    process, and exit when the main process is gone."""
+    global _PAYLOADS, _SCRATCH
+    _PAYLOADS = payloads
     _SCRATCH = Path(scratch)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
@@ -224,4 +233,4 @@ def _watch_parent(parent: int) -> None:
 
 def run_pool_task(task: RunTask) -> RunOutcome:
     """A task in a local pool worker (the FMUs came with :func:`init_pool_worker`)."""
-    return run_task(_PAYLOAD, task)
+    return run_task_of(_PAYLOADS, task)
