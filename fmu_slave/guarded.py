@@ -13,7 +13,10 @@ Call sequence (FMI 2.0 co-simulation, as the importer drives it)::
 
 A rejected value (wrong causality, failed check, unknown value reference) or a call out of
 that sequence is logged with status fmi2Error and a message that names the variable and the
-value (or the call and the mode); the value is not taken and doStep is refused from then on.
+value (or the call and the mode); the value is not taken and the instance is faulty from then
+on: enterInitializationMode and exitInitializationMode say so (the slave is not configured
+from values the host was told are wrong) and doStep is refused. fmi2Terminate is allowed
+once, after initialisation or after an error.
 pythonfmu itself answers fmi2OK for such a call (fmi2Discard for the refused doStep): the
 FMU's native loader (``cosim/fmus/loader.c``) returns the logged status from the call that
 logged it. An exception from the subclass is logged the same way, never raised. ``reset``
@@ -21,7 +24,6 @@ builds a fresh instance (pythonfmu does that), which clears a fault.
 """
 from __future__ import annotations
 
-import functools
 import math
 import traceback
 import weakref
@@ -33,8 +35,9 @@ from pythonfmu import DefaultExperiment, Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
 from .accessors import Accessors, Fetch, Store, fetch_function, store_function
+from .interrupts import ENTRY_POINTS, SELF_GUARDED, interruptible
 from .loader_link import offer_to_loader
-from .state import STATE_TAG, state_problem, state_tag
+from .state import SavedStates
 from .model_description import complete_model_description
 from .variables import FINITE, Var
 
@@ -53,7 +56,7 @@ def _set_attribute(owner: weakref.ref, name: str, value: Any) -> None:
     setattr(owner(), name, value)
 
 
-class GuardedSlave(Fmi2Slave):
+class GuardedSlave(SavedStates, Fmi2Slave):
     """Base of the project's slaves. Subclasses set :attr:`VARIABLES` and implement
     :meth:`configure` and :meth:`advance`."""
 
@@ -68,6 +71,8 @@ class GuardedSlave(Fmi2Slave):
     behaviour depends on the step; OMSimulator's default is 1 ms, fmpy's stop time 1 s)."""
     EXTRA_STATE: ClassVar[tuple[str, ...]] = ("_time",)
     """Attributes that are not FMU variables but belong in a saved FMU state."""
+    _instances: ClassVar[weakref.WeakSet] = weakref.WeakSet()
+    """The live instances of the class (set per subclass)."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -104,6 +109,7 @@ class GuardedSlave(Fmi2Slave):
         self._store_inputs: Store | None = None
         self._get_vrs: list[int] | None = None
         self._fetch_reals: Fetch | None = None
+        type(self)._instances.add(self)
         offer_to_loader(self, self.resources)
 
     # --- hooks for subclasses -----------------------------------------------------------
@@ -131,9 +137,10 @@ class GuardedSlave(Fmi2Slave):
 
     def __init_subclass__(cls, **kwargs) -> None:
         super().__init_subclass__(**kwargs)
+        cls._instances = weakref.WeakSet()  # of this class only, not of its subclasses
         for name in ENTRY_POINTS:  # a subclass's own FMI calls are guarded the same way
             if name in cls.__dict__:
-                setattr(cls, name, _interruptible(name, cls.__dict__[name]))
+                setattr(cls, name, interruptible(name, cls.__dict__[name]))
 
     # --- reporting ----------------------------------------------------------------------
     def report_error(self, message: str) -> None:
@@ -171,12 +178,26 @@ class GuardedSlave(Fmi2Slave):
             self.report_error(f"setupExperiment: start time {start_time!r} is not finite")
         self._time = float(start_time)
 
+    def _still_faulty(self, call: str) -> bool:
+        # A value rejected before initialisation was not taken, but the instance is faulty
+        # from then on (doStep refuses it): the host hears it here, not at the first step.
+        if self._fault is None:
+            return False
+        self.log(f"{self.instance_name}: {call}: an earlier error is pending ({self._fault}); "
+                 f"fmi2Reset clears it", Fmi2Status.error)
+        return True
+
     def enter_initialization_mode(self) -> None:
         if not self._out_of_sequence("enterInitializationMode", "instantiated"):
             self._phase = "initialization"
+            self._still_faulty("enterInitializationMode")
 
     def exit_initialization_mode(self) -> None:
         if self._out_of_sequence("exitInitializationMode", "initialization"):
+            return
+        # Not configured (no model built, no device opened) from values the host was told
+        # are wrong: FMI's error state, where terminate, reset and free are what is left.
+        if self._still_faulty("exitInitializationMode refused"):
             return
         self._phase = "step"
         try:
@@ -189,7 +210,7 @@ class GuardedSlave(Fmi2Slave):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         # The step loop's three calls guard themselves (SELF_GUARDED) rather than through
-        # _interruptible: one Python frame fewer on each call of every step. The checks a
+        # interruptible: one Python frame fewer on each call of every step. The checks a
         # good step passes are one condition; _refuse_step says which one failed.
         try:
             now = self._time
@@ -214,6 +235,9 @@ class GuardedSlave(Fmi2Slave):
         # Report why do_step refused the step (first failed check of do_step's condition).
         if self._fault is not None:
             self.log(f"doStep refused: {self._fault}", Fmi2Status.error)
+        elif self._phase == "terminated":
+            self.report_error("doStep called after fmi2Terminate: a terminated instance takes "
+                              "no more steps (FMI 2.0 state machine; fmi2Reset starts it again)")
         elif self._phase != "step":
             self.report_error("doStep called before exitInitializationMode")
         elif not (step_size > 0.0 and math.isfinite(step_size)):
@@ -223,6 +247,14 @@ class GuardedSlave(Fmi2Slave):
                               f"t = {self._time!r} s (steps must be contiguous)")
 
     def terminate(self) -> None:
+        # FMI 2.0's state machine allows fmi2Terminate after initialisation (stepComplete,
+        # stepFailed) or in the error state, never twice nor before exitInitializationMode.
+        if self._phase == "terminated" or (self._phase != "step" and self._fault is None):
+            when = ("after fmi2Terminate" if self._phase == "terminated"
+                    else f"in {self._phase} mode, before exitInitializationMode")
+            self.report_error(f"fmi2Terminate called {when}: it is allowed only once, after "
+                              f"initialisation or after an error (FMI 2.0 state machine)")
+            return
         try:
             self.shutdown()
         except Exception as exc:  # noqa: BLE001
@@ -333,28 +365,6 @@ class GuardedSlave(Fmi2Slave):
     def set_string(self, vrs: list[int], values: list[str]) -> None:
         self._set("String", vrs, values)
 
-    # --- FMU state ------------------------------------------------------------------------
-    def _get_fmu_state(self) -> dict[str, Any]:
-        state = super()._get_fmu_state()
-        for name in self.EXTRA_STATE:
-            state[name] = getattr(self, name)
-        state[STATE_TAG] = state_tag(self)
-        return state
-
-    def _set_fmu_state(self, state: dict[str, Any]) -> None:
-        # A state that is not this FMU's is refused before anything changes: the instance
-        # keeps its own state and stays usable (no fault is recorded).
-        problem = state_problem(self, state)
-        if problem:
-            self.log(f"{self.instance_name}: setFMUstate refused, the state is unchanged: "
-                     f"{problem}", Fmi2Status.error)
-            return
-        try:
-            super()._set_fmu_state({k: v for k, v in state.items() if k != STATE_TAG})
-            self.refresh()
-        except Exception as exc:  # noqa: BLE001
-            self._report_exception("setFMUstate", exc)
-
     # --- model description ----------------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] = dict()) -> Element:  # noqa: B006 - pythonfmu's signature
         """pythonfmu's model description completed: units, descriptions, bounds and a
@@ -363,33 +373,6 @@ class GuardedSlave(Fmi2Slave):
                                           self.OUTPUT_DEPENDENCIES, self.INITIAL_DEPENDENCIES)
 
 
-ENTRY_POINTS = ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode",
-                "do_step", "terminate", "get_real", "get_integer", "get_boolean", "get_string",
-                "set_real", "set_integer", "set_boolean", "set_string")
-"""The FMI calls pythonfmu makes into a slave."""
-_INTERRUPTED_VALUES = {"get_real": math.nan, "get_integer": 0, "get_boolean": False,
-                       "get_string": ""}
-
-
-SELF_GUARDED = ("do_step", "get_real", "set_real")
-"""GuardedSlave's own versions of these catch the KeyboardInterrupt in their body."""
-
-
-def _interruptible(name: str, method):
-    """``method`` that turns a KeyboardInterrupt into an FMI error instead of letting it
-    into pythonfmu: Ctrl-C lands in whatever Python code runs, often an FMU's, and a
-    KeyboardInterrupt raised back into pythonfmu crashed the host (SIGSEGV, measured)."""
-    @functools.wraps(method)
-    def guarded(self, *args):
-        try:
-            return method(self, *args)
-        except KeyboardInterrupt:
-            if name in _INTERRUPTED_VALUES:
-                return self._interrupted(name, [_INTERRUPTED_VALUES[name]] * len(args[0]))
-            return self._interrupted(name, False if name == "do_step" else None)
-    return guarded
-
-
 for _entry in ENTRY_POINTS:
     if _entry not in SELF_GUARDED:
-        setattr(GuardedSlave, _entry, _interruptible(_entry, getattr(GuardedSlave, _entry)))
+        setattr(GuardedSlave, _entry, interruptible(_entry, getattr(GuardedSlave, _entry)))

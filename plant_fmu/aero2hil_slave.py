@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import atexit
 import functools
+import gc
+import weakref
 
 from fmu_slave.guarded import GuardedSlave
 from fmu_slave.plant_interface import PLANT_INPUTS, PLANT_OUTPUTS, true_outputs
@@ -44,6 +46,24 @@ def _stop_all_devices() -> None:
 
 
 atexit.register(_stop_all_devices)
+
+_FMU_INSTANCE: weakref.ref | None = None
+"""The instance an FMI host instantiated in this process (its model description says
+canBeInstantiatedOnlyOncePerProcess: one device, one owner)."""
+
+
+def _refuse_a_second_instance(instance_name: str) -> None:
+    # Raised from __init__: pythonfmu's fmi2Instantiate then returns NULL, with the
+    # message, and constructs nothing (a slave that logs an error is still an instance).
+    first = _FMU_INSTANCE() if _FMU_INSTANCE is not None else None
+    if first is not None:
+        gc.collect()  # a freed instance caught in a reference cycle is not the owner
+        first = _FMU_INSTANCE()
+    if first is not None:
+        raise RuntimeError(
+            f"{instance_name}: fmi2Instantiate refused: Aero2HIL can be instantiated only "
+            f"once per process (canBeInstantiatedOnlyOncePerProcess) and instance "
+            f"{first.instance_name!r} lives; free it first")
 
 
 def make_backend(kind: str, address: str, watchdog_timeout: float, v_max: float,
@@ -113,7 +133,14 @@ class Aero2HIL(GuardedSlave):
     )
 
     def __init__(self, **kwargs):
+        # Only an FMI host's instantiation passes the resources folder; an in-process slave
+        # (tests, tools) meets the one-device rule at exitInitializationMode instead.
+        global _FMU_INSTANCE
+        if kwargs.get("resources"):
+            _refuse_a_second_instance(kwargs.get("instance_name", "Aero2HIL"))
         super().__init__(**kwargs)
+        if kwargs.get("resources"):
+            _FMU_INSTANCE = weakref.ref(self)
         self._device: Backend | None = None
         self._backend = BACKEND.name_of(self.backend)  # the name, for messages
         self._schedule: Schedule | None = None

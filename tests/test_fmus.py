@@ -317,11 +317,12 @@ def test_fmi_nan_input(plant_fmu, controller_fmu, aero2):
 
 
 def test_fmi_zero_inertia(plant_fmu, controller_fmu, aero2):
-    """Jp = 0 is rejected by fmi2SetReal (fmi2Error) with a message naming Jp, and the plant
+    """Jp = 0 is rejected by fmi2SetReal (fmi2Error) with a message naming Jp; the
+    initialisation that follows is an error too (tests/test_host_rules.py), and the plant
     refuses to step."""
     inst = FMUInstance(plant_fmu, "jp_plant")
     _expect_error(lambda: inst.set(Jp=0.0))
-    inst.initialize()
+    _expect_error(inst.initialize)
     _expect_refused_step(inst, 0.0, H)
     assert any("Jp" in m and "> 0" in m for m in inst.errors()), inst.messages
     inst.free()

@@ -6,6 +6,7 @@ slave logged to the call's status, so a native host gets the same answers
 (tests/test_native_host.py)."""
 from __future__ import annotations
 
+import gc
 import math
 
 import pytest
@@ -64,7 +65,17 @@ def test_a_failed_initialisation_is_an_error_of_exit_initialization(built_fmus):
 def test_after_fatal_no_call_crashes_and_free_works(plant_fmu, controller_fmu):
     inst = FMUInstance(plant_fmu, "fatal")
     inst.initialize()
-    assert status(lambda: inst.slave.deSerializeFMUstate(b"not a state")) == "fatal"
+    # GuardedSlave raises nothing into pythonfmu (bytes that are no state are an error:
+    # tests/test_host_rules.py); a slave method that raises is what pythonfmu ends with
+    # fmi2Fatal.
+    slave = next(o for o in gc.get_objects() if type(o).__name__ == "Aero2Plant"
+                 and vars(o).get("instance_name") == "fatal")
+
+    def broken(_vrs):
+        raise RuntimeError("broken slave")
+
+    slave.get_boolean = broken
+    assert status(lambda: inst.slave.getBoolean([0])) == "fatal"
     # Every later call is refused, saying so under the instance's name, and the host lives.
     for call in (lambda: inst.do_step(0.0, 0.002), inst.slave.terminate, inst.slave.reset):
         assert status(call) == "error"

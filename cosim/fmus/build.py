@@ -6,6 +6,13 @@ therefore gets its own copy of ``fmu_src`` and ``fmu_slave``, renamed with the F
 (``aero2plant_fmu_src``, ...), and the absolute imports of those packages in the copy are
 rewritten to the new names (the way vendoring tools rename packages).
 
+The module pythonfmu names as the FMU's slave module is a two-line stand-in that imports the
+slave class from the real one (``<module>_impl``): pythonfmu 0.7 runs the slave module's
+source again at every fmi2Instantiate (its ``findClass``) and keeps a reference to every
+class that run defines, so a real slave module left a new class, with its variable table,
+behind at each instantiation (about 25 KB, benchmarks/instance_leak.py); the stand-in's run
+defines none. See :data:`SLAVE_MODULE`.
+
 pythonfmu's FMU is then finished by :func:`cosim.fmus.native.finish_fmu`: the native loader
 as its linux64 library, so that hosts with no Python in them load it, and what it needs on
 the target declared in its model description.
@@ -37,6 +44,27 @@ FINGERPRINT = "source_fingerprint.txt"
 """In an FMU's resources: the :func:`source_fingerprint` it was built from."""
 
 _IMPORT = re.compile(r"^(\s*)(from|import)\s+(" + "|".join(LIBRARIES) + r")\b", re.MULTILINE)
+IMPLEMENTATION = "_impl"
+"""Suffix of the bundled module that holds the slave class (:data:`SLAVE_MODULE`)."""
+SLAVE_MODULE = '''"""The slave module pythonfmu runs: the {name} class of {implementation}.
+
+pythonfmu 0.7's findClass runs this source again at every fmi2Instantiate, with this
+module's namespace as globals and a new dict as locals, keeps a reference to every class
+that run binds (the class's __mro__ as a list, never released) and releases a reference to
+this namespace it does not own. Here that run binds the one class already imported, and
+gives the namespace the reference findClass takes from it.
+"""
+import ctypes as _ctypes
+import sys as _sys
+
+from {implementation} import {name}
+
+if locals() is not globals():  # findClass's run, not the import
+    _ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))
+    # findClass has put the resources folder first on sys.path once more: one entry is
+    # enough (the others are the earlier instantiations').
+    _sys.path[1:] = [entry for entry in _sys.path[1:] if entry != _sys.path[0]]
+'''
 _NOT_BUNDLED = ("__pycache__", "*.pyc")
 """What staging leaves out of the libraries (and the fingerprint, which hashes what is in)."""
 
@@ -99,11 +127,15 @@ def _rename_imports(source: str, prefix: str) -> str:
 
 
 def _stage(spec: FMUSpec, stage: Path) -> tuple[Path, list[Path]]:
-    """Copy the slave module and renamed libraries into ``stage``; return the script and dirs."""
+    """Copy the slave module (as :data:`SLAVE_MODULE` and its implementation) and the
+    renamed libraries into ``stage``; return the script and what else the FMU bundles."""
     script = stage / f"{spec.module}.py"
+    implementation = stage / f"{spec.module}{IMPLEMENTATION}.py"
     source = (_package_dir(spec.package) / f"{spec.module}.py").read_text(encoding="utf-8")
-    script.write_text(_rename_imports(source, spec.prefix), encoding="utf-8")
-    libraries = []
+    implementation.write_text(_rename_imports(source, spec.prefix), encoding="utf-8")
+    script.write_text(SLAVE_MODULE.format(name=spec.name, implementation=implementation.stem),
+                      encoding="utf-8")
+    libraries = [implementation]
     for library in LIBRARIES:
         target = stage / f"{spec.prefix}_{library}"
         shutil.copytree(_package_dir(library), target,
@@ -112,7 +144,8 @@ def _stage(spec: FMUSpec, stage: Path) -> tuple[Path, list[Path]]:
             path.write_text(_rename_imports(path.read_text(encoding="utf-8"), spec.prefix),
                             encoding="utf-8")
         libraries.append(target)
-    for path in [script, *(p for lib in libraries for p in lib.rglob("*.py"))]:
+    for path in [script, implementation,
+                 *(p for lib in libraries[1:] for p in lib.rglob("*.py"))]:
         leftover = _IMPORT.search(path.read_text(encoding="utf-8"))
         if leftover:
             raise BuildError(f"{path.name}: import of {leftover.group(3)} was not renamed")

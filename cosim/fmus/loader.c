@@ -41,8 +41,18 @@
  * stderr when the host gave no logger, which is refused as pythonfmu would crash on it) and
  * fmi2Instantiate returns NULL; what pythonfmu's library crashes on (a NULL instance or
  * argument, no slavemodule.txt in the resources) is refused before it; no call here ever
- * crashes the host for want of a library or a symbol. Linux (glibc) only: dladdr finds
- * this library's own path.
+ * crashes the host for want of a library or a symbol. fmi2Instantiate also refuses
+ * (pythonfmu 0.7 reads neither) an fmuType other than fmi2CoSimulation and an fmuGUID other
+ * than the model description's, which the build copies to resources/guid.txt. Linux (glibc)
+ * only: dladdr finds this library's own path.
+ *
+ * A host that breaks FMI 2.0's rules gets fmi2Error and one line where pythonfmu's library
+ * crashed, aborted or hung it, as far as that is cheap to check (see "hosts that break FMI's
+ * rules" and "FMU states"): a pointer that is not a live instance of this library's, a call
+ * of an instance while another call of it is in progress (refused, not made to wait), NULL
+ * arrays, strings that are not UTF-8, FMU states the instance did not hand out, and a
+ * communication step that is not finite, is negative or is longer than MAX_STEP, 1000 s
+ * (the slaves take fixed internal steps: fmi2DoStep(t, 1e6) took about an hour).
  *
  * fmi2SetReal and fmi2GetReal call the project's slaves' set_real and get_real directly,
  * not through pythonfmu's wrapper, once a slave has offered itself (see "the step loop's
@@ -58,9 +68,12 @@
 #include <fcntl.h>
 #include <limits.h>
 #include <link.h>
+#include <math.h>
 #include <pthread.h>
 #include <signal.h>
+#include <stdarg.h>
 #include <stddef.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -74,6 +87,7 @@
 #define EXPORT __attribute__((visibility("default")))
 #define LIBPYTHON_VARIABLE "AERO2_FMU_LIBPYTHON"
 #define RECORD_NAME "python_runtime.txt"
+#define GUID_NAME "guid.txt"  /* in the resources: the FMU's GUID */
 #define MARK_VARIABLE "AERO2_FMU_LOADER_PYTHON"  /* the pid whose CPython a loader initialised */
 #define MESSAGE_SIZE 2048
 #define ORIGIN_SIZE (PATH_MAX + 128)
@@ -106,75 +120,82 @@ typedef struct {
 } fmi2CallbackFunctions;
 
 /* Every FMI 2.0 call that takes an instance and returns a status: (name, parameters,
- * arguments). fmi2Instantiate, fmi2FreeInstance, fmi2SetDebugLogging, fmi2GetTypesPlatform
- * and fmi2GetVersion are written out below, and so are the calls of FORWARDED_STEP (see
- * "the step loop's calls"). */
-#define FORWARDED(X) FORWARDED_PLAIN(X) FORWARDED_STEP(X)
-#define FORWARDED_STEP(X) \
-    X(fmi2Reset, (fmi2Component c), (c)) \
+ * arguments, refused), `refused` being what checks the arguments before pythonfmu sees them
+ * (see "hosts that break FMI's rules"). fmi2Instantiate, fmi2FreeInstance,
+ * fmi2SetDebugLogging, fmi2GetTypesPlatform and fmi2GetVersion are written out below, and so
+ * are the calls of FORWARDED_OWN (see "the step loop's calls" and "FMU states"). */
+#define FORWARDED(X) FORWARDED_PLAIN(X) FORWARDED_OWN(X)
+#define FORWARDED_OWN(X) \
+    X(fmi2Reset, (fmi2Component c), (c), 0) \
     X(fmi2GetReal, \
       (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), \
-      (c, vr, n, v)) \
+      (c, vr, n, v), 0) \
     X(fmi2SetReal, \
       (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]), \
-      (c, vr, n, v))
+      (c, vr, n, v), 0) \
+    X(fmi2DoStep, \
+      (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean discard_before), \
+      (c, t, h, discard_before), 0) \
+    X(fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s), 0) \
+    X(fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate s), (c, s), 0) \
+    X(fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s), 0) \
+    X(fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *size), \
+      (c, s, size), 0) \
+    X(fmi2SerializeFMUstate, \
+      (fmi2Component c, fmi2FMUstate s, fmi2Byte bytes[], size_t size), \
+      (c, s, bytes, size), 0) \
+    X(fmi2DeSerializeFMUstate, \
+      (fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *s), \
+      (c, bytes, size, s), 0)
 #define FORWARDED_PLAIN(X) \
     X(fmi2SetupExperiment, \
       (fmi2Component c, fmi2Boolean tol_defined, fmi2Real tol, fmi2Real t0, \
        fmi2Boolean stop_defined, fmi2Real stop), \
-      (c, tol_defined, tol, t0, stop_defined, stop)) \
-    X(fmi2EnterInitializationMode, (fmi2Component c), (c)) \
-    X(fmi2ExitInitializationMode, (fmi2Component c), (c)) \
-    X(fmi2Terminate, (fmi2Component c), (c)) \
+      (c, tol_defined, tol, t0, stop_defined, stop), 0) \
+    X(fmi2EnterInitializationMode, (fmi2Component c), (c), 0) \
+    X(fmi2ExitInitializationMode, (fmi2Component c), (c), 0) \
+    X(fmi2Terminate, (fmi2Component c), (c), 0) \
     X(fmi2GetInteger, \
       (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]), \
-      (c, vr, n, v)) \
+      (c, vr, n, v), no_values(inst, "fmi2GetInteger", vr, n, v)) \
     X(fmi2GetBoolean, \
       (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]), \
-      (c, vr, n, v)) \
+      (c, vr, n, v), no_values(inst, "fmi2GetBoolean", vr, n, v)) \
     X(fmi2GetString, \
       (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]), \
-      (c, vr, n, v)) \
+      (c, vr, n, v), no_values(inst, "fmi2GetString", vr, n, v)) \
     X(fmi2SetInteger, \
       (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]), \
-      (c, vr, n, v)) \
+      (c, vr, n, v), no_values(inst, "fmi2SetInteger", vr, n, v)) \
     X(fmi2SetBoolean, \
       (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]), \
-      (c, vr, n, v)) \
+      (c, vr, n, v), no_values(inst, "fmi2SetBoolean", vr, n, v)) \
     X(fmi2SetString, \
       (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]), \
-      (c, vr, n, v)) \
-    X(fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s)) \
-    X(fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate s), (c, s)) \
-    X(fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s)) \
-    X(fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *size), (c, s, size)) \
-    X(fmi2SerializeFMUstate, \
-      (fmi2Component c, fmi2FMUstate s, fmi2Byte bytes[], size_t size), \
-      (c, s, bytes, size)) \
-    X(fmi2DeSerializeFMUstate, \
-      (fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *s), \
-      (c, bytes, size, s)) \
+      (c, vr, n, v), no_values(inst, "fmi2SetString", vr, n, v) || not_text(inst, vr, n, v)) \
     X(fmi2GetDirectionalDerivative, \
       (fmi2Component c, const fmi2ValueReference u[], size_t nu, const fmi2ValueReference z[], \
        size_t nz, const fmi2Real du[], fmi2Real dz[]), \
-      (c, u, nu, z, nz, du, dz)) \
+      (c, u, nu, z, nz, du, dz), 0) \
     X(fmi2SetRealInputDerivatives, \
       (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[], \
        const fmi2Real v[]), \
-      (c, vr, n, order, v)) \
+      (c, vr, n, order, v), 0) \
     X(fmi2GetRealOutputDerivatives, \
       (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[], \
        fmi2Real v[]), \
-      (c, vr, n, order, v)) \
-    X(fmi2DoStep, \
-      (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean discard_before), \
-      (c, t, h, discard_before)) \
-    X(fmi2CancelStep, (fmi2Component c), (c)) \
-    X(fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status *v), (c, k, v)) \
-    X(fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Real *v), (c, k, v)) \
-    X(fmi2GetIntegerStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Integer *v), (c, k, v)) \
-    X(fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v), (c, k, v)) \
-    X(fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind k, fmi2String *v), (c, k, v))
+      (c, vr, n, order, v), 0) \
+    X(fmi2CancelStep, (fmi2Component c), (c), 0) \
+    X(fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status *v), (c, k, v), \
+      no_pointer(inst, "fmi2GetStatus", v)) \
+    X(fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Real *v), (c, k, v), \
+      no_pointer(inst, "fmi2GetRealStatus", v)) \
+    X(fmi2GetIntegerStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Integer *v), \
+      (c, k, v), no_pointer(inst, "fmi2GetIntegerStatus", v)) \
+    X(fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v), \
+      (c, k, v), no_pointer(inst, "fmi2GetBooleanStatus", v)) \
+    X(fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind k, fmi2String *v), \
+      (c, k, v), no_pointer(inst, "fmi2GetStringStatus", v))
 
 typedef fmi2Component (*instantiate_fn)(fmi2String, fmi2Type, fmi2String, fmi2String,
                                         const fmi2CallbackFunctions *, fmi2Boolean, fmi2Boolean);
@@ -185,7 +206,7 @@ static void *pythonfmu_library;
 static struct {
     instantiate_fn fmi2Instantiate;
     void (*fmi2FreeInstance)(fmi2Component);
-#define POINTER(name, params, args) fmi2Status (*name) params;
+#define POINTER(name, params, args, refused) fmi2Status (*name) params;
     FORWARDED(POINTER)
 #undef POINTER
 } real;
@@ -657,7 +678,7 @@ static int load_pythonfmu(const char *path, int pin, char *problem)
         missing = "fmi2Instantiate";
     if ((*(void **)&real.fmi2FreeInstance = dlsym(lib, "fmi2FreeInstance")) == NULL)
         missing = "fmi2FreeInstance";
-#define RESOLVE(name, params, args) \
+#define RESOLVE(name, params, args, refused) \
     if ((*(void **)&real.name = dlsym(lib, #name)) == NULL) missing = #name;
     FORWARDED(RESOLVE)
 #undef RESOLVE
@@ -703,16 +724,23 @@ EXPORT const char *fmi2GetVersion(void)
 }
 
 /* What pythonfmu's fmi2Instantiate would crash on (it dereferences them, and reads the
- * module's name from the resources folder), said in `problem`; 1 if none. */
-static int acceptable(fmi2String instance_name, fmi2String resource_uri,
-                      const fmi2CallbackFunctions *functions, char *problem)
+ * module's name from the resources folder), or would take though it is not this FMU's to
+ * take (pythonfmu 0.7 reads neither fmuType nor fmuGUID), said in `problem`; 1 if none. */
+static int acceptable(fmi2String instance_name, fmi2Type type, fmi2String guid,
+                      fmi2String resource_uri, const fmi2CallbackFunctions *functions,
+                      char *problem)
 {
-    static char dir[PATH_MAX], file[PATH_MAX + 32];  /* under `lock` */
+    static char dir[PATH_MAX], file[PATH_MAX + 32], expected[256];  /* under `lock` */
     const char *missing = functions == NULL ? "functions" : functions->logger == NULL
         ? "functions->logger" : instance_name == NULL ? "instanceName"
         : resource_uri == NULL ? "fmuResourceLocation" : NULL;
     if (missing != NULL) {
         snprintf(problem, MESSAGE_SIZE, "fmi2Instantiate: %s is NULL", missing);
+        return 0;
+    }
+    if (type != fmi2CoSimulation) {
+        snprintf(problem, MESSAGE_SIZE, "fmi2Instantiate: the FMU supports co-simulation only, "
+                 "and fmuType is %s", type == fmi2ModelExchange ? "fmi2ModelExchange" : "unknown");
         return 0;
     }
     if (!uri_to_path(resource_uri, dir, sizeof dir)) {
@@ -724,6 +752,26 @@ static int acceptable(fmi2String instance_name, fmi2String resource_uri,
     if (access(file, R_OK) != 0) {
         snprintf(problem, MESSAGE_SIZE, "fmuResourceLocation %s is not the FMU's resources "
                  "folder: its slavemodule.txt cannot be read (%s)", resource_uri, strerror(errno));
+        return 0;
+    }
+    /* The build copies modelDescription.xml's guid into the resources (cosim/fmus/native.py),
+     * which is all of the FMU that a host is sure to give the path of. */
+    snprintf(file, sizeof file, "%s/" GUID_NAME, dir);
+    errno = 0;
+    FILE *f = fopen(file, "r");
+    int read = f != NULL && fgets(expected, sizeof expected, f) != NULL;
+    if (f != NULL)
+        fclose(f);
+    if (!read) {
+        snprintf(problem, MESSAGE_SIZE, "fmi2Instantiate: %s cannot be read (%s)", file,
+                 errno ? strerror(errno) : "empty");
+        return 0;
+    }
+    expected[strcspn(expected, "\r\n")] = '\0';
+    if (guid == NULL || strcmp(guid, expected) != 0) {
+        snprintf(problem, MESSAGE_SIZE, "fmi2Instantiate: fmuGUID %s%s%s is not this FMU's, %s "
+                 "(its modelDescription.xml's guid)", guid ? "\"" : "", guid ? guid : "NULL",
+                 guid ? "\"" : "", expected);
         return 0;
     }
     return 1;
@@ -747,7 +795,7 @@ struct vr_list {
  * on underneath; the host gets a message when it asked for debug logging or the message is a
  * warning or worse. After fmi2Fatal the instance takes no more calls (pythonfmu's crashed
  * the host then) and fmi2FreeInstance frees only this library's part of it. */
-typedef struct {
+typedef struct instance {
     fmi2Component real;
     fmi2CallbackFunctions host, own;  /* own: the host's, with the logger relay() */
     fmi2Status logged;                /* the worst the slave logged in the call in progress */
@@ -756,6 +804,10 @@ typedef struct {
     char name[256];                   /* for the loader's own messages about the instance */
     void *slave, *log_queue;          /* the Python slave and its log queue, or NULL */
     struct vr_list set_vrs, get_vrs;  /* the value references last set and got directly */
+    struct instance *next;            /* in `live` */
+    const char *busy;                 /* the call in progress, or NULL (under `registry`) */
+    fmi2FMUstate *states;             /* pythonfmu's states handed out and not freed */
+    size_t n_states, states_size;
 } instance;
 
 /* pythonfmu's logger calls, passed on with their status remembered for the call's answer.
@@ -793,6 +845,157 @@ static fmi2Status after_fatal(instance *inst, const char *call)
     snprintf(message, sizeof message, "%s refused: the instance returned fmi2Fatal before", call);
     log_text(&inst->host, inst->name, fmi2Error, "logStatusError", message);
     return fmi2Error;
+}
+
+/* --- hosts that break FMI's rules ------------------------------------------------------
+ * Calls that break FMI 2.0's rules, and crashed or hung the host in pythonfmu's library, are
+ * refused with fmi2Error and one line where that is cheap to check:
+ * - only an instance this library returned and has not freed is taken (`live`): any other
+ *   pointer (another FMU's instance, a freed one) is refused with a line on stderr, as it
+ *   has no logger to say it through, and fmi2FreeInstance of one is ignored the same way;
+ * - one call of an instance at a time, as FMI 2.0 requires of hosts: a call that arrives
+ *   while another call of the same instance is in progress (from another thread, or from the
+ *   host's logger within that call) is refused. It is not made to wait: a waiting thread
+ *   may hold the GIL (the project's step loop calls through ctypes.PyDLL, with the GIL held)
+ *   while the call in progress waits for the GIL inside pythonfmu, and both would wait for
+ *   ever; a logger's call would wait for its own thread. A refusal waits for nothing;
+ * - arrays that are NULL for nvr >= 1, a NULL status pointer, a string that is not UTF-8
+ *   (pythonfmu's decoding of it ended the instance with fmi2Fatal), a step that is not finite,
+ *   negative or longer than MAX_STEP, and FMU states this instance did not hand out (see
+ *   "FMU states"). */
+
+static pthread_mutex_t registry = PTHREAD_MUTEX_INITIALIZER;  /* `live` and every `busy` */
+static instance *live;
+static char model[NAME_MAX + 1];  /* the model identifier, set at the first fmi2Instantiate */
+
+static void unknown(fmi2Component c, const char *call, const char *what)
+{
+    fprintf(stderr, "%s: %p is not an instance of %s (never returned by its fmi2Instantiate, or "
+            "freed): %s\n", call, c, model[0] != '\0' ? model : "this FMU", what);
+}
+
+/* `c` as the live instance it is, taken by `call` until give_back; NULL, said why, if it
+ * is none or another call has it. */
+static instance *take(fmi2Component c, const char *call)
+{
+    if (c == NULL)
+        return NULL;  /* fmi2Error with no message, as always */
+    fmi2CallbackFunctions host;
+    char name[sizeof ((instance *)NULL)->name];
+    pthread_mutex_lock(&registry);
+    instance *inst = live;
+    while (inst != NULL && inst != c)
+        inst = inst->next;
+    const char *other = inst != NULL ? inst->busy : NULL;
+    if (inst != NULL && other == NULL) {
+        inst->busy = call;
+    } else if (inst != NULL) {  /* copied: the instance may be freed once `registry` is let go */
+        host = inst->host;
+        memcpy(name, inst->name, sizeof name);
+    }
+    pthread_mutex_unlock(&registry);
+    if (inst == NULL) {
+        unknown(c, call, "refused");
+        return NULL;
+    }
+    if (other != NULL) {
+        char message[MESSAGE_SIZE];
+        snprintf(message, sizeof message, "%s refused: %s of the same instance is in progress "
+                 "(FMI 2.0 takes one call of an instance at a time)", call, other);
+        log_text(&host, name, fmi2Error, "logStatusError", message);
+        return NULL;
+    }
+    return inst;
+}
+
+static void give_back(instance *inst)
+{
+    pthread_mutex_lock(&registry);
+    inst->busy = NULL;
+    pthread_mutex_unlock(&registry);
+}
+
+static fmi2Status refuse(instance *inst, const char *format, ...)
+{
+    char message[MESSAGE_SIZE];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(message, sizeof message, format, args);
+    va_end(args);
+    log_text(&inst->host, inst->name, fmi2Error, "logStatusError", message);
+    return fmi2Error;
+}
+
+/* The checks of FORWARDED: 1 (said why) to refuse the call. */
+static int no_values(instance *inst, const char *call, const void *vr, size_t n, const void *v)
+{
+    if (n == 0 || (vr != NULL && v != NULL))
+        return 0;
+    refuse(inst, "%s refused: %s is NULL and nvr is %zu", call, vr == NULL ? "vr" : "value", n);
+    return 1;
+}
+
+static int no_pointer(instance *inst, const char *call, const void *v)
+{
+    if (v != NULL)
+        return 0;
+    refuse(inst, "%s refused: value is NULL", call);
+    return 1;
+}
+
+/* The offset of the first byte of `s` that CPython's strict UTF-8 decoder rejects (no
+ * overlong forms, no surrogates, nothing beyond U+10FFFF), or SIZE_MAX if there is none. */
+static size_t utf8_error(const unsigned char *s)
+{
+    size_t i = 0;
+    while (s[i] != '\0') {
+        unsigned char b = s[i], low = 0x80, high = 0xBF;
+        size_t more;
+        if (b < 0x80) {
+            i++;
+            continue;
+        }
+        if (b >= 0xC2 && b <= 0xDF)
+            more = 1;
+        else if (b == 0xE0)
+            more = 2, low = 0xA0;
+        else if (b == 0xED)
+            more = 2, high = 0x9F;
+        else if (b >= 0xE1 && b <= 0xEF)
+            more = 2;
+        else if (b == 0xF0)
+            more = 3, low = 0x90;
+        else if (b >= 0xF1 && b <= 0xF3)
+            more = 3;
+        else if (b == 0xF4)
+            more = 3, high = 0x8F;
+        else
+            return i;
+        if (s[i + 1] < low || s[i + 1] > high)  /* the terminator fails it too */
+            return i;
+        for (size_t k = 2; k <= more; k++)
+            if ((s[i + k] & 0xC0) != 0x80)
+                return i;
+        i += more + 1;
+    }
+    return SIZE_MAX;
+}
+
+static int not_text(instance *inst, const fmi2ValueReference vr[], size_t n, const fmi2String v[])
+{
+    for (size_t i = 0; i < n; i++) {
+        if (v[i] == NULL) {
+            refuse(inst, "fmi2SetString refused: the value of value reference %u is NULL", vr[i]);
+            return 1;
+        }
+        size_t bad = utf8_error((const unsigned char *)v[i]);
+        if (bad != SIZE_MAX) {
+            refuse(inst, "fmi2SetString refused: the value of value reference %u is not UTF-8 "
+                   "(byte %zu is 0x%02x)", vr[i], bad, (unsigned char)v[i][bad]);
+            return 1;
+        }
+    }
+    return 0;
 }
 
 /* --- the step loop's calls -------------------------------------------------------------
@@ -1055,49 +1258,65 @@ static int direct_get_real(instance *inst, const fmi2ValueReference vr[], size_t
 EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                               const fmi2Real v[])
 {
-    instance *inst = c;
+    instance *inst = take(c, "fmi2SetReal");
     if (inst == NULL)
         return fmi2Error;
-    if (inst->fatal)
-        return after_fatal(inst, "fmi2SetReal");
-    inst->logged = fmi2OK;
-    int status = inst->slave != NULL && n > 0 && vr != NULL && v != NULL
-        ? direct_set_real(inst, vr, n, v) : NOT_CALLED;
-    return answer(inst, status != NOT_CALLED ? (fmi2Status)status
-                                             : real.fmi2SetReal(inst->real, vr, n, v));
+    fmi2Status status = fmi2Error;
+    if (inst->fatal) {
+        status = after_fatal(inst, "fmi2SetReal");
+    } else if (!no_values(inst, "fmi2SetReal", vr, n, v)) {
+        inst->logged = fmi2OK;
+        int direct = inst->slave != NULL && n > 0 ? direct_set_real(inst, vr, n, v) : NOT_CALLED;
+        status = answer(inst, direct != NOT_CALLED ? (fmi2Status)direct
+                                                   : real.fmi2SetReal(inst->real, vr, n, v));
+    }
+    give_back(inst);
+    return status;
 }
 
 EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                               fmi2Real v[])
 {
-    instance *inst = c;
+    instance *inst = take(c, "fmi2GetReal");
     if (inst == NULL)
         return fmi2Error;
-    if (inst->fatal)
-        return after_fatal(inst, "fmi2GetReal");
-    inst->logged = fmi2OK;
-    int status = inst->slave != NULL && n > 0 && vr != NULL && v != NULL
-        ? direct_get_real(inst, vr, n, v) : NOT_CALLED;
-    return answer(inst, status != NOT_CALLED ? (fmi2Status)status
-                                             : real.fmi2GetReal(inst->real, vr, n, v));
+    fmi2Status status = fmi2Error;
+    if (inst->fatal) {
+        status = after_fatal(inst, "fmi2GetReal");
+    } else if (!no_values(inst, "fmi2GetReal", vr, n, v)) {
+        inst->logged = fmi2OK;
+        int direct = inst->slave != NULL && n > 0 ? direct_get_real(inst, vr, n, v) : NOT_CALLED;
+        status = answer(inst, direct != NOT_CALLED ? (fmi2Status)direct
+                                                   : real.fmi2GetReal(inst->real, vr, n, v));
+    }
+    give_back(inst);
+    return status;
 }
 
 /* For tests and tools: 1 when the instance's fmi2SetReal and fmi2GetReal call its slave
- * directly, 0 when they go through pythonfmu. */
+ * directly, 0 when they go through pythonfmu (or it is no live instance). */
 EXPORT int aero2_loader_calls_slave(fmi2Component c)
 {
-    const instance *inst = c;
-    return inst != NULL && inst->slave != NULL;
+    pthread_mutex_lock(&registry);
+    const instance *inst = live;
+    while (inst != NULL && inst != c)
+        inst = inst->next;
+    int direct = inst != NULL && inst->slave != NULL;
+    pthread_mutex_unlock(&registry);
+    return direct;
 }
 
 /* pythonfmu's reset constructs a new slave, which offers itself. */
 EXPORT fmi2Status fmi2Reset(fmi2Component c)
 {
-    instance *inst = c;
+    instance *inst = take(c, "fmi2Reset");
     if (inst == NULL)
         return fmi2Error;
-    if (inst->fatal)
-        return after_fatal(inst, "fmi2Reset");
+    if (inst->fatal) {
+        fmi2Status status = after_fatal(inst, "fmi2Reset");
+        give_back(inst);
+        return status;
+    }
     inst->logged = fmi2OK;
     release_slave(inst);
     drop_offer();
@@ -1106,18 +1325,244 @@ EXPORT fmi2Status fmi2Reset(fmi2Component c)
         drop_offer();  /* a slave of a failed reset is not used */
     else
         take_offer(inst);
+    give_back(inst);
     return status;
 }
+
+/* The longest communication step taken: a step runs the slaves' internal steps of bounded
+ * length (the plant's RK4 substeps of at most 2 ms): 1000 s take Aero2Plant about 7 s of CPU,
+ * and fmi2DoStep(t, 1e6) kept the host for about an hour. */
+#define MAX_STEP 1000.0
+#define MAX_STEP_TEXT "1000 s"
+
+EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean discard_before)
+{
+    instance *inst = take(c, "fmi2DoStep");
+    if (inst == NULL)
+        return fmi2Error;
+    fmi2Status status;
+    if (inst->fatal) {
+        status = after_fatal(inst, "fmi2DoStep");
+    } else if (!isfinite(t)) {
+        status = refuse(inst, "fmi2DoStep refused: the communication point %g is not finite", t);
+    } else if (!(h >= 0.0 && h <= MAX_STEP)) {  /* NaN too */
+        status = refuse(inst, "fmi2DoStep refused: the communication step size %.17g s is not "
+                        "between 0 and the FMU's limit of " MAX_STEP_TEXT, h);
+    } else {
+        inst->logged = fmi2OK;
+        status = answer(inst, real.fmi2DoStep(inst->real, t, h, discard_before));
+    }
+    give_back(inst);
+    return status;
+}
+
+/* --- FMU states -------------------------------------------------------------------------
+ * pythonfmu's FMU state is a Python object, which it dereferences as such: a pointer that is
+ * not one crashed the host, and one freed (a dangling object) hung it. So an instance keeps
+ * the states it handed out (fmi2GetFMUstate, fmi2DeSerializeFMUstate) until fmi2FreeFMUstate
+ * or fmi2FreeInstance frees them, and a call with any other state is refused. As FMI 2.0
+ * says (and pythonfmu does not): a non-NULL *FMUstate given to fmi2GetFMUstate or
+ * fmi2DeSerializeFMUstate is overwritten, and fmi2FreeFMUstate sets it to NULL. */
+
+static size_t state_index(const instance *inst, fmi2FMUstate s)
+{
+    for (size_t i = 0; s != NULL && i < inst->n_states; i++)
+        if (inst->states[i] == s)
+            return i;
+    return SIZE_MAX;
+}
+
+static fmi2Status unknown_state(instance *inst, const char *call, const char *argument,
+                                fmi2FMUstate s)
+{
+    return refuse(inst, "%s refused: %s %p is not a state of this instance (not from its "
+                  "fmi2GetFMUstate or fmi2DeSerializeFMUstate, or freed)", call, argument, s);
+}
+
+/* Before pythonfmu makes a state into `*s`: room to keep it, and *s NULL or this instance's;
+ * fmi2OK, or the refusal. */
+static fmi2Status before_new_state(instance *inst, const char *call, const fmi2FMUstate *s)
+{
+    if (s == NULL)
+        return refuse(inst, "%s refused: FMUstate is NULL", call);
+    if (*s != NULL && state_index(inst, *s) == SIZE_MAX)
+        return unknown_state(inst, call, "*FMUstate", *s);
+    if (inst->n_states == inst->states_size) {
+        size_t size = inst->states_size ? 2 * inst->states_size : 8;
+        fmi2FMUstate *grown = realloc(inst->states, size * sizeof *grown);
+        if (grown == NULL)
+            return refuse(inst, "%s refused: out of memory", call);
+        inst->states = grown;
+        inst->states_size = size;
+    }
+    return fmi2OK;
+}
+
+/* After pythonfmu made `fresh` for `*s`: kept and in *s (the state *s held freed), or freed
+ * if the call failed. */
+static fmi2Status after_new_state(instance *inst, fmi2Status status, fmi2FMUstate fresh,
+                                  fmi2FMUstate *s)
+{
+    if (fresh == NULL || inst->fatal)
+        return status;
+    if (status >= fmi2Error) {
+        real.fmi2FreeFMUstate(inst->real, &fresh);
+        return status;
+    }
+    size_t old = state_index(inst, *s);
+    if (old != SIZE_MAX) {
+        real.fmi2FreeFMUstate(inst->real, &inst->states[old]);
+        inst->states[old] = fresh;
+    } else {
+        inst->states[inst->n_states++] = fresh;
+    }
+    *s = fresh;
+    return status;
+}
+
+EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s)
+{
+    instance *inst = take(c, "fmi2GetFMUstate");
+    if (inst == NULL)
+        return fmi2Error;
+    fmi2FMUstate fresh = NULL;
+    fmi2Status status = inst->fatal ? after_fatal(inst, "fmi2GetFMUstate")
+        : before_new_state(inst, "fmi2GetFMUstate", s);
+    if (status == fmi2OK) {
+        inst->logged = fmi2OK;
+        status = answer(inst, real.fmi2GetFMUstate(inst->real, &fresh));
+        status = after_new_state(inst, status, fresh, s);
+    }
+    give_back(inst);
+    return status;
+}
+
+EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size,
+                                          fmi2FMUstate *s)
+{
+    instance *inst = take(c, "fmi2DeSerializeFMUstate");
+    if (inst == NULL)
+        return fmi2Error;
+    fmi2FMUstate fresh = NULL;
+    fmi2Status status = inst->fatal ? after_fatal(inst, "fmi2DeSerializeFMUstate")
+        : bytes == NULL ? refuse(inst, "fmi2DeSerializeFMUstate refused: serializedState is NULL")
+        : before_new_state(inst, "fmi2DeSerializeFMUstate", s);
+    if (status == fmi2OK) {
+        inst->logged = fmi2OK;
+        status = answer(inst, real.fmi2DeSerializeFMUstate(inst->real, bytes, size, &fresh));
+        status = after_new_state(inst, status, fresh, s);
+    }
+    give_back(inst);
+    return status;
+}
+
+EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
+{
+    instance *inst = take(c, "fmi2SetFMUstate");
+    if (inst == NULL)
+        return fmi2Error;
+    fmi2Status status;
+    if (inst->fatal) {
+        status = after_fatal(inst, "fmi2SetFMUstate");
+    } else if (s == NULL) {
+        status = refuse(inst, "fmi2SetFMUstate refused: FMUstate is NULL");
+    } else if (state_index(inst, s) == SIZE_MAX) {
+        status = unknown_state(inst, "fmi2SetFMUstate", "FMUstate", s);
+    } else {
+        inst->logged = fmi2OK;
+        status = answer(inst, real.fmi2SetFMUstate(inst->real, s));
+    }
+    give_back(inst);
+    return status;
+}
+
+/* FMI 2.0: a NULL *FMUstate is ignored. */
+EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s)
+{
+    instance *inst = take(c, "fmi2FreeFMUstate");
+    if (inst == NULL)
+        return fmi2Error;
+    fmi2Status status = fmi2OK;
+    size_t i = s != NULL ? state_index(inst, *s) : SIZE_MAX;
+    if (inst->fatal) {
+        status = after_fatal(inst, "fmi2FreeFMUstate");
+    } else if (s == NULL) {
+        status = refuse(inst, "fmi2FreeFMUstate refused: FMUstate is NULL");
+    } else if (*s != NULL && i == SIZE_MAX) {
+        status = unknown_state(inst, "fmi2FreeFMUstate", "*FMUstate", *s);
+    } else if (*s != NULL) {
+        inst->logged = fmi2OK;
+        status = answer(inst, real.fmi2FreeFMUstate(inst->real, s));
+        inst->states[i] = inst->states[--inst->n_states];  /* pythonfmu's decref cannot fail */
+        *s = NULL;
+    }
+    give_back(inst);
+    return status;
+}
+
+EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size)
+{
+    instance *inst = take(c, "fmi2SerializedFMUstateSize");
+    if (inst == NULL)
+        return fmi2Error;
+    fmi2Status status;
+    if (inst->fatal) {
+        status = after_fatal(inst, "fmi2SerializedFMUstateSize");
+    } else if (state_index(inst, s) == SIZE_MAX) {
+        status = unknown_state(inst, "fmi2SerializedFMUstateSize", "FMUstate", s);
+    } else if (size == NULL) {
+        status = refuse(inst, "fmi2SerializedFMUstateSize refused: size is NULL");
+    } else {
+        inst->logged = fmi2OK;
+        status = answer(inst, real.fmi2SerializedFMUstateSize(inst->real, s, size));
+    }
+    give_back(inst);
+    return status;
+}
+
+/* pythonfmu copies `size` bytes whatever the state's length: it is given the state's own
+ * length, and a smaller `size` is refused. */
+EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte bytes[],
+                                        size_t size)
+{
+    instance *inst = take(c, "fmi2SerializeFMUstate");
+    if (inst == NULL)
+        return fmi2Error;
+    fmi2Status status;
+    size_t needed = 0;
+    if (inst->fatal) {
+        status = after_fatal(inst, "fmi2SerializeFMUstate");
+    } else if (state_index(inst, s) == SIZE_MAX) {
+        status = unknown_state(inst, "fmi2SerializeFMUstate", "FMUstate", s);
+    } else if (bytes == NULL) {
+        status = refuse(inst, "fmi2SerializeFMUstate refused: serializedState is NULL");
+    } else {
+        inst->logged = fmi2OK;
+        status = answer(inst, real.fmi2SerializedFMUstateSize(inst->real, s, &needed));
+        if (status < fmi2Error && size < needed) {
+            status = refuse(inst, "fmi2SerializeFMUstate refused: size %zu is less than the "
+                            "state's %zu bytes (fmi2SerializedFMUstateSize)", size, needed);
+        } else if (status < fmi2Error) {
+            inst->logged = fmi2OK;
+            status = answer(inst, real.fmi2SerializeFMUstate(inst->real, s, bytes, needed));
+        }
+    }
+    give_back(inst);
+    return status;
+}
+
+/* --- instances --------------------------------------------------------------------------- */
 
 EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                                      fmi2String fmuResourceLocation,
                                      const fmi2CallbackFunctions *functions, fmi2Boolean visible,
                                      fmi2Boolean loggingOn)
 {
-    static char model[NAME_MAX + 1], pythonfmu[PATH_MAX];  /* under `lock` */
+    static char pythonfmu[PATH_MAX];  /* under `lock`, as `model` */
     char problem[MESSAGE_SIZE] = "";
     pthread_mutex_lock(&lock);
-    int ready = acceptable(instanceName, fmuResourceLocation, functions, problem)
+    int ready = acceptable(instanceName, fmuType, fmuGUID, fmuResourceLocation, functions,
+                           problem)
         && (real.fmi2Instantiate != NULL
             || (own_names(model, sizeof model, pythonfmu, sizeof pythonfmu, problem)
                 && ensure_python(model, fmuResourceLocation, problem)
@@ -1144,44 +1589,86 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
         return NULL;
     }
     take_offer(inst);
+    pthread_mutex_lock(&registry);
+    inst->next = live;
+    live = inst;
+    pthread_mutex_unlock(&registry);
     return inst;
 }
 
+/* Out of `live` first, under `registry`: no call can take the instance after that. */
 EXPORT void fmi2FreeInstance(fmi2Component c)
 {
-    instance *inst = c;
-    if (inst == NULL)  /* pythonfmu dereferences NULL */
+    if (c == NULL)  /* pythonfmu dereferences NULL */
         return;
+    pthread_mutex_lock(&registry);
+    instance **link = &live;
+    while (*link != NULL && *link != c)
+        link = &(*link)->next;
+    instance *inst = *link;
+    const char *other = inst != NULL ? inst->busy : NULL;
+    fmi2CallbackFunctions host;
+    char name[sizeof ((instance *)NULL)->name];
+    if (inst != NULL && other == NULL) {
+        *link = inst->next;
+    } else if (inst != NULL) {
+        host = inst->host;
+        memcpy(name, inst->name, sizeof name);
+    }
+    pthread_mutex_unlock(&registry);
+    if (inst == NULL) {
+        unknown(c, "fmi2FreeInstance", "ignored");
+        return;
+    }
+    if (other != NULL) {  /* the call in progress has it: it is left alive, not freed under it */
+        char message[MESSAGE_SIZE];
+        snprintf(message, sizeof message, "fmi2FreeInstance ignored: %s of the same instance is "
+                 "in progress (FMI 2.0 takes one call of an instance at a time)", other);
+        log_text(&host, name, fmi2Error, "logStatusError", message);
+        return;
+    }
     release_slave(inst);
-    if (!inst->fatal)
+    if (!inst->fatal) {
+        for (size_t i = 0; i < inst->n_states; i++)
+            real.fmi2FreeFMUstate(inst->real, &inst->states[i]);
         real.fmi2FreeInstance(inst->real);
+    }
+    free(inst->states);
     free(inst);
 }
 
 EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
                                       const fmi2String categories[])
 {
-    instance *inst = c;
+    instance *inst = take(c, "fmi2SetDebugLogging");
     if (inst == NULL)
         return fmi2Error;
-    if (inst->fatal)
-        return after_fatal(inst, "fmi2SetDebugLogging");
+    fmi2Status status = fmi2OK;
     (void)n, (void)categories;  /* every category: the slaves log few, each with its status */
-    inst->host_logging = on;
-    return fmi2OK;
+    if (inst->fatal)
+        status = after_fatal(inst, "fmi2SetDebugLogging");
+    else
+        inst->host_logging = on;
+    give_back(inst);
+    return status;
 }
 
-#define FORWARD(name, params, args) \
+#define FORWARD(name, params, args, refused) \
     EXPORT fmi2Status name params \
     { \
-        instance *inst = c; \
+        instance *inst = take(c, #name); \
         if (inst == NULL) \
             return fmi2Error; \
-        if (inst->fatal) \
-            return after_fatal(inst, #name); \
-        inst->logged = fmi2OK; \
-        c = inst->real; \
-        return answer(inst, real.name args); \
+        fmi2Status status = fmi2Error; \
+        if (inst->fatal) { \
+            status = after_fatal(inst, #name); \
+        } else if (!(refused)) { \
+            inst->logged = fmi2OK; \
+            c = inst->real; \
+            status = answer(inst, real.name args); \
+        } \
+        give_back(inst); \
+        return status; \
     }
 FORWARDED_PLAIN(FORWARD)
 #undef FORWARD

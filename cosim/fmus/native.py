@@ -5,8 +5,9 @@ pythonfmu's library does not link libpython and loads only into a process that h
 CPython. :func:`finish_fmu` puts the project's loader (``loader.c``, compiled at build time
 by :mod:`cosim.fmus.compiler`) in its place as ``binaries/linux64/<id>.so``, moves
 pythonfmu's library beside it as ``<id>_pythonfmu.so`` (pythonfmu finds the FMU's
-resources from fmi2Instantiate's ``fmuResourceLocation``, not from its own path), and records
-the interpreter that built the FMU in ``resources/python_runtime.txt``. In a Python host the
+resources from fmi2Instantiate's ``fmuResourceLocation``, not from its own path), records
+the interpreter that built the FMU in ``resources/python_runtime.txt`` and the FMU's GUID in
+``resources/guid.txt`` (checked at fmi2Instantiate). In a Python host the
 loader only forwards the calls; elsewhere it loads that interpreter's libpython, or the one
 named by :data:`LIBPYTHON_VARIABLE` (see ``loader.c``). Without a compiler the FMU keeps
 pythonfmu's library as ``<id>.so`` (Python hosts only), and the build says so once.
@@ -36,6 +37,10 @@ REQUIRED_PYTHON = (3, 11)
 """The oldest CPython the FMUs run on: the bundled code reads TOML with ``tomllib``."""
 RUNTIME_RECORD = "python_runtime.txt"
 """In an FMU's resources: the interpreter that built it (read by ``loader.c``)."""
+GUID_RECORD = "guid.txt"
+"""In an FMU's resources: its model description's ``guid``, which ``loader.c`` checks
+fmi2Instantiate's ``fmuGUID`` against (the resources folder is the one part of the FMU whose
+path a host gives)."""
 TOOL = "ipbsmc-aero2"
 """The ``Tool`` name of the model description's vendor annotation."""
 FLAGS = ("-O2", "-shared", "-fPIC", "-fvisibility=hidden", "-pthread",
@@ -140,8 +145,9 @@ def _entry(info: zipfile.ZipInfo, name: str, mode: int | None = None) -> zipfile
 
 def finish_fmu(fmu: Path, identifier: str, packages: tuple[str, ...] = ()) -> None:
     """Rewrite the FMU pythonfmu wrote at ``fmu``: the native loader in place of pythonfmu's
-    linux64 library (when it can be compiled), the runtime record, and the requirements in
-    the model description (``packages``: what it imports beyond the standard library)."""
+    linux64 library (when it can be compiled), the runtime and GUID records, and the
+    requirements in the model description (``packages``: what it imports beyond the standard
+    library)."""
     loader = loader_library()
     library = f"binaries/linux64/{identifier}.so"
     rewritten = fmu.with_name(f"{fmu.name}.rewrite")
@@ -150,14 +156,16 @@ def finish_fmu(fmu: Path, identifier: str, packages: tuple[str, ...] = ()) -> No
             for info in source.infolist():
                 data = source.read(info)
                 if info.filename == "modelDescription.xml":
+                    guid = ElementTree.fromstring(data).get("guid", "")
                     data = declare_requirements(data, identifier, packages, loader is not None)
                 elif info.filename == library and loader is not None:
                     target.writestr(_entry(info, f"binaries/linux64/{identifier}_pythonfmu.so"), data)
                     data = loader.read_bytes()
                 target.writestr(info, data)
             if loader is not None:
-                target.writestr(_entry(source.getinfo("modelDescription.xml"),
-                                       f"resources/{RUNTIME_RECORD}", 0o644), runtime_record())
+                info = source.getinfo("modelDescription.xml")
+                for name, text in ((RUNTIME_RECORD, runtime_record()), (GUID_RECORD, f"{guid}\n")):
+                    target.writestr(_entry(info, f"resources/{name}", 0o644), text)
         os.replace(rewritten, fmu)
     finally:
         rewritten.unlink(missing_ok=True)

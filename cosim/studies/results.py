@@ -65,11 +65,18 @@ def check_same_plan(plan_path: Path, fingerprint: str, resume: bool, other: str)
 
 
 class ResultsTable:
-    """``runs.csv`` of a study, opened for appending."""
+    """``runs.csv`` of a study, opened for appending.
+
+    ``keep_rows`` False keeps only the ids of the rows it appends, not their cells: a study
+    of tens of thousands of runs would otherwise hold every row it wrote (about 9 KB each,
+    benchmarks/study_memory.py) in the main process until it ends.
+    """
 
     def __init__(self, path: Path, parameter_names: list[str], resume: bool,
-                 extra: tuple[str, ...] = (), resumable: bool = True) -> None:
+                 extra: tuple[str, ...] = (), resumable: bool = True,
+                 keep_rows: bool = True) -> None:
         self.path = path
+        self.keep_rows = keep_rows
         self.columns = columns_of(parameter_names, extra)
         self.extra = extra
         self.parameter_names = parameter_names
@@ -79,6 +86,7 @@ class ResultsTable:
             self.rows = self._read()
         else:
             check_table_free(path, resume, resumable)
+        self._ids = set(self.rows)
         path.parent.mkdir(parents=True, exist_ok=True)
         new = not path.exists() or path.stat().st_size == 0
         self.handle = path.open("a", newline="", encoding="utf-8")
@@ -114,7 +122,7 @@ class ResultsTable:
 
     def done_ids(self) -> set[int]:
         """Runs already in the table."""
-        return set(self.rows)
+        return set(self._ids)
 
     def add(self, outcome: RunOutcome, extra: dict[str, Any] | None = None) -> None:
         """Append one run (and the values of the ``extra`` columns) and push it to disk."""
@@ -125,7 +133,9 @@ class ResultsTable:
                **{n: extra.get(n, math.nan) for n in self.extra},
                **{n: outcome.metrics.get(n, math.nan) for n in METRIC_NAMES}}
         self.writer.writerow([_cell(row[c]) for c in self.columns])
-        self.rows[outcome.run_id] = {c: _cell(row[c]) for c in self.columns}
+        self._ids.add(outcome.run_id)
+        if self.keep_rows:
+            self.rows[outcome.run_id] = {c: _cell(row[c]) for c in self.columns}
         self._flush()
 
     def _flush(self) -> None:

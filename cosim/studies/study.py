@@ -14,7 +14,7 @@ import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterable, Iterator
 
 from cosim.exceptions import ConfigError, FMUError, StudyInterrupted
 from cosim.fmus.lookup import model_identifier, resolve_fmu
@@ -124,12 +124,14 @@ class RunBar:
         self.bar.close()
 
 
-def execute(engine: Engine, tasks: list[RunTask], table: ResultsTable | None, label: str,
+def execute(engine: Engine, tasks: Iterable[RunTask], table: ResultsTable | None, label: str,
             total: int, already: int = 0, progress: bool = True,
             extra_of: Callable[[RunOutcome], dict[str, Any]] | None = None,
-            bar: RunBar | None = None) -> list[RunOutcome]:
+            bar: RunBar | None = None, keep: bool = True) -> list[RunOutcome]:
     """Run ``tasks``; append each outcome (with ``extra_of(outcome)`` columns) to ``table``
-    as it arrives, and count it on ``bar`` (a bar of its own when None)."""
+    as it arrives, and count it on ``bar`` (a bar of its own when None). The outcomes are
+    returned, unless ``keep`` is False (a study whose outcomes are in its table: an empty
+    list, so that the main process does not grow with the runs)."""
     own = bar is None
     bar = bar or RunBar(label, total, already, progress)
     outcomes = []
@@ -137,7 +139,8 @@ def execute(engine: Engine, tasks: list[RunTask], table: ResultsTable | None, la
         for outcome in engine.run(tasks):
             if table is not None:
                 table.add(outcome, extra_of(outcome) if extra_of else None)
-            outcomes.append(outcome)
+            if keep:
+                outcomes.append(outcome)
             bar.done(outcome)
     finally:
         if own:
@@ -159,7 +162,12 @@ class OpenStudy:
 
     def tasks(self, offset: int = 0) -> list[RunTask]:
         """The missing runs' tasks, their ids shifted by ``offset`` (to share an engine)."""
-        return [self.prepared.task(offset + i, self.planned[i]) for i in self.missing]
+        return list(self.each_task(offset))
+
+    def each_task(self, offset: int = 0) -> Iterator[RunTask]:
+        """:meth:`tasks` one at a time, each made when the engine takes it (the local pool
+        takes a few at a time: a task and its scenario are released once it has run)."""
+        return (self.prepared.task(offset + i, self.planned[i]) for i in self.missing)
 
     def report_interruption(self, reason: str) -> None:
         print(f"error: {reason}; {len(self.table.done_ids())} of {len(self.planned)} runs are in "
@@ -180,7 +188,8 @@ def open_study(study: Study, prepared: Prepared, out_dir: Path, resume: bool) ->
         if earlier != plan["fingerprint"]:
             raise ConfigError(f"{plan_path}: the study on disk ran another scenario, system or "
                               f"FMUs than this one: use another --out")
-    table = ResultsTable(out_dir / "runs.csv", study.parameter_names, resume=resume)
+    table = ResultsTable(out_dir / "runs.csv", study.parameter_names, resume=resume,
+                         keep_rows=False)  # read back from the file by what comes after
     try:
         table.check_planned(planned)
         missing = [i for i in planned if i not in table.done_ids()]
@@ -227,8 +236,9 @@ def run_study(study: Study, out_dir: Path, args: argparse.Namespace) -> int:
           f"already done, {len(opened.missing)} to run -> {out_dir}")
     try:
         with make_engine(prepared.payload, args.workers, args.dask) as engine:
-            execute(engine, opened.tasks(), opened.table, study.name, len(opened.planned),
-                    len(opened.planned) - len(opened.missing), progress=not args.no_progress)
+            execute(engine, opened.each_task(), opened.table, study.name, len(opened.planned),
+                    len(opened.planned) - len(opened.missing), progress=not args.no_progress,
+                    keep=False)
     except StudyInterrupted as exc:
         interrupted = str(exc)
         opened.report_interruption(interrupted)
