@@ -8,16 +8,14 @@ def _terminated(signum, frame) -> None:
     raise SystemExit(143)
 
 
-if __name__ == "__mp_main__":  # a spawned study worker, importing this module first
-    # Ctrl-C to the process group is the main process's to act on; ignored from here on, a
-    # worker that is still starting prints no traceback (its pool initializer ignores it
-    # too, later).
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
 if __name__ == "__main__":
     # Ctrl-C or SIGTERM in the half second the imports take: one line and the usual exit
-    # status, not a traceback (cosim.cli.main takes both over once it runs).
+    # status, not a traceback (cosim.cli.main takes both over once it runs). SIGINT that
+    # came ignored (a shell's background job) is taken back first of all: a `kill -INT` in
+    # those imports was dropped, and the command then ran to its end with exit 0.
     signal.signal(signal.SIGTERM, _terminated)
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         from .cli import console_main
     except KeyboardInterrupt:

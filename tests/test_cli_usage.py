@@ -15,6 +15,10 @@ def test_an_option_before_the_command_is_refused_not_ignored(tmp_path, capsys):
     assert main(["--out", str(tmp_path / "r"), "run", "--scenario", "undisturbed"]) == 2
     line = assert_one_line_error(capsys, "--out", "run")
     assert "after the command" in line and not (tmp_path / "r").exists()
+    # an option the command does not have is not suggested after it (build has no --fmu-dir)
+    assert main(["--fmu-dir", str(tmp_path), "build"]) == 2
+    line = assert_one_line_error(capsys, "--fmu-dir", "build")
+    assert "'build' has no --fmu-dir" in line and "after the command" not in line
     for argv in (["--debug", "run", "--scenario", "nosuch"], ["run", "--scenario", "nosuch", "--debug"]):
         assert main(argv) == 2
         err = capsys.readouterr().err

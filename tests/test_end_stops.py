@@ -107,3 +107,13 @@ def test_a_reference_beyond_the_stops_is_refused(tmp_path, capsys):
     _refused(capsys, ["run", "--scenario", str(narrow), "--out", str(out), "--no-plots"],
              "reference.theta", "0.4 rad", "+-0.35 rad")
     assert (SCENARIO_DIR / "undisturbed.toml").read_text().count("offset = 0.25 ") == 1
+
+
+def test_the_controllers_internal_reference_is_held_to_the_stops_too(tmp_path, capsys):
+    """With internal_reference on, the controller tracks its own sinusoid: one beyond the
+    stops is refused as a scenario reference is (it ran, and drove the beam up to 1.06 rad
+    in 2 s at 24 V)."""
+    internal = _copy(tmp_path, "undisturbed", "\n[controller]",
+                     "\n[controller]\ninternal_reference = true\ntheta_ref_offset = 5.0\n#")
+    _refused(capsys, ["run", "--scenario", str(internal), "--out", str(tmp_path / "o"),
+                      "--no-plots"], "internal_reference", "5 rad", "+-1.571 rad")

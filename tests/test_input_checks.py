@@ -62,6 +62,9 @@ def _refused(capsys, argv: list[str], *needles: str) -> str:
     ("verify_undisturbed", "duration = 30.0", "duraton = 30.0", "'duraton': a typo?"),
     ("verify_undisturbed", "duration = 30.0", "duration = 30.0\nsteps = 3",
      "did you mean 'step'?"),
+    ("verify_undisturbed", "[plant]", "[plant]\ntheta_stp = 0.3", "did you mean 'theta_stop'?"),
+    ("verify_undisturbed", "lambda_theta = 3.0", "lamda_theta = 3.0",
+     "did you mean 'lambda_theta'?"),
 ])
 def test_bad_scenario_values_are_refused(fmu_dir, tmp_path, capsys, name, old, new, needle):
     scenario = _copy(tmp_path, name, old, new)

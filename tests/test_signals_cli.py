@@ -101,3 +101,41 @@ def test_ctrl_c_to_a_studys_process_group_prints_no_traceback(fmu_dir, tmp_path)
             master.communicate()
     assert master.returncode == 130, err
     assert "Traceback" not in err and "leaked" not in err, err
+
+
+# Sends SIGINT to itself while `cosim.cli` is being imported, from an import hook: at a
+# known point of the imports, with no timing.
+_SIGNAL_DURING_IMPORTS = """
+import importlib.abc, os, runpy, signal, sys
+signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a shell starts a background job
+class Interrupt(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path, target=None):
+        if name == "cosim.cli":
+            os.kill(os.getpid(), signal.SIGINT)
+        return None
+sys.meta_path.insert(0, Interrupt())
+sys.argv = ["cosim", "--help"]
+runpy.run_module("cosim", run_name="__main__", alter_sys=True)
+"""
+
+
+def test_kill_int_while_the_command_line_imports_is_not_lost():
+    """A `kill -INT` to a background command in its first half second (its imports) ends
+    it with one line and 130; it was dropped (the SIGINT it inherited ignored was taken
+    back only later), and the command ran to its end with exit 0."""
+    done = subprocess.run([sys.executable, "-c", _SIGNAL_DURING_IMPORTS], capture_output=True,
+                          text=True, timeout=BOUND)
+    assert done.returncode == 130, (done.stdout[-500:], done.stderr)
+    assert done.stderr.strip() == "error: interrupted"
+
+
+def test_ctrl_c_while_the_commands_register_is_one_line(monkeypatch, capsys):
+    """Ctrl-C in make_parser (the commands registering: 38 lines of traceback once)."""
+    import cosim.cli as cli
+
+    def interrupted():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "make_parser", interrupted)
+    assert cli.main(["run", "--help"]) == 130
+    assert capsys.readouterr().err.strip() == "error: interrupted"

@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -190,6 +191,32 @@ def _pool_workers(pid: int) -> list[int]:
             if b"spawn_main" in cmdline:
                 found.append(int(child))
     return found
+
+
+def _blocks_sigint(pid: int) -> bool:
+    """Whether SIGINT is in the signal mask of ``pid``'s main thread (/proc SigBlk)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("SigBlk:"):
+            return bool(int(line.split()[1], 16) & (1 << (signal.SIGINT - 1)))
+    raise AssertionError(f"no SigBlk for {pid}")
+
+
+def test_pool_workers_begin_deaf_to_ctrl_c(fmu_dir):
+    """A local pool's workers are born with SIGINT blocked (a Ctrl-C to the process group
+    while a spawned worker imported printed its traceback), and the main process's SIGINT
+    is not blocked after it started them."""
+    from cosim.scenarios.scenario import load_scenario
+    from cosim.studies.engine import make_engine
+
+    spec = load_system()
+    blobs = tuple(FMUBlob.read(name, fmu_dir / f"{name}.fmu") for name in spec.components)
+    task = RunTask(0, {}, load_scenario("undisturbed").with_changes(duration=0.1), None,
+                   "gauss-seidel")
+    with make_engine((spec, blobs), 2, None) as engine:
+        assert [o.status for o in engine.map([task, replace(task, run_id=1)])] == ["complete"] * 2
+        workers = _pool_workers(os.getpid())
+        assert workers and all(_blocks_sigint(pid) for pid in workers)
+    assert not _blocks_sigint(os.getpid())
 
 
 def _rows(path: Path) -> int:

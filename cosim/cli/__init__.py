@@ -49,6 +49,8 @@ def make_parser() -> argparse.ArgumentParser:
         command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                              help="show tracebacks of errors")
     parser.command_names = tuple(subparsers.choices)
+    parser.command_options = {name: set(command._option_string_actions)
+                              for name, command in subparsers.choices.items()}
     return parser
 
 
@@ -60,6 +62,9 @@ def misplaced_option(parser: argparse.ArgumentParser, argv: list[str]) -> str | 
             early = [a for a in argv[:i] if a.startswith("-") and a.split("=")[0] != "--debug"]
             if early:
                 name = early[0].split("=")[0]
+                if name not in parser.command_options[token]:
+                    return (f"{name} before the command '{token}' would be ignored, and "
+                            f"'{token}' has no {name} (see python -m cosim {token} --help)")
                 return (f"{name} before the command '{token}' would be ignored: give it after "
                         f"the command (python -m cosim {token} {name} ...)")
             return None
@@ -68,13 +73,17 @@ def misplaced_option(parser: argparse.ArgumentParser, argv: list[str]) -> str | 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit status."""
-    parser = make_parser()
-    argv = sys.argv[1:] if argv is None else list(argv)
-    problem = misplaced_option(parser, argv)
-    if problem:
-        print(f"error: {problem}", file=sys.stderr)
-        return 2
-    args = parser.parse_args(argv)
+    try:  # Ctrl-C while the commands register: one line, not a traceback
+        parser = make_parser()
+        argv = sys.argv[1:] if argv is None else list(argv)
+        problem = misplaced_option(parser, argv)
+        if problem:
+            print(f"error: {problem}", file=sys.stderr)
+            return 2
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
     # SIGTERM (a scheduler, `kill`) stops like Ctrl-C: devices zeroed, results written, and
     # exit 143. SIGINT too, even where it came ignored: a shell starts its background jobs
     # so, to keep the terminal's Ctrl-C from them, and `kill -INT` must still stop a run.

@@ -129,11 +129,34 @@ class Scenario:
             stop = self.plant_parameters().theta_stop
         except ConfigError:
             return  # a plant parameter load_scenario reports itself
-        peak, t = reference_peak(self.reference_theta, self.step, self.steps)
-        if peak >= stop:
-            raise ConfigError(f"{where}: field 'reference.theta' reaches {peak:.4g} rad (at "
-                              f"t = {t:g} s), beyond the Aero 2's pitch end-stops at "
-                              f"+-{stop:.4g} rad (plant.theta_stop)")
+        references = [("reference.theta", self.reference_theta)]
+        internal = self._internal_pitch_reference()
+        if internal is not None:
+            references.append(("controller.theta_ref_* (internal_reference)", internal))
+        set_by = self.source_of("plant", "theta_stop")
+        stop_from = f", set in {set_by}" if "theta_stop" in self.plant_values \
+            and set_by != self.source else ""  # a gains file's, a study's
+        for field_name, reference in references:
+            peak, t = reference_peak(reference, self.step, self.steps)
+            if peak >= stop:
+                raise ConfigError(f"{where}: field '{field_name}' reaches {peak:.4g} rad (at "
+                                  f"t = {t:g} s), beyond the Aero 2's pitch end-stops at "
+                                  f"+-{stop:.4g} rad (plant.theta_stop{stop_from})")
+
+    def _internal_pitch_reference(self) -> Reference | None:
+        """The controller's own pitch sinusoid when the scenario turns it on (FMU start
+        values, 0, for the fields it leaves out), or None."""
+        values = self.controller_values
+        if values.get("internal_reference") is not True:
+            return None
+        defaults = Sinusoid()  # the FMU's start values are its fields' defaults
+        fields = [values.get(f"theta_ref_{name}", getattr(defaults, name))
+                  for name in ("amplitude", "frequency", "phase", "offset")]
+        if not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                   for v in fields):
+            return None  # a value of the wrong type is refused with the FMU's types
+        amplitude, frequency, phase, offset = (float(v) for v in fields)
+        return Reference(offset=offset, sinusoids=(Sinusoid(amplitude, frequency, phase),))
 
     def with_changes(self, **changes: Any) -> "Scenario":
         """A copy with fields replaced."""

@@ -6,9 +6,11 @@ is processes (the local pool), or Dask workers started with one thread each.
 """
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import shutil
+import signal
 import socket
 import sys
 import tempfile
@@ -49,6 +51,24 @@ class Engine(ABC):
         self.close(abort=exc_type is not None and issubclass(exc_type, KeyboardInterrupt))
 
 
+@contextlib.contextmanager
+def _ctrl_c_held():
+    """SIGINT blocked in this thread while pool workers are started in it. A process keeps
+    its parent's signal mask through exec, so a worker begins deaf to Ctrl-C: a Ctrl-C to
+    the process group in a spawned worker's first second (its imports, before its
+    initializer ignores SIGINT) printed a worker's traceback. The main process's own
+    Ctrl-C is only held: delivered when the block ends."""
+    try:
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    except (AttributeError, OSError, ValueError):  # no POSIX signal masks here
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
+
+
 WORKER_DIED = ("the worker process died during this run (a crash in an FMU?); rerun it "
                "alone to see its output")
 
@@ -72,9 +92,15 @@ class LocalPool(Engine):
         self.pool = self._start()
 
     def _start(self) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=init_pool_worker,
-                                   initargs=(self.payloads, self.scratch, os.getpid()))
+        with _ctrl_c_held():  # its resource tracker may start here
+            return ProcessPoolExecutor(self.workers,
+                                       mp_context=multiprocessing.get_context("spawn"),
+                                       initializer=init_pool_worker,
+                                       initargs=(self.payloads, self.scratch, os.getpid()))
+
+    def _submit(self, task: RunTask):
+        with _ctrl_c_held():  # the executor starts its workers in submit
+            return self.pool.submit(run_pool_task, task)
 
     def _restart(self) -> None:
         self.pool.shutdown(wait=True, cancel_futures=True)
@@ -82,7 +108,7 @@ class LocalPool(Engine):
 
     def _alone(self, task: RunTask) -> RunOutcome:
         try:
-            return self.pool.submit(run_pool_task, task).result()
+            return self._submit(task).result()
         except BrokenProcessPool:
             self._restart()
             return RunOutcome(task.run_id, task.values, "failed", WORKER_DIED)
@@ -100,7 +126,7 @@ class LocalPool(Engine):
                     if task is None:
                         break
                     try:
-                        pending[self.pool.submit(run_pool_task, task)] = task
+                        pending[self._submit(task)] = task
                     except BrokenProcessPool:
                         held.append(task)
                         if not pending:  # nothing in flight to find the culprit among

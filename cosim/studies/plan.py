@@ -40,6 +40,10 @@ class Target:
     variable: str
     type: str
     start: Any
+    choices: tuple[str, ...] = ()
+    """A choice parameter's option names (codes 1, 2, ...: :mod:`cosim.master.choices`)."""
+    source: Path | None = None
+    """The file that varies it: what an error about a run's value of it names."""
 
 
 def check_names(names: list[str], plot_metrics: tuple[str, ...], spec: SystemSpec,
@@ -53,7 +57,8 @@ def check_names(names: list[str], plot_metrics: tuple[str, ...], spec: SystemSpe
         component = getattr(spec, role)
         md = read_model_description(str(fmu_paths[component]), validate=False)
         entry = (role, {v.name: v for v in md.modelVariables if v.causality == "parameter"},
-                 f"{component} ({md.coSimulation.modelIdentifier}.fmu)")
+                 f"{component} ({md.coSimulation.modelIdentifier}.fmu)",
+                 choices_of(fmu_paths[component]))
         # A parameter is named after its component or after the FMU in it (PID.kp_theta
         # when the controller component runs PID.fmu).
         parameters[component] = entry
@@ -78,14 +83,15 @@ def check_names(names: list[str], plot_metrics: tuple[str, ...], spec: SystemSpe
             allowed = ", ".join([*parameters, "disturbance", SAMPLE_TIME])
             raise ConfigError(f"{source}: parameter {name!r}: unknown component {component!r} "
                               f"(use {allowed})")
-        role, variables, fmu = parameters[component]
+        role, variables, fmu, choices = parameters[component]
         var = variables.get(variable)
         if var is None:
             raise ConfigError(f"{source}: parameter {name!r}: {fmu} has no parameter "
-                              f"{variable!r}")
+                              f"{variable!r}{_nearest(variable, variables)}")
         if var.type not in ("Real", "Integer", "Boolean"):
             raise ConfigError(f"{source}: parameter {name!r} is a {var.type}: only numbers vary")
-        targets[name] = Target(name, role, variable, var.type, var.start)
+        targets[name] = Target(name, role, variable, var.type, var.start,
+                               choices.get(variable, ()), source)
     for metric in plot_metrics:
         if metric not in METRIC_NAMES:
             raise ConfigError(f"{source}: plot metric {metric!r} unknown (e.g. {METRIC_NAMES[1]})")
@@ -109,12 +115,20 @@ def check_scenario_values(scenario: Scenario, spec: SystemSpec, fmu_paths: dict[
             where = f"{scenario.source_of(role, name)}: field '{role}.{name}'"
             if name not in known:
                 raise ConfigError(f"{where}: {component} ({fmu_paths[component].name}) has no "
-                                  f"parameter {name!r}")
+                                  f"parameter {name!r}{_nearest(name, known)}")
             try:
                 typed_value(f"{component}.{name}", known[name].type, value,
                             choices.get(name, ()))
             except FMUError as exc:
                 raise ConfigError(f"{where}: {exc}") from None
+
+
+def _nearest(name: str, names) -> str:
+    """`` (did you mean 'x'?)`` for the nearest of ``names``, or nothing."""
+    import difflib
+
+    nearest = difflib.get_close_matches(name, list(names), 1)
+    return f" (did you mean {nearest[0]!r}?)" if nearest else ""
 
 
 def _roles(spec: SystemSpec) -> tuple[str, ...]:
@@ -138,14 +152,17 @@ def nominal_values(scenario: Scenario, targets: dict[str, Target]) -> dict[str, 
         elif t.role == "scenario":
             values[name] = float(scenario.step)
         else:
-            values[name] = _number(tables[t.role].get(t.variable, t.start), t.type)
+            values[name] = _number(tables[t.role].get(t.variable, t.start), t.type, t.choices)
     return values
 
 
-def _number(value: Any, kind: str) -> float:
-    # Start values from a model description are strings ("false", "0.0232").
+def _number(value: Any, kind: str, choices: tuple[str, ...] = ()) -> float:
+    # Start values from a model description are strings ("false", "0.0232"); a scenario
+    # names a choice ("levant"), whose code is the number.
     if value is None:
         return float("nan")
+    if choices and isinstance(value, str) and value in choices:
+        return float(choices.index(value) + 1)
     if kind == "Boolean":
         return float(value if isinstance(value, bool) else str(value).lower() in ("true", "1"))
     return float(value)
@@ -161,6 +178,23 @@ def scenario_for_run(scenario: Scenario, targets: dict[str, Target], values: dic
     if disturbance.std is not None:
         return run, disturbance.std
     return run, (disturbance.scale * calm_rms[0], disturbance.scale * calm_rms[1])
+
+
+def _check_types(values: dict[str, Any], targets: dict[str, Target], where: str) -> None:
+    # The model description's types are the study file's: a grid's `true` or 1.5, or a
+    # Monte Carlo draw, for an Integer parameter (counts_pitch, a choice's code) used to run
+    # as 1 or round(1.5), and runs.csv then named a value that never ran.
+    for name, value in values.items():
+        t = targets[name]
+        if t.role in ("disturbance", "scenario") and t.type == "Real":
+            continue  # scale and step: numbers the study file's parser checked
+        kind = "Integer" if t.role == "disturbance" else t.type  # the noise's seed
+        try:
+            typed_value(name, kind, value.item() if hasattr(value, "item") else value)
+        except FMUError as exc:
+            real = (" (ranges, factors and Monte Carlo draws give real numbers: list its "
+                    "values instead)") if kind != "Real" and isinstance(value, float) else ""
+            raise ConfigError(f"{where}: {exc}{real}") from None
 
 
 def _run_scenario(scenario: Scenario, targets: dict[str, Target], values: dict[str, Any]) -> Scenario:
@@ -179,9 +213,13 @@ def _run_scenario(scenario: Scenario, targets: dict[str, Target], values: dict[s
             step = float(value)
         else:
             tables[t.role][t.variable] = value
+    # An FMU's refusal of a run's value names the study file, not the scenario's.
+    sources = {f"{targets[n].role}.{targets[n].variable}": targets[n].source for n in values
+               if targets[n].source is not None}
     return scenario.with_changes(plant_values=tables["plant"],
                                  controller_values=tables["controller"],
                                  estimator_values=tables["estimator"], disturbance=disturbance,
+                                 value_sources={**scenario.value_sources, **sources},
                                  step=step)
 
 
@@ -203,6 +241,7 @@ def check_runs(scenario: Scenario, targets: dict[str, Target], runs: list[dict[s
     checked_steps: set[float] = set()
     for values in runs:
         where = f"{source}: the run with " + ", ".join(f"{k} = {v!r}" for k, v in values.items())
+        _check_types(values, targets, where)
         run = _run_scenario(scenario, targets, values)
         if run.step not in checked_steps:
             run.check_size(where)
