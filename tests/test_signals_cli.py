@@ -83,6 +83,22 @@ def test_a_study_started_with_sigint_ignored_stops_on_it(fmu_dir, tmp_path):
     assert summary["interrupted"] == "interrupted" and 1 <= summary["runs"] < 20
 
 
+def test_an_interrupted_study_draws_no_plots(fmu_dir, tmp_path):
+    """SIGTERM to a study that would draw its plots: it stops without drawing them (they
+    took two seconds after the signal; a command ends within one), says so, and keeps its
+    summary."""
+    out = tmp_path / "study"
+    master = _started_in_the_background(["study", "lambda_gamma_grid", "--fmu-dir", str(fmu_dir),
+                                         "--out", str(out), "--no-progress", "--workers", "1"])
+    _wait_for_lines(out / "runs.csv", 2, master)
+    master.send_signal(signal.SIGTERM)
+    printed, err = master.communicate(timeout=BOUND)
+    assert master.returncode == 143, err
+    assert "plots not drawn: interrupted" in printed
+    assert not list(out.glob("*.png"))
+    assert json.loads((out / "summary.json").read_text())["unfinished"] is True
+
+
 def test_ctrl_c_to_a_studys_process_group_prints_no_traceback(fmu_dir, tmp_path):
     """Ctrl-C reaches the main process and its pool workers alike (the terminal signals the
     whole group), here as the workers start: one line, exit 130, no worker's traceback."""

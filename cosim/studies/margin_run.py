@@ -36,7 +36,8 @@ from .margin_part import Part
 from .margin_report import write_margins
 from .plan import check_runs
 from .results import check_table_free, read_table
-from .study import OpenStudy, RunBar, calibrate_noise, finish_study, open_study, prepare
+from .study import (INTERRUPTED, OpenStudy, RunBar, calibrate_noise, finish_study,
+                    open_study, prepare)
 
 
 def plan_parts(studies: list[Study], out: Path, args: argparse.Namespace,
@@ -92,7 +93,9 @@ def run_studies(studies: list[Study], out: Path, args: argparse.Namespace, neste
     if margin_studies:
         margins = {s.name: study_margins(s, [p for p in parts if p.study is s])
                    for s in margin_studies}
-        text = write_margins(margin_studies, parts, margins, out, nested, plots=not args.no_plots)
+        # After Ctrl-C, no region plots either (finish_study: within a second of it)
+        text = write_margins(margin_studies, parts, margins, out, nested,
+                             plots=not args.no_plots and reason != INTERRUPTED)
         print(text)
     return status
 
@@ -133,7 +136,7 @@ def _run_all(opened: list[OpenStudy], args: argparse.Namespace,
         reason = str(exc)
     except KeyboardInterrupt:
         status = 130
-        reason = "interrupted"
+        reason = INTERRUPTED
     except BaseException:
         for o in opened:
             o.table.close()

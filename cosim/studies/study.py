@@ -200,12 +200,18 @@ def open_study(study: Study, prepared: Prepared, out_dir: Path, resume: bool) ->
     return OpenStudy(study, prepared, out_dir, planned, table, missing)
 
 
+INTERRUPTED = "interrupted"
+"""Why a study stopped early when Ctrl-C or SIGTERM stopped it."""
+
+
 def finish_study(opened: OpenStudy, plots: bool, interrupted: str | None = None) -> dict[str, Any]:
     """Close the table, write the summary and the plots, print the counts; the summary.
 
     The summary says how many runs were planned and whether the study is unfinished (and,
     when ``interrupted`` gives it, why): a summary of 4 runs is not taken for a study of 50,
-    and neither are its plots, whose titles say so."""
+    and neither are its plots, whose titles say so. After Ctrl-C or SIGTERM no plots are
+    drawn: a command ends within a second of it, and drawing took two (a --resume draws
+    them)."""
     opened.table.close()
     summary = summarize_table(opened.table.path)
     unfinished = summary["runs"] < len(opened.planned)
@@ -213,7 +219,9 @@ def finish_study(opened: OpenStudy, plots: bool, interrupted: str | None = None)
                "interrupted": interrupted if unfinished else None, **summary}
     write_summary(summary, opened.out_dir)
     note = f"unfinished: {summary['runs']} of {len(opened.planned)} runs" if unfinished else ""
-    if plots and summary["complete"]:
+    if plots and summary["complete"] and interrupted == INTERRUPTED:
+        print("plots not drawn: interrupted (a --resume draws them)")
+    elif plots and summary["complete"]:
         from .plots import plot_study
         plot_study(opened.study, opened.table.path, opened.out_dir, opened.prepared.nominal,
                    note)
@@ -244,7 +252,7 @@ def run_study(study: Study, out_dir: Path, args: argparse.Namespace) -> int:
         opened.report_interruption(interrupted)
         status = 1
     except KeyboardInterrupt:
-        interrupted = "interrupted"
+        interrupted = INTERRUPTED
         opened.report_interruption(interrupted)
         status = 130
     except BaseException:
