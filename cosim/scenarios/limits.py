@@ -5,10 +5,13 @@ from __future__ import annotations
 
 import difflib
 import functools
+import math
 import os
+from typing import Any
 
 from cosim.exceptions import ConfigError
 from cosim.tomlfile import Fields
+from fmu_src.reference import Reference, Sinusoid
 
 DEFAULT_MAX_STEPS = 1_000_000
 """Steps a run may have (2,000 s at 2 ms, about 350 MB of recorded values)."""
@@ -59,3 +62,43 @@ def reference_peak(reference, step: float, steps: int) -> tuple[float, float]:
     angles = [abs(r) for r in reference.evaluate_many(times)[0]]
     peak = max(angles)
     return peak, times[angles.index(peak)]
+
+
+def check_pitch_reach(scenario: Any, where: str) -> None:
+    """ConfigError, naming ``where``, if a pitch reference of ``scenario`` (a
+    :class:`cosim.scenarios.scenario.Scenario`) reaches the plant's end-stops: its
+    ``reference.theta``, or the controller's internal one when it turns that on. The unit
+    cannot do it: the plant would rest on its stop (a 5 rad reference drove the beam through
+    the table before there were stops)."""
+    try:
+        stop = scenario.plant_parameters().theta_stop
+    except ConfigError:
+        return  # a plant parameter load_scenario reports itself
+    references = [("reference.theta", scenario.reference_theta)]
+    internal = _internal_pitch_reference(scenario.controller_values)
+    if internal is not None:
+        references.append(("controller.theta_ref_* (internal_reference)", internal))
+    set_by = scenario.source_of("plant", "theta_stop")
+    stop_from = f", set in {set_by}" if "theta_stop" in scenario.plant_values \
+        and set_by != scenario.source else ""  # a gains file's, a study's
+    for field_name, reference in references:
+        peak, t = reference_peak(reference, scenario.step, scenario.steps)
+        if peak >= stop:
+            raise ConfigError(f"{where}: field '{field_name}' reaches {peak:.4g} rad (at "
+                              f"t = {t:g} s), beyond the Aero 2's pitch end-stops at "
+                              f"+-{stop:.4g} rad (plant.theta_stop{stop_from})")
+
+
+def _internal_pitch_reference(values: dict[str, Any]) -> Reference | None:
+    """The controller's own pitch sinusoid when ``values`` (a ``[controller]`` table) turn
+    it on (its FMU start values for the fields they leave out), or None."""
+    if values.get("internal_reference") is not True:
+        return None
+    defaults = Sinusoid()  # the FMU's start values are its fields' defaults
+    fields = [values.get(f"theta_ref_{name}", getattr(defaults, name))
+              for name in ("amplitude", "frequency", "phase", "offset")]
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+               for v in fields):
+        return None  # a value of the wrong type is refused with the FMU's types
+    amplitude, frequency, phase, offset = (float(v) for v in fields)
+    return Reference(offset=offset, sinusoids=(Sinusoid(amplitude, frequency, phase),))

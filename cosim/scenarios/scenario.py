@@ -21,7 +21,7 @@ from fmu_src.parameters import PlantParameters, load_parameter_set
 from fmu_src.reference import Ramp, Reference, Sinusoid, Step
 from fmu_src.simulation import ClosedLoopCase
 
-from .limits import STEP_FIT, gains_for, max_steps, reference_peak
+from .limits import STEP_FIT, check_pitch_reach, gains_for, max_steps
 
 SCENARIO_DIR = Path(__file__).parent
 SIGNALS = ("theta_ref", "psi_ref", "theta_ref_dot", "psi_ref_dot", "theta_ref_ddot",
@@ -116,47 +116,11 @@ class Scenario:
             raise ConfigError(f"{where}: 'step' ({self.step:g} s) does not divide 'duration' "
                               f"({self.duration:g} s) into whole steps ({steps:.6g}): the last "
                               f"step would end past the duration")
-        self._check_pitch_reach(where)
+        check_pitch_reach(self, where)
         d = self.disturbance
         if d.enabled and d.sample_time < self.step:
             raise ConfigError(f"{where}: field 'disturbance.sample_time' ({d.sample_time}) is "
                               f"shorter than the step ({self.step}): the noise is held per step")
-
-    def _check_pitch_reach(self, where: str) -> None:
-        # A pitch reference beyond the end-stops asks for what the unit cannot do: the
-        # plant would rest on its stop (a 5 rad one used to drive the beam through the table).
-        try:
-            stop = self.plant_parameters().theta_stop
-        except ConfigError:
-            return  # a plant parameter load_scenario reports itself
-        references = [("reference.theta", self.reference_theta)]
-        internal = self._internal_pitch_reference()
-        if internal is not None:
-            references.append(("controller.theta_ref_* (internal_reference)", internal))
-        set_by = self.source_of("plant", "theta_stop")
-        stop_from = f", set in {set_by}" if "theta_stop" in self.plant_values \
-            and set_by != self.source else ""  # a gains file's, a study's
-        for field_name, reference in references:
-            peak, t = reference_peak(reference, self.step, self.steps)
-            if peak >= stop:
-                raise ConfigError(f"{where}: field '{field_name}' reaches {peak:.4g} rad (at "
-                                  f"t = {t:g} s), beyond the Aero 2's pitch end-stops at "
-                                  f"+-{stop:.4g} rad (plant.theta_stop{stop_from})")
-
-    def _internal_pitch_reference(self) -> Reference | None:
-        """The controller's own pitch sinusoid when the scenario turns it on (FMU start
-        values, 0, for the fields it leaves out), or None."""
-        values = self.controller_values
-        if values.get("internal_reference") is not True:
-            return None
-        defaults = Sinusoid()  # the FMU's start values are its fields' defaults
-        fields = [values.get(f"theta_ref_{name}", getattr(defaults, name))
-                  for name in ("amplitude", "frequency", "phase", "offset")]
-        if not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-                   for v in fields):
-            return None  # a value of the wrong type is refused with the FMU's types
-        amplitude, frequency, phase, offset = (float(v) for v in fields)
-        return Reference(offset=offset, sinusoids=(Sinusoid(amplitude, frequency, phase),))
 
     def with_changes(self, **changes: Any) -> "Scenario":
         """A copy with fields replaced."""
