@@ -243,7 +243,12 @@ def test_an_fmu_built_without_the_loader_is_stale_once_there_is_a_compiler(tmp_p
             f"fmu = build_fmu('IPBSMC', {str(out)!r})\n"
             "from fmpy import simulate_fmu\n"
             "print(simulate_fmu(fmu, stop_time=0.01, step_size=0.002)['time'][-1])\n"
-            "print(is_current(fmu, 'IPBSMC'))\n")
+            "print(is_current(fmu, 'IPBSMC'), flush=True)\n"
+            # Out without the interpreter's teardown, as python -m cosim leaves: pythonfmu's
+            # own library (this FMU has no loader to finish it first) races CPython's
+            # finalisation at exit: "corrupted double-linked list" (SIGABRT) in one CI run,
+            # after everything was printed.
+            "import os; os._exit(0)\n")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=600, cwd=ROOT,
                           env={"CC": "/bin/false", "COSIM_CACHE_DIR": str(tmp_path / "cache"),
